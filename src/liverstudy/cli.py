@@ -1,0 +1,143 @@
+"""The ``liverstudy`` command line: one subcommand per pipeline step.
+
+    liverstudy <step> --config FILE [--set dotted.key=value ...] [inputs] --out PATH
+
+Each subcommand reads its inputs, calls one library function, writes its outputs
+atomically with provenance, and exits 0; a problem the user can fix ends with one
+message naming the key or file, exit status 2 (configuration) or 1 (inputs, solver),
+and no output left behind.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from . import __version__
+from . import config as lsconfig
+from .io.logs import get_logger, setup_logging
+
+log = get_logger("cli")
+
+
+class StepError(RuntimeError):
+    """A step failed for a reason the message states (bad input file, solver divergence...)."""
+
+
+class NotImplementedStep(StepError):
+    pass
+
+
+# --------------------------------------------------------------------------- steps
+
+def run_mesh(cfg: dict, args) -> None:
+    from .io.mesh_files import write_mesh
+    from .io.provenance import attributes
+    from .mesh.build import build_mesh
+
+    t0 = time.perf_counter()
+    mesh = build_mesh(cfg["domain"])
+    s = mesh.summary()
+    log.info("meshed %s: %d %s cells, %d nodes, measure %.6g %s, extent %s mm (%.2f s)",
+             cfg["domain"]["kind"], s["n_cells"], s["cell_type"], s["n_nodes"], s["measure"],
+             s["measure_units"], [round(e, 2) for e in s["extent"]], time.perf_counter() - t0)
+    outs = write_mesh(mesh, args.out, attributes("mesh", {"domain": cfg["domain"]}))
+    log.info("wrote %s", ", ".join(str(p) for p in outs.values()))
+
+
+def _not_yet(issue: str):
+    def run(cfg, args):
+        raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
+    run.implemented = False
+    return run
+
+
+#: step name -> (input flags, runner); the order is the pipeline's
+STEPS = {
+    "mesh": ((), run_mesh),
+    "trees": (("mesh",), _not_yet("vascular trees issue")),
+    "resect": (("mesh", "trees"), _not_yet("resection, with the vascular trees issue")),
+    "homogenize": (("mesh", "trees"), _not_yet("homogenization issue")),
+    "perfuse": (("mesh", "coefficients"), _not_yet("perfusion issue")),
+    "grow": (("mesh", "trees", "coefficients", "reference"), _not_yet("growth issue")),
+    "collect": (("inputs",), _not_yet("growth issue: study collection")),
+    "report": (("study",), _not_yet("growth issue: study report")),
+}
+
+INPUT_HELP = {
+    "mesh": "mesh file from `liverstudy mesh` (.msh)",
+    "trees": "forest file from `liverstudy trees` or `resect` (trees.nc)",
+    "coefficients": "coefficients file from `liverstudy homogenize` (homogenized.nc)",
+    "reference": "healthy (pre-perturbation) perfusion file (perfusion.nc)",
+    "inputs": "growth files of all runs (growth.nc ...)",
+    "study": "study file from `liverstudy collect` (study.nc)",
+}
+
+
+def implemented_steps() -> list[str]:
+    return [name for name, (_, fn) in STEPS.items() if getattr(fn, "implemented", True)]
+
+
+# --------------------------------------------------------------------------- parser
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="YAML config (default: all schema defaults)")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
+                   help="override one dotted key, value parsed as YAML (repeatable)")
+    p.add_argument("--log", metavar="FILE", help="also append the log to FILE")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="liverstudy", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version", version=f"liverstudy {__version__}")
+    sub = ap.add_subparsers(dest="step", required=True, metavar="STEP")
+    for name, (inputs, fn) in STEPS.items():
+        doc = "not implemented yet" if not getattr(fn, "implemented", True) else \
+            (fn.__doc__ or "").strip() or name
+        p = sub.add_parser(name, help=f"{name} step ({doc})", description=f"liverstudy {name}: {doc}")
+        _common(p)
+        for flag in inputs:
+            nargs = "+" if flag == "inputs" else None
+            p.add_argument(f"--{flag}", required=True, nargs=nargs, metavar="PATH",
+                           help=INPUT_HELP[flag])
+        p.add_argument("--out", required=True, metavar="PATH", help="output file")
+    p = sub.add_parser("config", help="print the resolved configuration (defaults filled, validated)",
+                       description="Print the resolved configuration as YAML.")
+    _common(p)
+    return ap
+
+
+run_mesh.__doc__ = "gmsh mesh of the domain: .msh plus .xdmf/.h5 for DOLFINx and ParaView, .json summary"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    setup_logging(args.log)
+    try:
+        cfg = lsconfig.load(args.config, args.sets)
+        if args.step == "config":
+            sys.stdout.write(yaml.safe_dump(cfg, sort_keys=False))
+            return 0
+        for flag in STEPS[args.step][0]:
+            for path in (getattr(args, flag) if flag == "inputs" else [getattr(args, flag)]):
+                if not Path(path).exists():
+                    raise StepError(f"--{flag}: file not found: {path}")
+        log.info("liverstudy %s: step %s", __version__, args.step)
+        STEPS[args.step][1](cfg, args)
+    except lsconfig.ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    except NotImplementedStep as exc:
+        log.error("%s", exc)
+        return 3
+    except (StepError, ValueError, RuntimeError, OSError) as exc:
+        log.error("%s failed: %s", args.step, exc)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""File formats and the conventions every output follows (provenance, atomic writes)."""

@@ -1,0 +1,42 @@
+"""Atomic outputs: write under a hidden temporary folder, rename into place on success."""
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_outputs(*targets: str | Path):
+    """Yield one temporary path per target; rename them onto the targets only on success.
+
+    The temporary files keep the targets' names (inside a hidden folder next to the
+    first target), so writers that pick the format by extension, or that reference a
+    sibling file by name (XDMF and its .h5), work unchanged. If the block raises, or a
+    target was not written, nothing is left behind.
+    """
+    targets = [Path(t) for t in targets]
+    if len({t.name for t in targets}) != len(targets):
+        raise ValueError("atomic_outputs needs targets with distinct file names")
+    for t in targets:
+        t.parent.mkdir(parents=True, exist_ok=True)
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{targets[0].name}.partial-", dir=targets[0].parent))
+    try:
+        tmps = [tmpdir / t.name for t in targets]
+        yield tmps
+        missing = [str(t) for tmp, t in zip(tmps, targets) if not tmp.exists()]
+        if missing:
+            raise FileNotFoundError(f"outputs not written: {', '.join(missing)}")
+        for tmp, t in zip(tmps, targets):
+            os.replace(tmp, t)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_path(target: str | Path):
+    """Single-file form of :func:`atomic_outputs`."""
+    with atomic_outputs(target) as (tmp,):
+        yield tmp

@@ -1,0 +1,136 @@
+"""gmsh meshes of the perfusion domains: disk (2D), ellipsoid, liver-like organ, user surface."""
+from __future__ import annotations
+
+import contextlib
+import math
+
+import gmsh
+import numpy as np
+
+from ..io.logs import get_logger
+from .domain import Mesh
+from .liver import liver_surface
+from .surface import SurfaceError, check_closed_manifold
+
+log = get_logger(__name__)
+
+
+class MeshingError(RuntimeError):
+    """gmsh could not mesh the domain."""
+
+
+@contextlib.contextmanager
+def _gmsh(name: str, mesh_size: float):
+    gmsh.initialize([], False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.NumThreads", 1)  # deterministic
+        gmsh.option.setNumber("Mesh.MeshSizeMax", mesh_size)
+        gmsh.option.setNumber("Mesh.MeshSizeMin", 0.1 * mesh_size)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
+        gmsh.model.add(name)
+        yield
+    except Exception as exc:
+        if isinstance(exc, (SurfaceError, MeshingError)):
+            raise
+        raise MeshingError(f"gmsh failed to mesh {name}: {exc}") from exc
+    finally:
+        gmsh.finalize()
+
+
+def _extract(dim: int) -> Mesh:
+    """The current gmsh model's linear simplices of dimension ``dim`` and their boundary."""
+    etype = {2: 2, 3: 4}[dim]        # gmsh: 3-node triangle, 4-node tetrahedron
+    ftype = {2: 1, 3: 2}[dim]
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    coords = coords.reshape(-1, 3)
+    cells = []
+    for _, tag in gmsh.model.getEntities(dim):
+        cells.append(gmsh.model.mesh.getElementsByType(etype, tag)[1])
+    cells = np.concatenate(cells).astype(np.int64).reshape(-1, dim + 1)
+    facets = []
+    for _, tag in gmsh.model.getBoundary(gmsh.model.getEntities(dim), oriented=False):
+        facets.append(gmsh.model.mesh.getElementsByType(ftype, abs(tag))[1])
+    facets = np.concatenate(facets).astype(np.int64).reshape(-1, dim)
+    used, inverse = np.unique(cells, return_inverse=True)
+    index = np.full(int(node_tags.max()) + 1, -1, dtype=np.int64)
+    index[node_tags.astype(np.int64)] = np.arange(len(node_tags))
+    points = coords[index[used], :dim].copy()
+    renumber = np.full(int(node_tags.max()) + 1, -1, dtype=np.int64)
+    renumber[used] = np.arange(len(used))
+    if len(cells) == 0:
+        raise MeshingError("gmsh produced no cells")
+    mesh = Mesh(points=points, cells=inverse.reshape(cells.shape).astype(np.int64),
+                facets=renumber[facets])
+    _orient(mesh)
+    return mesh
+
+
+def _orient(mesh: Mesh) -> None:
+    """Make every cell positively oriented (in place)."""
+    x = mesh.points[mesh.cells]
+    neg = np.linalg.det(x[:, 1:] - x[:, :1]) < 0
+    mesh.cells[neg, :2] = mesh.cells[neg, 1::-1]
+
+
+def _mesh(dim: int, optimize: bool) -> Mesh:
+    if dim == 2:
+        gmsh.option.setNumber("Mesh.Algorithm", 6)       # Frontal-Delaunay
+    else:
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)     # Delaunay
+        gmsh.option.setNumber("Mesh.Optimize", 1 if optimize else 0)
+    gmsh.model.mesh.generate(dim)
+    return _extract(dim)
+
+
+def disk(radius: float, mesh_size: float) -> Mesh:
+    """Disk of ``radius`` [mm] centred at the origin in the plane z = 0."""
+    with _gmsh("disk", mesh_size):
+        gmsh.model.occ.addDisk(0, 0, 0, radius, radius)
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(2, [1], 1)
+        return _mesh(2, optimize=True)
+
+
+def ellipsoid(semi_axes, mesh_size: float, optimize: bool = True) -> Mesh:
+    """Ellipsoid with semi-axes (a, b, c) [mm] along x, y, z, centred at the origin."""
+    a, b, c = map(float, semi_axes)
+    with _gmsh("ellipsoid", mesh_size):
+        tag = gmsh.model.occ.addSphere(0, 0, 0, 1.0)
+        gmsh.model.occ.dilate([(3, tag)], 0, 0, 0, a, b, c)
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(3, [tag], 1)
+        return _mesh(3, optimize)
+
+
+def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,
+                 optimize: bool = True, name: str = "surface") -> Mesh:
+    """Tetrahedra inside a closed triangulated surface, its boundary remeshed to ``mesh_size``.
+
+    Raises SurfaceError for an open, non-manifold or inconsistently oriented surface.
+    """
+    points = np.asarray(points, dtype=float)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    check_closed_manifold(points, triangles, name)
+    with _gmsh(name, mesh_size):
+        surf = gmsh.model.addDiscreteEntity(2)
+        tags = np.arange(1, len(points) + 1)
+        gmsh.model.mesh.addNodes(2, surf, tags.tolist(), points.ravel().tolist())
+        gmsh.model.mesh.addElementsByType(surf, 2, [], (triangles.ravel() + 1).tolist())
+        gmsh.model.mesh.classifySurfaces(math.radians(40), True, True, math.pi)
+        gmsh.model.mesh.createGeometry()
+        surfaces = [t for _, t in gmsh.model.getEntities(2)]
+        loop = gmsh.model.geo.addSurfaceLoop(surfaces)
+        vol = gmsh.model.geo.addVolume([loop])
+        gmsh.model.geo.synchronize()
+        gmsh.model.addPhysicalGroup(3, [vol], 1)
+        return _mesh(3, optimize)
+
+
+def liver(scale: float, mesh_size: float, optimize: bool = True) -> Mesh:
+    """The liver-like organ of :mod:`liverstudy.mesh.liver`, surface resolution tied to mesh_size."""
+    # icosphere level so that the input surface is finer than the requested mesh
+    level = int(np.clip(np.ceil(np.log2(150.0 * scale / mesh_size / 1.1)), 3, 7))
+    pts, tris = liver_surface(scale, level=level)
+    return from_surface(pts, tris, mesh_size, optimize, name="liver")

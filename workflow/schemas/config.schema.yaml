@@ -1,0 +1,340 @@
+# The one definition of every liverstudy configuration key: type, range, default, units.
+# Read by the Snakefile (snakemake.utils.validate) and by the `liverstudy` CLI
+# (liverstudy.config). Units: mm, s, kg (pressure kg mm^-1 s^-2 = kPa); growth times in h.
+$schema: "http://json-schema.org/draft-07/schema#"
+title: liverstudy configuration
+type: object
+additionalProperties: false
+default: {}
+properties:
+
+  study:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Which study this is and what it sweeps.
+    properties:
+      name:
+        type: string
+        pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+        default: default
+        description: Study name; everything lands in <results_dir>/<name>/.
+      results_dir:
+        type: string
+        minLength: 1
+        default: results
+        description: Folder for all outputs, relative to the working directory.
+      sweep:
+        type: object
+        default: {}
+        description: >-
+          Mapping from a dotted config key (e.g. homogenization.av_radius) to the list of
+          values to run; the study is the full grid over all swept keys. Each value is
+          validated like the key itself.
+        propertyNames:
+          pattern: "^(domain|trees|resection|homogenization|perfusion|growth)\\.[A-Za-z0-9_.]+$"
+        additionalProperties:
+          type: array
+          minItems: 1
+          items:
+            type: [number, integer, string, boolean]
+
+  domain:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: The perfusion domain and its finite-element mesh.
+    properties:
+      kind:
+        enum: [disk, ellipsoid, liver, surface]
+        default: disk
+        description: >-
+          disk (2D, radius), ellipsoid (3D, semi_axes), liver (3D liver-like organ built
+          from blended ellipsoids, scaled by liver_scale), surface (3D, a closed
+          user surface file).
+      radius:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        units: mm
+        description: Disk radius.
+      semi_axes:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 3
+        maxItems: 3
+        default: [10.0, 10.0, 10.0]
+        units: mm
+        description: Ellipsoid semi-axes (a, b, c) along x, y, z.
+      liver_scale:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        description: >-
+          Uniform scale of the liver-like organ; 1 gives about 2.4 L and 19 cm across
+          (lengths scale linearly, the volume with its cube).
+      surface:
+        type: [string, "null"]
+        default: null
+        description: Closed surface file (STL, OBJ, PLY, VTK/VTU, OFF) for kind = surface; lengths in mm.
+      mesh_size:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.5
+        units: mm
+        description: >-
+          Target element edge length. The paper's disk (about 46,000 triangles on
+          r = 10 mm) is mesh_size 0.125.
+      optimize:
+        type: boolean
+        default: true
+        description: Run gmsh's tetrahedral quality optimiser (3D only).
+
+  trees:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Synthetic vascular trees (paper, section Discrete non-intersecting vascular trees).
+    properties:
+      seed:
+        type: integer
+        minimum: 0
+        default: 1
+        description: Seed of every random choice in tree generation.
+      eta:
+        type: number
+        exclusiveMinimum: 0
+        default: 3.6e-6
+        units: kg mm^-1 s^-1
+        description: Dynamic blood viscosity (3.6 cP).
+      m_b:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.6
+        units: kg mm^-1 s^-3
+        description: Metabolic demand of blood (0.6 uW/mm^3).
+      networks:
+        type: object
+        minProperties: 1
+        propertyNames:
+          pattern: "^[A-Za-z][A-Za-z0-9_]*$"
+        description: >-
+          One entry per tree, keyed by its name (e.g. supply, drain or hepatic_artery,
+          portal_vein, hepatic_vein).
+        default:
+          supply: {kind: supply, root: null, terminals: 2000, root_pressure: 0.4, pressure_drop: 0.2, flow: 80.0}
+          drain: {kind: drain, root: null, terminals: 2000, root_pressure: 0.0, pressure_drop: 0.2, flow: 80.0}
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          required: [kind, terminals, flow]
+          properties:
+            kind:
+              enum: [supply, drain]
+              description: supply trees feed the supply compartment, drain trees empty the drain compartment.
+            root:
+              type: [array, "null"]
+              items: {type: number}
+              minItems: 3
+              maxItems: 3
+              default: null
+              units: mm
+              description: >-
+                Root position; null takes the domain's default (disk: (0, r, 0) for
+                supply, (0, -r, 0) for drain; liver: hilum and hepatic-vein positions).
+            terminals:
+              type: integer
+              minimum: 1
+              description: Number of terminal segments N.
+            root_pressure:
+              type: number
+              default: 0.0
+              units: kg mm^-1 s^-2
+              description: Pressure at the root node.
+            pressure_drop:
+              type: number
+              exclusiveMinimum: 0
+              default: 0.2
+              units: kg mm^-1 s^-2
+              description: >-
+                |Delta p| between the root and every terminal (terminals at
+                root_pressure - Delta p for supply, root_pressure + Delta p for drain).
+            flow:
+              type: number
+              exclusiveMinimum: 0
+              units: mm^3 s^-1
+              description: Perfusion flow Q_perf through the root.
+
+  resection:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >-
+      The perturbation of the healthy state: an optional planar cut (the part with
+      (x - point) . normal > 0 is removed) and a factor on the supplying inflow.
+    properties:
+      plane:
+        type: [object, "null"]
+        default: null
+        additionalProperties: false
+        required: [point, normal]
+        properties:
+          point:
+            type: array
+            items: {type: number}
+            minItems: 3
+            maxItems: 3
+            units: mm
+          normal:
+            type: array
+            items: {type: number}
+            minItems: 3
+            maxItems: 3
+        description: Cut plane; null means no cut.
+      offset:
+        type: number
+        default: 0.0
+        units: mm
+        description: Shift of the cut plane along its normal (a scalar to sweep cut positions).
+      inflow_factor:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        description: Factor on the flow through every supplying tree (the disk benchmark doubles it).
+
+  homogenization:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Compartments and averaged coefficients (paper, section Homogenization).
+    properties:
+      av_radius:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        units: mm
+        description: Radius of the averaging volume (a ball in 3D, a disk times 1 mm in 2D).
+      r_thresh:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.1
+        units: mm
+        description: Vessels with radius <= r_thresh are homogenized, larger ones stay resolved.
+      source_sigma:
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        default: null
+        units: mm
+        description: Width of the Gaussian spreading each resolved outlet; null means av_radius / 2.
+      K_micro:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.005555555555555556
+        units: mm^3 s kg^-1
+        description: Isotropic permeability of the microcirculation (1/180).
+
+  perfusion:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Three-compartment Darcy finite elements.
+    properties:
+      degree:
+        enum: [1, 2]
+        default: 2
+        description: Lagrange degree of the pressures.
+      solver:
+        enum: [auto, direct, iterative]
+        default: auto
+        description: direct (MUMPS), iterative (Krylov with block AMG), auto picks by size.
+      direct_max_dofs:
+        type: integer
+        minimum: 1
+        default: 300000
+        description: auto uses the direct solver up to this many degrees of freedom.
+      rtol:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.1
+        default: 1.0e-10
+        description: Relative residual tolerance of the iterative solver.
+      max_it:
+        type: integer
+        minimum: 1
+        default: 1000
+        description: Iteration limit of the iterative solver.
+      petsc_options:
+        type: object
+        default: {}
+        additionalProperties:
+          type: [string, number, boolean, "null"]
+        description: Extra PETSc options (without the leading dash), applied last.
+
+  growth:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Hyperperfusion-driven poroelastic growth (paper, section growth model).
+    properties:
+      E:
+        type: number
+        exclusiveMinimum: 0
+        default: 5.0
+        units: kg mm^-1 s^-2
+        description: Young's modulus of the skeleton.
+      nu:
+        type: number
+        minimum: 0
+        exclusiveMaximum: 0.5
+        default: 0.35
+        description: Poisson's ratio.
+      alpha:
+        type: number
+        minimum: 0
+        default: 5.0e-3
+        units: kg mm^-2 s^-2
+        description: Saturation stiffness of the boundary springs zeta(u_N).
+      u0:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        units: mm
+        description: Reference displacement of the spring law.
+      k_plus:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.01
+        units: h^-1
+        description: Growth speed k+.
+      m_plus:
+        type: number
+        minimum: 0
+        default: 1.0
+        description: Growth nonlinearity exponent m+.
+      theta_plus:
+        type: number
+        exclusiveMinimum: 1
+        default: 2.0
+        description: Limit theta+ of the growth factor.
+      dt_h:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        units: h
+        description: Time step.
+      t_end_h:
+        type: number
+        exclusiveMinimum: 0
+        default: 300.0
+        units: h
+        description: End time.
+      output_times_h:
+        type: array
+        items: {type: number, minimum: 0}
+        default: [0.0, 45.0, 150.0, 300.0]
+        units: h
+        description: Times at which fields, histograms and remodelled trees are written.
+      degree:
+        enum: [1, 2]
+        default: 1
+        description: Lagrange degree of the displacement.
