@@ -39,6 +39,16 @@ for fs in proc sys dev; do
   mountpoint -q "$root/$fs" || { mount --bind "/$fs" "$root/$fs"; mounted+=("$root/$fs"); }
 done
 cp /etc/resolv.conf "$root/etc/resolv.conf" 2>/dev/null || true
+# Trust what the host trusts (a site CA for the package registries, if any).
+envs=(PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin HOME=/root LANG=C.UTF-8
+      CI="${CI:-}" OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1)
+if [ -f /etc/ssl/certs/ca-certificates.crt ]; then
+  mkdir -p "$root/etc/ssl/certs"
+  cp /etc/ssl/certs/ca-certificates.crt "$root/etc/ssl/certs/host-ca-certificates.crt"
+  envs+=(PIP_CERT=/etc/ssl/certs/host-ca-certificates.crt SSL_CERT_FILE=/etc/ssl/certs/host-ca-certificates.crt
+         REQUESTS_CA_BUNDLE=/etc/ssl/certs/host-ca-certificates.crt)
+fi
+while IFS= read -r kv; do envs+=("$kv"); done < <(env | grep -E '^PIP_(INDEX_URL|EXTRA_INDEX_URL|TRUSTED_HOST|DEFAULT_TIMEOUT)=' || true)
 
 # Fresh copy of the working tree (tracked and untracked, not ignored files).
 dest=$root/opt/liverstudy
@@ -47,8 +57,7 @@ git ls-files -co --exclude-standard -z | tar --null -T - -cf - | tar -xf - -C "$
 
 echo "other-release: running 'make $target' in Debian $other"
 t0=$(date +%s)
-chroot "$root" /usr/bin/env -i PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
-  HOME=/root LANG=C.UTF-8 CI="${CI:-}" OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 \
-  bash -c "apt-get -q update >/dev/null && apt-get install -y -q --no-install-recommends make >/dev/null && cd /opt/liverstudy && make $target"
+chroot "$root" /usr/bin/env -i "${envs[@]}" \
+  bash -c "apt-get -q update >/dev/null && apt-get install -y -q --no-install-recommends make ca-certificates >/dev/null && cd /opt/liverstudy && make $target"
 touch "$root/.packages-done"
 echo "other-release: 'make $target' in $other took $(( $(date +%s) - t0 )) s"

@@ -37,11 +37,6 @@ __all__ = [
 ]
 
 
-def _cell_name(mesh) -> str:
-    return mesh.topology.cell_name() if callable(getattr(mesh.topology, "cell_name", None)) \
-        else dolfinx.mesh.to_string(mesh.topology.cell_type)
-
-
 def read_mesh(path: str | Path, comm=MPI.COMM_WORLD, name: str = "Grid"):
     """Read the XDMF mesh written by the mesh step (partitioned over ``comm``)."""
     with dolfinx.io.XDMFFile(comm, str(path), "r") as f:
@@ -142,6 +137,14 @@ def petsc_vec(f) -> PETSc.Vec:
     return f.x.petsc_vec if hasattr(f.x, "petsc_vec") else f.vector
 
 
+def element_degree(V) -> tuple[int, bool]:
+    """(polynomial degree, discontinuous?) of a function space's element."""
+    el = V.ufl_element()
+    if NEW_API:
+        return el.embedded_superdegree, bool(el.discontinuous)
+    return el.degree(), el.family() in ("DG", "Discontinuous Lagrange", "DQ")
+
+
 class XDMFWriter:
     """XDMF output for ParaView: the mesh once, then Functions per time.
 
@@ -156,16 +159,12 @@ class XDMFWriter:
         self._p1 = {}
 
     def _output(self, f):
-        el = f.function_space.ufl_element()
-        degree = el.embedded_superdegree if NEW_API else el.degree()
-        family = el.family_name if NEW_API and hasattr(el, "family_name") else el.family()
-        if degree == 0 or (degree == 1 and family in ("P", "Lagrange", "Q")):
+        degree, discontinuous = element_degree(f.function_space)
+        if degree == 0 or (degree == 1 and not discontinuous):
             return f
-        shape = f.function_space.ufl_element().value_shape
-        shape = shape() if callable(shape) else shape
-        key = (f.name, tuple(shape))
+        key = (f.name, f.ufl_shape)
         if key not in self._p1:
-            V1 = function_space(self.mesh, "Lagrange", 1, tuple(shape))
+            V1 = function_space(self.mesh, "Lagrange", 1, f.ufl_shape)
             self._p1[key] = dolfinx.fem.Function(V1, name=f.name)
         g = self._p1[key]
         g.interpolate(f)
@@ -214,8 +213,7 @@ def eval_at_points(f, points: np.ndarray) -> np.ndarray:
         tree = dolfinx.geometry.BoundingBoxTree(mesh, tdim)
         cand = dolfinx.geometry.compute_collisions(tree, points)
     cells = dolfinx.geometry.compute_colliding_cells(mesh, cand, points)
-    shape = f.function_space.ufl_element().value_shape
-    shape = tuple(shape() if callable(shape) else shape)
+    shape = f.ufl_shape
     out = np.full((len(points), int(np.prod(shape)) if shape else 1), np.nan)
     found = [i for i in range(len(points)) if len(cells.links(i)) > 0]
     if found:

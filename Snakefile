@@ -1,0 +1,95 @@
+# liverstudy: mesh -> trees -> resect -> homogenize -> perfuse -> grow -> collect -> report,
+# fanned out over `study.sweep`. Rules only wire files to `liverstudy` CLI calls.
+from snakemake.utils import min_version, validate
+
+from liverstudy import config as lsconfig
+from liverstudy.cli import implemented_steps
+from liverstudy.study.workflow import Study, WILDCARD_CONSTRAINTS, OUTPUT
+from liverstudy.study.sweep import HEALTHY
+
+min_version("8.0")
+
+
+configfile: "config/config.yaml"
+
+
+try:
+    _resolved = lsconfig.resolve(dict(config), source="snakemake config")
+except lsconfig.ConfigError as exc:
+    raise WorkflowError(str(exc)) from None
+config.clear()
+config.update(_resolved)
+validate(config, "workflow/schemas/config.schema.yaml")
+
+STUDY = Study(config)
+LS = "liverstudy"   # the CLI of the installed package (make setup puts it in .venv/bin)
+
+
+wildcard_constraints:
+    **WILDCARD_CONSTRAINTS,
+
+
+include: "workflow/rules/mesh.smk"
+include: "workflow/rules/trees.smk"
+include: "workflow/rules/resect.smk"
+include: "workflow/rules/homogenize.smk"
+include: "workflow/rules/perfuse.smk"
+include: "workflow/rules/grow.smk"
+include: "workflow/rules/study.smk"
+
+
+def final_targets():
+    """Outputs of the deepest pipeline step that is implemented (nothing is faked)."""
+    done = implemented_steps()
+    if "report" in done:
+        return [STUDY.study_file("report.md")]
+    for step in ("grow", "perfuse", "homogenize", "resect", "trees", "mesh"):
+        if step in done:
+            return STUDY.targets(step)
+
+
+localrules:
+    all,
+    stage_mesh,
+    stage_trees,
+    stage_resect,
+    stage_homogenize,
+    stage_perfuse,
+    stage_grow,
+
+
+rule all:
+    default_target: True
+    input:
+        final_targets(),
+
+
+# One target rule per stage, e.g. `snakemake -n stage_grow` shows the whole DAG.
+rule stage_mesh:
+    input:
+        STUDY.targets("mesh"),
+
+
+rule stage_trees:
+    input:
+        STUDY.targets("trees"),
+
+
+rule stage_resect:
+    input:
+        STUDY.targets("resect"),
+
+
+rule stage_homogenize:
+    input:
+        STUDY.targets("homogenize"),
+
+
+rule stage_perfuse:
+    input:
+        STUDY.targets("perfuse"),
+
+
+rule stage_grow:
+    input:
+        STUDY.targets("grow"),

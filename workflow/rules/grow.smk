@@ -1,0 +1,23 @@
+# Growth of the perturbed branch against the healthy perfusion of the same parameters.
+rule grow:
+    input:
+        mesh=STUDY.pattern("resect", "mesh.msh"),
+        trees=STUDY.pattern("resect", "trees.nc"),
+        coefficients=STUDY.pattern("homogenize", "homogenized.nc"),
+        reference=STUDY.pattern("perfuse", "perfusion.nc", resect=HEALTHY),
+    output:
+        growth=STUDY.pattern("grow", "growth.nc"),
+    log:
+        STUDY.log("grow"),
+    benchmark:
+        STUDY.benchmark("grow")
+    wildcard_constraints:
+        resect=r"resect-[^/]+",
+    params:
+        sets=lambda w: STUDY.sets("grow", w),
+        rerun=lambda w: STUDY.params("grow", w),
+    threads: 2
+    shell:
+        "{LS} grow --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        " --trees {input.trees} --coefficients {input.coefficients}"
+        " --reference {input.reference} --out {output.growth} --log {log}"

@@ -1,0 +1,17 @@
+rule perfuse:
+    input:
+        mesh=lambda w: branch_inputs(w)["mesh"],
+        coefficients=STUDY.pattern("homogenize", "homogenized.nc"),
+    output:
+        perfusion=STUDY.pattern("perfuse", "perfusion.nc"),
+    log:
+        STUDY.log("perfuse"),
+    benchmark:
+        STUDY.benchmark("perfuse")
+    params:
+        sets=lambda w: STUDY.sets("perfuse", w),
+        rerun=lambda w: STUDY.params("perfuse", w),
+    threads: 2
+    shell:
+        "{LS} perfuse --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        " --coefficients {input.coefficients} --out {output.perfusion} --log {log}"

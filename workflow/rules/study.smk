@@ -1,0 +1,30 @@
+rule collect:
+    input:
+        STUDY.targets("grow"),
+    output:
+        study=STUDY.study_file("study.nc"),
+    log:
+        STUDY.study_file("logs/collect.log"),
+    benchmark:
+        STUDY.study_file("benchmarks/collect.tsv")
+    params:
+        rerun=lambda w: STUDY.params("collect", w),
+    threads: 1
+    shell:
+        "{LS} collect --config {STUDY.base_config} --inputs {input} --out {output.study} --log {log}"
+
+
+rule report:
+    input:
+        study=STUDY.study_file("study.nc"),
+    output:
+        report=STUDY.study_file("report.md"),
+    log:
+        STUDY.study_file("logs/report.log"),
+    benchmark:
+        STUDY.study_file("benchmarks/report.tsv")
+    params:
+        rerun=lambda w: STUDY.params("report", w),
+    threads: 1
+    shell:
+        "{LS} report --config {STUDY.base_config} --study {input.study} --out {output.report} --log {log}"

@@ -1,0 +1,16 @@
+rule trees:
+    input:
+        mesh=STUDY.pattern("mesh", "mesh.msh"),
+    output:
+        trees=STUDY.pattern("trees", "trees.nc"),
+    log:
+        STUDY.log("trees"),
+    benchmark:
+        STUDY.benchmark("trees")
+    params:
+        sets=lambda w: STUDY.sets("trees", w),
+        rerun=lambda w: STUDY.params("trees", w),
+    threads: 2
+    shell:
+        "{LS} trees --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        " --out {output.trees} --log {log}"
