@@ -1,5 +1,9 @@
 # liverstudy: mesh -> trees -> resect -> homogenize -> perfuse -> grow -> collect -> report,
 # fanned out over `study.sweep`. Rules only wire files to `liverstudy` CLI calls.
+import shutil
+import sys
+from pathlib import Path
+
 from snakemake.utils import min_version, validate
 
 from liverstudy import config as lsconfig
@@ -22,7 +26,8 @@ config.update(_resolved)
 validate(config, "workflow/schemas/config.schema.yaml")
 
 STUDY = Study(config)
-LS = "liverstudy"   # the CLI of the installed package (make setup puts it in .venv/bin)
+# the CLI installed beside the Python that runs Snakemake (make setup: .venv/bin/liverstudy)
+LS = shutil.which("liverstudy", path=str(Path(sys.executable).parent)) or "liverstudy"
 
 
 wildcard_constraints:

@@ -185,11 +185,13 @@ properties:
             minItems: 3
             maxItems: 3
             units: mm
+            description: A point on the cut plane.
           normal:
             type: array
             items: {type: number}
             minItems: 3
             maxItems: 3
+            description: Normal of the cut plane, pointing into the removed part (need not be unit).
         description: Cut plane; null means no cut.
       offset:
         type: number

@@ -13,8 +13,8 @@ class SurfaceError(ValueError):
 def check_closed_manifold(points: np.ndarray, triangles: np.ndarray, name: str = "surface") -> None:
     """Raise SurfaceError unless the surface is closed and manifold (every edge in exactly two triangles)."""
     triangles = np.asarray(triangles, dtype=np.int64)
-    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) < 4:
-        raise SurfaceError(f"{name}: needs at least 4 triangles, got shape {triangles.shape}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
+        raise SurfaceError(f"{name}: needs triangles, got an array of shape {triangles.shape}")
     if np.any(triangles < 0) or np.any(triangles >= len(points)):
         raise SurfaceError(f"{name}: triangle node index out of range")
     x = np.asarray(points, dtype=float)[triangles]
@@ -24,11 +24,11 @@ def check_closed_manifold(points: np.ndarray, triangles: np.ndarray, name: str =
     directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     undirected = np.sort(directed, axis=1)
     _, counts = np.unique(undirected, axis=0, return_counts=True)
-    if np.any(counts == 1):
-        raise SurfaceError(f"{name}: not closed ({int(np.sum(counts == 1))} boundary edges)")
     if np.any(counts > 2):
         raise SurfaceError(f"{name}: non-manifold ({int(np.sum(counts > 2))} edges shared by more "
                            "than two triangles)")
+    if np.any(counts == 1):
+        raise SurfaceError(f"{name}: not closed ({int(np.sum(counts == 1))} boundary edges)")
 
 
 def enclosed_volume(points: np.ndarray, triangles: np.ndarray) -> float:

@@ -1,0 +1,120 @@
+"""The schema is the single source of truth: defaults, types, ranges, unknown keys, overrides."""
+import pytest
+import yaml
+
+from liverstudy import config as lsconfig
+from liverstudy.config import ConfigError
+
+
+def test_defaults_fill_every_section():
+    cfg = lsconfig.load(None)
+    assert set(cfg) == {"study", "domain", "trees", "resection", "homogenization", "perfusion", "growth"}
+    assert cfg["homogenization"]["K_micro"] == pytest.approx(1 / 180)
+    assert cfg["trees"]["eta"] == 3.6e-6 and cfg["trees"]["m_b"] == 0.6
+    assert cfg["growth"]["theta_plus"] == 2.0 and cfg["growth"]["dt_h"] == 2.0
+    assert cfg["trees"]["networks"]["supply"]["root_pressure"] == 0.4
+
+
+def test_every_leaf_key_has_a_default_or_is_required():
+    def walk(node, path):
+        for key, sub in node.get("properties", {}).items():
+            assert "default" in sub or key in node.get("required", []), f"{path}{key} has no default"
+            assert "description" in sub or sub.get("type") == "object", f"{path}{key} undocumented"
+            walk(sub, f"{path}{key}.")
+    walk(lsconfig.schema(), "")
+
+
+def test_default_study_config_is_valid(root):
+    cfg = lsconfig.load(root / "config" / "config.yaml")
+    assert cfg["study"]["sweep"]["homogenization.av_radius"] == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("bad, key, allowed", [
+    ({"domain": {"kind": "cube"}}, "domain.kind", '"disk", "ellipsoid", "liver", "surface"'),
+    ({"domain": {"radius": -1}}, "domain.radius", "> 0"),
+    ({"domain": {"radius": "ten"}}, "domain.radius", "number"),
+    ({"growth": {"nu": 0.5}}, "growth.nu", ">= 0 and < 0.5"),
+    ({"growth": {"theta_plus": 1.0}}, "growth.theta_plus", "> 1"),
+    ({"perfusion": {"degree": 3}}, "perfusion.degree", "one of 1, 2"),
+    ({"domain": {"semi_axes": [1, 2]}}, "domain.semi_axes", "with 3 items"),
+    ({"trees": {"networks": {"a": {"kind": "vein", "terminals": 10, "flow": 1.0}}}},
+     "trees.networks.a.kind", '"supply", "drain"'),
+    ({"trees": {"networks": {"a": {"kind": "supply", "terminals": 0, "flow": 1.0}}}},
+     "trees.networks.a.terminals", ">= 1"),
+])
+def test_bad_value_names_key_and_allowed_values(bad, key, allowed):
+    with pytest.raises(ConfigError) as err:
+        lsconfig.resolve(bad)
+    msg = str(err.value)
+    assert f"'{key}'" in msg and allowed in msg
+
+
+def test_unknown_key_lists_allowed_keys():
+    with pytest.raises(ConfigError) as err:
+        lsconfig.resolve({"homogenization": {"av_radius": 1.0, "avradius": 2.0}})
+    msg = str(err.value)
+    assert "unknown key 'homogenization.avradius'" in msg
+    assert "av_radius, r_thresh" in msg
+
+
+def test_unknown_section():
+    with pytest.raises(ConfigError, match="unknown key 'meshing'"):
+        lsconfig.resolve({"meshing": {}})
+
+
+def test_missing_required_network_key():
+    with pytest.raises(ConfigError, match="missing key 'trees.networks.a.flow'"):
+        lsconfig.resolve({"trees": {"networks": {"a": {"kind": "supply", "terminals": 5}}}})
+
+
+def test_all_errors_in_one_message():
+    with pytest.raises(ConfigError) as err:
+        lsconfig.resolve({"domain": {"radius": 0}, "growth": {"k_plus": -1}})
+    assert "'domain.radius'" in str(err.value) and "'growth.k_plus'" in str(err.value)
+
+
+def test_surface_kind_needs_a_file():
+    with pytest.raises(ConfigError, match="domain.surface"):
+        lsconfig.resolve({"domain": {"kind": "surface"}})
+
+
+def test_set_values_are_yaml_and_validated():
+    cfg = lsconfig.load(None, ["homogenization.av_radius=1e-5", "trees.networks.supply.terminals=7",
+                               "resection.plane={point: [0, 0, 0], normal: [1, 0, 0]}"])
+    assert cfg["homogenization"]["av_radius"] == 1e-5          # YAML reads 1e-5 as a string
+    assert cfg["trees"]["networks"]["supply"]["terminals"] == 7
+    assert cfg["trees"]["networks"]["supply"]["flow"] == 80.0  # rest of the default network kept
+    assert cfg["resection"]["plane"]["normal"] == [1, 0, 0]
+    with pytest.raises(ConfigError, match="'growth.E'"):
+        lsconfig.load(None, ["growth.E=-3"])
+    with pytest.raises(ConfigError, match="unknown key 'growth.Young'"):
+        lsconfig.load(None, ["growth.Young=3"])
+    with pytest.raises(ConfigError, match="expected dotted.key=value"):
+        lsconfig.load(None, ["growth.E"])
+
+
+def test_sweep_values_validated_like_the_key():
+    with pytest.raises(ConfigError) as err:
+        lsconfig.resolve({"study": {"sweep": {"homogenization.av_radius": [1.0, -2.0]}}})
+    assert "'study.sweep.homogenization.av_radius[1]' = -2.0" in str(err.value)
+    with pytest.raises(ConfigError, match="unknown key 'growth.kplus'"):
+        lsconfig.resolve({"study": {"sweep": {"growth.kplus": [1.0]}}})
+    with pytest.raises(ConfigError, match="is a section"):
+        lsconfig.resolve({"study": {"sweep": {"trees.networks": [1]}}})
+    with pytest.raises(ConfigError, match="study.sweep"):
+        lsconfig.resolve({"study": {"sweep": {"homogenization.av_radius": []}}})
+
+
+def test_config_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        lsconfig.load(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("domain: [unclosed")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        lsconfig.load(bad)
+
+
+def test_resolved_config_roundtrips_through_yaml():
+    cfg = lsconfig.load(None)
+    assert lsconfig.resolve(yaml.safe_load(yaml.safe_dump(cfg))) == cfg
+    assert lsconfig.config_hash(cfg) == lsconfig.config_hash(lsconfig.load(None))

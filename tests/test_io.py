@@ -1,0 +1,63 @@
+"""Conventions implemented once: atomic outputs, provenance, progress, seeding."""
+import json
+import logging
+
+import numpy as np
+import pytest
+
+from liverstudy import config as lsconfig
+from liverstudy.io.atomic import atomic_outputs, atomic_path
+from liverstudy.io.logs import Progress, get_logger
+from liverstudy.io.provenance import attributes
+from liverstudy.seeding import rng
+
+
+def test_atomic_outputs_appear_together(tmp_path):
+    a, b = tmp_path / "x" / "f.xdmf", tmp_path / "x" / "f.h5"
+    with atomic_outputs(a, b) as (ta, tb):
+        ta.write_text("xdmf referencing f.h5")
+        tb.write_text("data")
+        assert not a.exists()
+    assert a.read_text() == "xdmf referencing f.h5" and b.read_text() == "data"
+    assert sorted(p.name for p in a.parent.iterdir()) == ["f.h5", "f.xdmf"]
+
+
+def test_atomic_outputs_leave_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.nc"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("solver diverged")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(FileNotFoundError, match="not written"):
+        with atomic_outputs(tmp_path / "a.nc", tmp_path / "b.nc") as (ta, _):
+            ta.write_text("only one")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_provenance_names_version_commit_and_config_hash():
+    cfg = lsconfig.load(None)
+    attrs = attributes("perfuse", {"perfusion": cfg["perfusion"]})
+    assert attrs["liverstudy_step"] == "perfuse"
+    assert json.loads(attrs["liverstudy_config"]) == {"perfusion": cfg["perfusion"]}
+    assert attrs["liverstudy_config_hash"] == lsconfig.config_hash({"perfusion": cfg["perfusion"]})
+    assert attrs["liverstudy_git_commit"] != ""
+    assert all(isinstance(v, str) for v in attrs.values())   # netCDF attributes
+
+
+def test_progress_reports_rate_and_eta(caplog):
+    logger = get_logger("test")
+    logger.propagate = True
+    with caplog.at_level(logging.INFO, logger=logger.name):
+        with Progress("swaps", 10, logger, interval=0.0, unit="swap") as p:
+            for _ in range(10):
+                p.update()
+    last = caplog.records[-1].getMessage()
+    assert last.startswith("swaps: 10/10 (100%)") and "swap/s" in last and "ETA 0.0 s" in last
+
+
+def test_seeded_streams_are_reproducible_and_independent():
+    a = rng(1, "terminals", "supply").random(5)
+    assert np.array_equal(a, rng(1, "terminals", "supply").random(5))
+    assert not np.array_equal(a, rng(1, "terminals", "drain").random(5))
+    assert not np.array_equal(a, rng(2, "terminals", "supply").random(5))

@@ -1,0 +1,92 @@
+"""The Snakemake DAG: job counts per rule on sweeps, rerun on config changes, real mesh runs."""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import ROOT
+
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+pytestmark = pytest.mark.workflow
+
+
+def _workdir(tmp_path, cfg: dict) -> Path:
+    """A copy of the workflow (Snakefile, workflow/, config) with ``cfg`` as config/config.yaml."""
+    shutil.copy(ROOT / "Snakefile", tmp_path / "Snakefile")
+    shutil.copytree(ROOT / "workflow", tmp_path / "workflow")
+    (tmp_path / "config").mkdir()
+    (tmp_path / "config" / "config.yaml").write_text(yaml.safe_dump(cfg))
+    return tmp_path
+
+
+def _snakemake(wd, *args, check=True):
+    proc = subprocess.run([str(SNAKEMAKE), "--cores", "2", *args], cwd=wd,
+                          capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(proc.stdout + proc.stderr)
+    return proc
+
+
+def _job_counts(output: str) -> dict:
+    table = output.split("Job stats:")[1].split("total")[0]
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)$", table, re.M)}
+
+
+BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0}}
+
+
+def test_two_by_two_sweep_builds_mesh_and_trees_once(tmp_path):
+    cfg = dict(BASE, study={"sweep": {"homogenization.av_radius": [1.0, 5.0],
+                                      "growth.k_plus": [0.01, 0.02]}})
+    out = _snakemake(_workdir(tmp_path, cfg), "-n", "stage_grow").stdout
+    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 4,
+                                "perfuse": 2, "grow": 4, "stage_grow": 1}
+    out = _snakemake(tmp_path, "-n", "stage_perfuse").stdout
+    assert _job_counts(out)["perfuse"] == 4     # healthy and perturbed per AV radius
+
+
+def test_mesh_sweep_fans_out_from_the_mesh(tmp_path):
+    cfg = dict(BASE, study={"sweep": {"domain.mesh_size": [1.0, 0.5],
+                                      "trees.seed": [1, 2]}})
+    out = _snakemake(_workdir(tmp_path, cfg), "-n", "stage_homogenize").stdout
+    assert _job_counts(out) == {"mesh": 2, "trees": 4, "resect": 4, "homogenize": 8,
+                                "stage_homogenize": 1}
+
+
+def test_command_line_sweep(tmp_path):
+    wd = _workdir(tmp_path, BASE)
+    out = _snakemake(wd, "-n", "stage_grow", "--config",
+                     "study={sweep: {growth.k_plus: [0.01, 0.02, 0.04]}}").stdout
+    assert _job_counts(out)["grow"] == 3 and _job_counts(out)["homogenize"] == 2
+
+
+def test_bad_config_stops_with_the_key(tmp_path):
+    proc = _snakemake(_workdir(tmp_path, {"domain": {"kind": "cube"}}), "-n", check=False)
+    assert proc.returncode != 0
+    assert "'domain.kind' = \"cube\" is invalid" in proc.stderr + proc.stdout
+
+
+def test_default_study_runs_the_mesh_and_reruns_only_on_its_parameters(tmp_path):
+    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}}))
+    _snakemake(wd)                                           # `all`: the implemented stages
+    msh = wd / "results/default/mesh-base/mesh.msh"
+    for suffix in (".msh", ".xdmf", ".h5", ".json"):
+        assert msh.with_suffix(suffix).exists()
+    assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
+    assert (wd / "results/default/benchmarks/mesh-base/mesh.tsv").exists()
+    assert "Nothing to be done" in _snakemake(wd, "-n").stdout + _snakemake(wd, "-n").stderr
+    # a growth parameter does not touch the mesh ...
+    cfg = yaml.safe_load((wd / "config/config.yaml").read_text())
+    cfg["growth"] = {"E": 6.0}
+    (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
+    proc = _snakemake(wd, "-n")
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+    # ... a mesh parameter does
+    cfg["domain"]["mesh_size"] = 0.8
+    (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
+    out = _snakemake(wd, "-n").stdout
+    assert _job_counts(out)["mesh"] == 1 and "params" in out.lower()
