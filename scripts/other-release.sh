@@ -3,17 +3,19 @@
 # under .other-release/, install the project's Debian packages in it, copy the
 # working tree in and run the test command there.
 #   scripts/other-release.sh [make-target]   (default: test)
+#   RELEASE=bookworm scripts/other-release.sh  (a fresh root filesystem of a chosen release)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 top=$PWD
 target=${1:-test}
 
 host=$(. /etc/os-release; echo "${VERSION_CODENAME}")
-case "$host" in
+case "${RELEASE:-$host}" in
   bookworm) other=trixie ;;
   trixie)   other=bookworm ;;
-  *) echo "other-release: unsupported host release '$host' (need bookworm or trixie)" >&2; exit 2 ;;
+  *) echo "other-release: unsupported release '${RELEASE:-$host}' (need bookworm or trixie)" >&2; exit 2 ;;
 esac
+if [ -n "${RELEASE:-}" ]; then other=$RELEASE; fi
 root=$top/.other-release/$other
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 
 import gmsh
 import numpy as np
@@ -80,8 +81,13 @@ def _mesh(dim: int, optimize: bool) -> Mesh:
     else:
         gmsh.option.setNumber("Mesh.Algorithm3D", 1)     # Delaunay
         gmsh.option.setNumber("Mesh.Optimize", 1 if optimize else 0)
+    t0 = time.perf_counter()
+    log.info("gmsh %s: generating the %dD mesh (mesh_size %g mm)", gmsh.__version__, dim,
+             gmsh.option.getNumber("Mesh.MeshSizeMax"))
     gmsh.model.mesh.generate(dim)
-    return _extract(dim)
+    mesh = _extract(dim)
+    log.info("gmsh: %d cells in %.1f s", len(mesh.cells), time.perf_counter() - t0)
+    return mesh
 
 
 def disk(radius: float, mesh_size: float) -> Mesh:
