@@ -113,6 +113,85 @@ properties:
         default: 0.6
         units: kg mm^-1 s^-3
         description: Metabolic demand of blood (0.6 uW/mm^3).
+      clearance:
+        type: number
+        minimum: 0
+        default: 0.01
+        units: mm
+        description: >-
+          epsilon: segments a, b of different trees must be more than r_a + r_b + epsilon
+          apart (paper, coupled NLP).
+      min_length:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.01
+        units: mm
+        description: >-
+          Lower length bound l- of segments; also the smoothing length of the geometry
+          optimisation.
+      annealing:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: Topology search by segment swaps and simulated annealing.
+        properties:
+          rounds:
+            type: integer
+            minimum: 0
+            default: 6
+            description: Annealing rounds; the global geometry is optimised after each.
+          swaps_per_node:
+            type: number
+            minimum: 0
+            default: 20
+            description: Swap proposals per node and round.
+          t_start:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.01
+            description: Start temperature of the first round, relative to the mean segment power.
+          t_end:
+            type: number
+            exclusiveMinimum: 0
+            default: 1.0e-5
+            description: End temperature of the first round, relative to the mean segment power.
+          cooling:
+            type: number
+            exclusiveMinimum: 0
+            maximum: 1
+            default: 0.3
+            description: Factor on both temperatures from one round to the next.
+          neighbours:
+            type: integer
+            minimum: 1
+            default: 12
+            description: A swap partner is drawn among this many nearest nodes (KD-tree).
+          relocate:
+            type: integer
+            minimum: 0
+            default: 2
+            description: Weiszfeld steps for the two affected branch nodes before a swap is judged.
+      geometry:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: Global branch-node geometry optimisation for a fixed topology.
+        properties:
+          tol:
+            type: number
+            exclusiveMinimum: 0
+            default: 1.0e-6
+            description: Stop when one iteration lowers f by less than this fraction.
+          max_iter:
+            type: integer
+            minimum: 1
+            default: 400
+            description: Iteration limit.
+      repair_rounds:
+        type: integer
+        minimum: 1
+        default: 150
+        description: Limit on check-and-repair rounds for intersections and domain containment.
       networks:
         type: object
         minProperties: 1

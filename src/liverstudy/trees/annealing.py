@@ -5,7 +5,10 @@ the other); v is drawn among the spatial neighbours of u (KD-tree). With the nod
 positions fixed, the change of f = kappa Q_term^(2/3) sum_a n_a^(2/3) l_a (n_a terminals
 below segment a) is local: the flows change only on the two paths from the old parents
 up to their lowest common ancestor, and the lengths only of u and v. Metropolis
-acceptance at temperature T, geometric cooling from t_start to t_end.
+acceptance at temperature T, geometric cooling from t_start to t_end. Before a swap is
+judged, the two old parents (now with new children) take a few Weiszfeld steps towards
+their new local optimum, so that a swap is not rejected only because its branch
+nodes sit where the old children wanted them.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from scipy.spatial import cKDTree
 
 @dataclass(frozen=True)
 class AnnealResult:
+    position: np.ndarray
     parent: np.ndarray
     nterm: np.ndarray
     proposed: int
@@ -36,17 +40,66 @@ def _dist(x, a, b):
 
 
 @njit(cache=True)
-def _anneal(x, parent, nterm, cand, scale, n_swaps, t_start, t_end, seed):
+def _relocate(x, b, parent, children, p23, iterations):
+    """A few Weiszfeld steps for branch node b towards the weighted Fermat point of its neighbours."""
+    for _ in range(iterations):
+        sw = 0.0
+        acc0 = 0.0
+        acc1 = 0.0
+        acc2 = 0.0
+        for j in range(children.shape[1] + 1):
+            if j == 0:
+                nb = parent[b]
+                wgt = p23[b]
+            else:
+                nb = children[b, j - 1]
+                if nb < 0:
+                    continue
+                wgt = p23[nb]
+            d = max(_dist(x, b, nb), 1e-9)
+            c = wgt / d
+            sw += c
+            acc0 += c * x[nb, 0]
+            acc1 += c * x[nb, 1]
+            acc2 += c * x[nb, 2]
+        x[b, 0] = acc0 / sw
+        x[b, 1] = acc1 / sw
+        x[b, 2] = acc2 / sw
+
+
+@njit(cache=True)
+def _cost(x, parent, p23, nodes, m):
+    s = 0.0
+    for i in range(m):
+        w = nodes[i]
+        s += p23[w] * _dist(x, w, parent[w])
+    return s
+
+
+@njit(cache=True)
+def _replace_child(children, p, old, new):
+    for j in range(children.shape[1]):
+        if children[p, j] == old:
+            children[p, j] = new
+            return
+
+
+@njit(cache=True)
+def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_end, relocate, seed):
     np.random.seed(seed)
     n = parent.shape[0]
     k = cand.shape[1]
     mark = np.zeros(n, dtype=np.int64)
+    seen = np.zeros(n, dtype=np.int64)
     stamp = 0
     p23 = np.empty(n)
     for i in range(n):
         p23[i] = nterm[i] ** (2.0 / 3.0)
     path1 = np.empty(n, dtype=np.int64)
     path2 = np.empty(n, dtype=np.int64)
+    aff = np.empty(2 * n + 8, dtype=np.int64)
+    old_pu = np.empty(3)
+    old_pv = np.empty(3)
     valid = 0
     accepted = 0
     total = 0.0
@@ -63,12 +116,11 @@ def _anneal(x, parent, nterm, cand, scale, n_swaps, t_start, t_end, seed):
         pv = parent[v]
         if pu == pv:
             continue
-        # mark pu and its ancestors; v among them means v is an ancestor of u
         stamp += 1
         w = pu
         bad = False
         n1 = 0
-        while w >= 0:
+        while w >= 0:          # pu and its ancestors; v among them: v is above u
             if w == v:
                 bad = True
                 break
@@ -78,10 +130,9 @@ def _anneal(x, parent, nterm, cand, scale, n_swaps, t_start, t_end, seed):
             w = parent[w]
         if bad:
             continue
-        # walk up from pv to the lowest common ancestor; meeting u means u is above v
         w = pv
         n2 = 0
-        while mark[w] != stamp:
+        while mark[w] != stamp:   # up from pv to the lowest common ancestor; u on it: u is above v
             if w == u:
                 bad = True
                 break
@@ -91,37 +142,97 @@ def _anneal(x, parent, nterm, cand, scale, n_swaps, t_start, t_end, seed):
         if bad:
             continue
         lca = w
-        valid += 1
-        nu = nterm[u]
-        nv = nterm[v]
-        d1 = nv - nu
-        df = 0.0
         for i in range(n1):
-            w = path1[i]
-            if w == lca:
+            if path1[i] == lca:
                 n1 = i
                 break
-            df += _dist(x, w, parent[w]) * ((nterm[w] + d1) ** (2.0 / 3.0) - p23[w])
+        valid += 1
+        # the segments whose flow or length can change
+        m = 0
+        for i in range(n1):
+            aff[m] = path1[i]
+            m += 1
+        for i in range(n2):
+            aff[m] = path2[i]
+            m += 1
+        aff[m] = u
+        aff[m + 1] = v
+        m += 2
+        for b in (pu, pv):
+            if parent[b] >= 0:
+                aff[m] = b
+                m += 1
+            for j in range(children.shape[1]):
+                c = children[b, j]
+                if c >= 0:
+                    aff[m] = c
+                    m += 1
+        mm = 0
+        for i in range(m):      # de-duplicate
+            w = aff[i]
+            if seen[w] != stamp:
+                seen[w] = stamp
+                aff[mm] = w
+                mm += 1
+        f_old = _cost(x, parent, p23, aff, mm)
+        # tentative swap
+        d1 = nterm[v] - nterm[u]
+        parent[u] = pv
+        parent[v] = pu
+        _replace_child(children, pu, u, v)
+        _replace_child(children, pv, v, u)
+        for i in range(n1):
+            w = path1[i]
+            nterm[w] += d1
+            p23[w] = nterm[w] ** (2.0 / 3.0)
         for i in range(n2):
             w = path2[i]
-            df += _dist(x, w, parent[w]) * ((nterm[w] - d1) ** (2.0 / 3.0) - p23[w])
-        df += p23[u] * (_dist(x, u, pv) - _dist(x, u, pu))
-        df += p23[v] * (_dist(x, v, pu) - _dist(x, v, pv))
-        df *= scale
+            nterm[w] -= d1
+            p23[w] = nterm[w] ** (2.0 / 3.0)
+        for q in range(3):
+            old_pu[q] = x[pu, q]
+            old_pv[q] = x[pv, q]
+        if relocate > 0:
+            if free[pu]:
+                _relocate(x, pu, parent, children, p23, relocate)
+            if free[pv]:
+                _relocate(x, pv, parent, children, p23, relocate)
+        df = scale * (_cost(x, parent, p23, aff, mm) - f_old)
         if df < 0.0 or np.random.random() < np.exp(-df / T):
             accepted += 1
             total += df
-            parent[u] = pv
-            parent[v] = pu
-            for i in range(n1):
-                w = path1[i]
-                nterm[w] += d1
-                p23[w] = nterm[w] ** (2.0 / 3.0)
-            for i in range(n2):
-                w = path2[i]
-                nterm[w] -= d1
-                p23[w] = nterm[w] ** (2.0 / 3.0)
+            continue
+        # revert
+        for q in range(3):
+            x[pu, q] = old_pu[q]
+            x[pv, q] = old_pv[q]
+        parent[u] = pu
+        parent[v] = pv
+        _replace_child(children, pu, v, u)
+        _replace_child(children, pv, u, v)
+        for i in range(n1):
+            w = path1[i]
+            nterm[w] -= d1
+            p23[w] = nterm[w] ** (2.0 / 3.0)
+        for i in range(n2):
+            w = path2[i]
+            nterm[w] += d1
+            p23[w] = nterm[w] ** (2.0 / 3.0)
     return valid, accepted, total
+
+
+def children_table(parent: np.ndarray) -> np.ndarray:
+    """(n, max_children) child indices, -1 padded."""
+    n = len(parent)
+    nonroot = np.flatnonzero(parent >= 0)
+    counts = np.bincount(parent[nonroot], minlength=n)
+    width = max(int(counts.max()) if len(nonroot) else 1, 1)
+    table = np.full((n, width), -1, dtype=np.int64)
+    order = nonroot[np.argsort(parent[nonroot], kind="stable")]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(len(order)) - starts[parent[order]]
+    table[parent[order], slot] = order
+    return table
 
 
 def neighbour_candidates(x: np.ndarray, nodes: np.ndarray, k: int) -> np.ndarray:
@@ -139,17 +250,22 @@ def neighbour_candidates(x: np.ndarray, nodes: np.ndarray, k: int) -> np.ndarray
     return cand
 
 
-def anneal(x: np.ndarray, parent: np.ndarray, nterm: np.ndarray, scale: float, n_swaps: int,
-           t_start: float, t_end: float, neighbours: int, seed: int) -> AnnealResult:
-    """Run ``n_swaps`` proposals on a copy of the topology; ``scale`` = kappa Q_term^(2/3).
+def anneal(x: np.ndarray, parent: np.ndarray, nterm: np.ndarray, free: np.ndarray, scale: float,
+           n_swaps: int, t_start: float, t_end: float, neighbours: int, seed: int,
+           relocate: int = 2) -> AnnealResult:
+    """Run ``n_swaps`` proposals on copies of the tree; ``scale`` = kappa Q_term^(2/3).
 
+    ``relocate`` Weiszfeld steps move the two affected branch nodes towards their new
+    local optimum before the change of f is judged (0: positions fixed).
     Temperatures are in the units of f (power).
     """
+    x = np.array(x, dtype=float, copy=True)
     parent = np.array(parent, dtype=np.int64, copy=True)
     nterm = np.array(nterm, dtype=np.int64, copy=True)
     movable = np.flatnonzero(parent >= 0)
-    cand = neighbour_candidates(np.ascontiguousarray(x, dtype=float), movable, neighbours)
-    valid, accepted, total = _anneal(np.ascontiguousarray(x, dtype=float), parent, nterm, cand,
-                                     float(scale), int(n_swaps), float(t_start), float(t_end),
+    cand = neighbour_candidates(x, movable, neighbours)
+    valid, accepted, total = _anneal(x, parent, children_table(parent), nterm,
+                                     np.asarray(free, dtype=np.bool_), cand, float(scale),
+                                     int(n_swaps), float(t_start), float(t_end), int(relocate),
                                      int(seed) % (2**32))
-    return AnnealResult(parent, nterm, int(n_swaps), int(valid), int(accepted), float(total))
+    return AnnealResult(x, parent, nterm, int(n_swaps), int(valid), int(accepted), float(total))

@@ -1,0 +1,100 @@
+"""Final hydraulics of a tree with fixed geometry (DESIGN.md, final hydraulics).
+
+Flows: every active terminal draws Q_perf / N_active; Kirchhoff sums them up the tree.
+Radii: Murray's r_p^3 = sum r_c^3 at every branching and the same pressure drop
+|Delta p| from the root to every terminal, by the classic subtree-resistance rule
+(CCO): with the reduced resistance R*_v = 8 eta l_v / pi + (sum_c beta_c^4 / R*_c)^-1 of
+the subtree below segment v (resistance = R*_v / r_v^4), siblings split so that each
+sees the same pressure drop, r_c ~ (Q_c R*_c)^(1/4), and beta_c = r_c / r_v follows
+from Murray's law. Pressures: Poiseuille, Delta p_a = 8 eta l_a Q_a / (pi r_a^4),
+decreasing from the root of a supplying tree and increasing from the root of a
+draining tree towards its terminals.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .forest import accumulate_up, levels
+
+
+@dataclass(frozen=True)
+class Hydraulics:
+    flow: np.ndarray       # (n,) mm^3/s per segment (distal node), NaN on roots, 0 if inactive
+    radius: np.ndarray     # (n,) mm, NaN on roots
+    pressure: np.ndarray   # (n,) kg mm^-1 s^-2
+
+
+def solve_hydraulics(x: np.ndarray, parent: np.ndarray, terminal_flow: np.ndarray, eta: float,
+                     root_pressure: float, pressure_drop: float, kind: str,
+                     lv: list[np.ndarray] | None = None) -> Hydraulics:
+    """Flows, radii and pressures of one tree (or several with the same parameters).
+
+    terminal_flow (n,): the flow drawn at each terminal (0 elsewhere, and on inactive
+    terminals); segments without flow get radius 0 and the pressure of their parent.
+    """
+    if kind not in ("supply", "drain"):
+        raise ValueError(f"unknown tree kind {kind!r}")
+    lv = levels(parent) if lv is None else lv
+    n = len(parent)
+    seg = parent >= 0
+    Q = accumulate_up(parent, terminal_flow, lv)
+    ell = np.zeros(n)
+    ell[seg] = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
+    c = 8.0 * eta / math.pi
+    Rs = np.zeros(n)       # reduced resistance of the subtree below each segment
+    s = np.zeros(n)        # (Q R*)^(1/4)
+    S3 = np.zeros(n)       # sum over children of s^3
+    G = np.zeros(n)        # sum over children of beta^4 / R*
+    beta = np.ones(n)
+    for nodes in lv[:0:-1]:                          # deepest level first, roots excluded
+        with np.errstate(divide="ignore"):
+            Rs[nodes] = c * ell[nodes] + np.where(G[nodes] > 0, 1.0 / np.where(G[nodes] > 0, G[nodes], 1), 0.0)
+        s[nodes] = np.sqrt(np.sqrt(Q[nodes] * Rs[nodes]))
+        p = parent[nodes]
+        np.add.at(S3, p, s[nodes] ** 3)
+        denom = np.cbrt(S3[p])
+        beta[nodes] = np.where(denom > 0, s[nodes] / np.where(denom > 0, denom, 1), 0.0)
+        contrib = np.where(Rs[nodes] > 0, beta[nodes] ** 4 / np.where(Rs[nodes] > 0, Rs[nodes], 1), 0.0)
+        np.add.at(G, p, contrib)
+    r = np.zeros(n)
+    pressure = np.zeros(n)
+    sign = -1.0 if kind == "supply" else 1.0
+    pressure[parent < 0] = root_pressure
+    for k, nodes in enumerate(lv[1:], start=1):
+        p = parent[nodes]
+        at_root = parent[p] < 0
+        r_root = np.sqrt(np.sqrt(Q[nodes] * Rs[nodes] / pressure_drop))
+        r[nodes] = np.where(at_root, r_root, beta[nodes] * r[p])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dp = np.where(r[nodes] > 0, c * ell[nodes] * Q[nodes] / r[nodes] ** 4, 0.0)
+        pressure[nodes] = pressure[p] + sign * dp
+    flow = np.where(seg, Q, np.nan)
+    radius = np.where(seg, r, np.nan)
+    return Hydraulics(flow=flow, radius=radius, pressure=pressure)
+
+
+def check_hydraulics(x, parent, h: Hydraulics, eta: float) -> dict:
+    """Residuals of Kirchhoff, Poiseuille and Murray (relative), for tests and file attributes."""
+    seg = np.flatnonzero(parent >= 0)
+    n = len(parent)
+    inflow = np.zeros(n)
+    np.add.at(inflow, parent[seg], h.flow[seg])
+    nchild = np.bincount(parent[seg], minlength=n)
+    inner = seg[nchild[seg] > 0]
+    kirchhoff = np.abs(inflow[inner] - h.flow[inner]) / np.maximum(h.flow[inner], 1e-300)
+    ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
+    live = h.radius[seg] > 0
+    dp = np.abs(h.pressure[seg] - h.pressure[parent[seg]])[live]
+    pois = 8 * eta * ell[live] * h.flow[seg][live] / (math.pi * h.radius[seg][live] ** 4)
+    r3 = np.zeros(n)
+    np.add.at(r3, parent[seg], h.radius[seg] ** 3)
+    branching = inner[nchild[inner] > 1]
+    murray = np.abs(r3[branching] - h.radius[branching] ** 3) / h.radius[branching] ** 3
+    return {
+        "kirchhoff_max_rel": float(kirchhoff.max(initial=0.0)),
+        "poiseuille_max_rel": float((np.abs(dp - pois) / np.maximum(pois, 1e-300)).max(initial=0.0)),
+        "murray_max_rel": float(murray.max(initial=0.0)),
+    }

@@ -1,0 +1,100 @@
+"""Per-tree statistics: counts, Strahler orders, depth, radius ratios, Murray exponent, angles, volume, power."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .forest import Forest, levels
+from .power import segment_power
+
+
+def strahler(parent: np.ndarray, lv: list[np.ndarray] | None = None) -> np.ndarray:
+    """Strahler order of every segment (leaves 1; a parent takes the maximum of its
+    children's orders, plus one if that maximum occurs more than once); 0 on roots."""
+    lv = levels(parent) if lv is None else lv
+    n = len(parent)
+    order = np.zeros(n, dtype=np.int64)
+    best = np.zeros(n, dtype=np.int64)      # highest order among a node's children
+    count = np.zeros(n, dtype=np.int64)     # how many children reach it
+    has_child = np.bincount(parent[parent >= 0], minlength=n) > 0
+    for nodes in lv[:0:-1]:                  # all children of a node share one level
+        own = np.where(has_child[nodes], best[nodes] + (count[nodes] > 1), 1)
+        order[nodes] = own
+        p = parent[nodes]
+        np.maximum.at(best, p, own)
+        np.add.at(count, p, own == best[p])
+    return order
+
+
+def _murray_exponent(rp: float, r1: float, r2: float) -> float:
+    """gamma with rp^gamma = r1^gamma + r2^gamma."""
+    f = lambda g: (r1 / rp) ** g + (r2 / rp) ** g - 1.0
+    try:
+        return brentq(f, 1.0, 20.0)
+    except ValueError:
+        return float("nan")
+
+
+def tree_statistics(forest: Forest, tree: int) -> dict:
+    """Statistics of one tree (active segments), as plain numbers."""
+    info = forest.trees[tree]
+    eta, m_b = info.attrs.get("eta", np.nan), info.attrs.get("m_b", np.nan)
+    seg = forest.segments(tree, active_only=True)
+    parent = forest.parent
+    x = forest.position
+    n = forest.n_nodes
+    ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
+    r, Q = forest.radius[seg], forest.flow[seg]
+    nchild = np.zeros(n, dtype=np.int64)
+    np.add.at(nchild, parent[seg], 1)
+    bif = seg[nchild[seg] == 2]
+    kids = {}
+    for c in seg:
+        kids.setdefault(parent[c], []).append(c)
+    ratios, gammas, angles = [], [], []
+    for b in bif[: 20000]:                          # a large sample is plenty for the moments
+        c1, c2 = kids[b]
+        rp, r1, r2 = forest.radius[b], forest.radius[c1], forest.radius[c2]
+        ratios += [r1 / rp, r2 / rp]
+        gammas.append(_murray_exponent(rp, r1, r2))
+        d1, d2 = x[c1] - x[b], x[c2] - x[b]
+        cosang = np.dot(d1, d2) / max(np.linalg.norm(d1) * np.linalg.norm(d2), 1e-300)
+        angles.append(math.degrees(math.acos(np.clip(cosang, -1, 1))))
+    sub = np.where(forest.tree == tree, parent, -1)
+    lv = levels(sub)
+    order = strahler(sub, lv)
+    depth = len(lv) - 1
+    terminals = np.intersect1d(forest.terminals(), seg)
+    return {
+        "tree": info.name,
+        "kind": info.kind,
+        "n_segments": int(len(seg)),
+        "n_terminals": int(len(terminals)),
+        "n_bifurcations": int(len(bif)),
+        "n_excursion_nodes": int(np.sum(nchild[seg] == 1)),
+        "max_depth": int(depth),
+        "strahler_max": int(order[seg].max(initial=0)),
+        "radius_root_mm": float(np.nanmax(r)) if len(r) else float("nan"),
+        "radius_min_mm": float(np.nanmin(r)) if len(r) else float("nan"),
+        "radius_ratio_mean": float(np.mean(ratios)) if ratios else float("nan"),
+        "murray_exponent_median": float(np.nanmedian(gammas)) if gammas else float("nan"),
+        "bifurcation_angle_mean_deg": float(np.mean(angles)) if angles else float("nan"),
+        "bifurcation_angle_std_deg": float(np.std(angles)) if angles else float("nan"),
+        "total_length_mm": float(ell.sum()),
+        "blood_volume_mm3": float(np.sum(math.pi * r**2 * ell)),
+        "power_uW": float(segment_power(ell, r, Q, eta, m_b).sum()),
+    }
+
+
+def statistics_table(forest: Forest) -> list[dict]:
+    return [tree_statistics(forest, i) for i in range(len(forest.trees))]
+
+
+def to_markdown(rows: list[dict]) -> str:
+    keys = list(rows[0])
+    fmt = lambda v: f"{v:.6g}" if isinstance(v, float) else str(v)
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
