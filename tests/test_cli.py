@@ -81,3 +81,39 @@ def test_bad_surface_fails_cleanly(cli, tmp_path):
                "--out", out)
     assert proc.returncode == 1 and "not closed" in proc.stderr and str(surf) in proc.stderr
     assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+SMALL_TREES = ["--set", "trees.networks.supply.terminals=40", "--set", "trees.networks.drain.terminals=40",
+               "--set", "trees.annealing.rounds=1"]
+
+
+@pytest.fixture(scope="module")
+def disk_mesh(tmp_path_factory):
+    from conftest import run_cli
+    out = tmp_path_factory.mktemp("mesh") / "mesh.msh"
+    run_cli("mesh", "--set", "domain.mesh_size=1.0", "--out", out, check=True)
+    return out
+
+
+def test_trees_step_is_reproducible(cli, tmp_path, disk_mesh):
+    import xarray as xr
+    for name in ("a", "b"):
+        cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", tmp_path / name / "trees.nc", check=True)
+    with xr.open_dataset(tmp_path / "a/trees.nc") as a, xr.open_dataset(tmp_path / "b/trees.nc") as b:
+        assert a.equals(b) and a.attrs["liverstudy_config_hash"] == b.attrs["liverstudy_config_hash"]
+    assert (tmp_path / "a/trees.vtp").read_bytes() == (tmp_path / "b/trees.vtp").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
+        "trees-statistics.csv", "trees-statistics.md", "trees.nc", "trees.vtp"]
+
+
+@pytest.mark.parametrize("sets, code, message", [
+    (["--set", "trees.networks.supply.root=[0, 30, 0]"], 1, "trees.networks.supply.root = [0.0, 30.0, 0.0] lies outside"),
+    (["--set", "trees.networks.supply.terminals=0"], 2, "'trees.networks.supply.terminals' = 0 is invalid"),
+    (["--set", "trees.networks.drain.kind=vein"], 2, "'trees.networks.drain.kind' = \"vein\" is invalid"),
+    (["--set", "domain.kind=ellipsoid"], 1, "is 2D but domain.kind = ellipsoid is 3D"),
+])
+def test_trees_bad_input(cli, tmp_path, disk_mesh, sets, code, message):
+    out = tmp_path / "t" / "trees.nc"
+    proc = cli("trees", "--mesh", disk_mesh, *SMALL_TREES, *sets, "--out", out)
+    assert proc.returncode == code and message in proc.stderr
+    assert not out.parent.exists() or not any(out.parent.iterdir())

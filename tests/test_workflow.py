@@ -36,7 +36,10 @@ def _job_counts(output: str) -> dict:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)$", table, re.M)}
 
 
-BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0}}
+BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
+        "trees": {"annealing": {"rounds": 1},
+                  "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0, "root_pressure": 0.4},
+                               "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}}}
 
 
 def test_two_by_two_sweep_builds_mesh_and_trees_once(tmp_path):
@@ -70,23 +73,27 @@ def test_bad_config_stops_with_the_key(tmp_path):
     assert "'domain.kind' = \"cube\" is invalid" in proc.stderr + proc.stdout
 
 
-def test_default_study_runs_the_mesh_and_reruns_only_on_its_parameters(tmp_path):
+def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(tmp_path):
     wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}}))
     _snakemake(wd)                                           # `all`: the implemented stages
-    msh = wd / "results/default/mesh-base/mesh.msh"
-    for suffix in (".msh", ".xdmf", ".h5", ".json"):
-        assert msh.with_suffix(suffix).exists()
+    run = wd / "results/default/mesh-base"
+    for name in ("mesh.msh", "mesh.xdmf", "mesh.h5", "mesh.json",
+                 "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md"):
+        assert (run / name).exists(), name
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
-    assert (wd / "results/default/benchmarks/mesh-base/mesh.tsv").exists()
-    assert "Nothing to be done" in _snakemake(wd, "-n").stdout + _snakemake(wd, "-n").stderr
-    # a growth parameter does not touch the mesh ...
-    cfg = yaml.safe_load((wd / "config/config.yaml").read_text())
-    cfg["growth"] = {"E": 6.0}
-    (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
-    proc = _snakemake(wd, "-n")
-    assert "Nothing to be done" in proc.stdout + proc.stderr
-    # ... a mesh parameter does
-    cfg["domain"]["mesh_size"] = 0.8
-    (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
-    out = _snakemake(wd, "-n").stdout
-    assert _job_counts(out)["mesh"] == 1 and "params" in out.lower()
+    assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
+    assert "Nothing to be done" in _snakemake(wd, "-n").stdout
+
+    def edit(section, values):
+        cfg = yaml.safe_load((wd / "config/config.yaml").read_text())
+        cfg.setdefault(section, {}).update(values)
+        (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
+        return _snakemake(wd, "-n")
+
+    # a growth parameter touches neither the mesh nor the trees ...
+    assert "Nothing to be done" in edit("growth", {"E": 6.0}).stdout
+    # ... the tree seed reruns the trees only ...
+    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "all": 1}
+    # ... and a mesh parameter reruns the mesh and, through it, the trees
+    out = edit("domain", {"mesh_size": 0.8}).stdout
+    assert _job_counts(out) == {"mesh": 1, "trees": 1, "all": 1} and "params" in out.lower()

@@ -48,6 +48,35 @@ def run_mesh(cfg: dict, args) -> None:
     log.info("wrote %s", ", ".join(str(p) for p in outs.values()))
 
 
+def run_trees(cfg: dict, args) -> None:
+    from .io.forest_files import write_forest
+    from .io.mesh_files import read_mesh
+    from .io.provenance import attributes
+    from .trees.generate import build_forest
+    from .trees.stats import statistics_table, to_csv, to_markdown
+
+    mesh = read_mesh(args.mesh)
+    want = 2 if cfg["domain"]["kind"] == "disk" else 3
+    if mesh.dim != want:
+        raise StepError(f"--mesh {args.mesh} is {mesh.dim}D but domain.kind = "
+                        f"{cfg['domain']['kind']} is {want}D")
+    forest = build_forest(mesh, cfg["domain"], cfg["trees"])
+    rows = statistics_table(forest)
+    out = Path(args.out)
+    paths = write_forest(forest, out, attributes("trees", {"domain": cfg["domain"], "trees": cfg["trees"]}),
+                         texts={f"{out.stem}-statistics.md": to_markdown(rows),
+                                f"{out.stem}-statistics.csv": to_csv(rows)})
+    for r in rows:
+        log.info("%s (%s): %d segments, %d terminals, Strahler %d, power %.6g uW, volume %.6g mm^3",
+                 r["tree"], r["kind"], r["n_segments"], r["n_terminals"], r["strahler_max"],
+                 r["power_uW"], r["blood_volume_mm3"])
+    log.info("wrote %s", ", ".join(str(p) for p in paths))
+
+
+run_trees.__doc__ = ("power-optimal, non-intersecting vascular trees in the mesh: trees.nc "
+                     "(+ .vtp for ParaView, statistics .md/.csv)")
+
+
 def _not_yet(issue: str):
     def run(cfg, args):
         raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
@@ -58,7 +87,7 @@ def _not_yet(issue: str):
 #: step name -> (input flags, runner); the order is the pipeline's
 STEPS = {
     "mesh": ((), run_mesh),
-    "trees": (("mesh",), _not_yet("vascular trees issue")),
+    "trees": (("mesh",), run_trees),
     "resect": (("mesh", "trees"), _not_yet("resection, with the vascular trees issue")),
     "homogenize": (("mesh", "trees"), _not_yet("homogenization issue")),
     "perfuse": (("mesh", "coefficients"), _not_yet("perfusion issue")),

@@ -24,7 +24,7 @@ from .annealing import anneal
 from .forest import Forest, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, solve_hydraulics
-from .intersect import find_violations
+from .intersect import find_violations, point_clearance
 from .power import murray_radius, segment_power, weight_coefficient
 
 log = get_logger(__name__)
@@ -56,13 +56,26 @@ def default_root(domain: dict, kind: str, index: int) -> np.ndarray:
     return np.array([c * base[0] - s * base[1], s * base[0] + c * base[1], base[2]])
 
 
-def _check_root(name: str, root: np.ndarray, locator: MeshLocator, mesh_size: float) -> None:
+def _place_root(name: str, root: np.ndarray, locator: MeshLocator, mesh_size: float) -> np.ndarray:
+    """The root inside the meshed domain: as given, or moved in by less than mesh_size.
+
+    A root on the true boundary (the paper's disk roots) may lie just outside the
+    inscribed mesh; it is moved towards the nearest cell centroid until inside.
+    Anything farther out is an error naming the key.
+    """
+    root = np.asarray(root, float)
+    if locator.dim == 2 and abs(root[2]) > 1e-9:
+        raise TreeError(f"trees.networks.{name}.root = {root.tolist()} must have z = 0 on a 2D domain")
     if locator.contains(root[None])[0]:
-        return
-    nearest = cKDTree(locator.mesh.points).query(root[: locator.dim])[0]
-    if nearest > mesh_size or (locator.dim == 2 and abs(root[2]) > 1e-9):
-        raise TreeError(f"trees.networks.{name}.root = {root.tolist()} lies outside the domain "
-                        f"(nearest mesh node {nearest:.3g} mm away)")
+        return root
+    dist, cell = locator.tree.query(root[: locator.dim])
+    centroid = np.pad(locator.mesh.centroids()[cell], (0, 3 - locator.dim))
+    for t in np.linspace(0.02, 1.0, 50):
+        moved = root + t * (centroid - root)
+        if locator.contains(moved[None])[0] and np.linalg.norm(moved - root) <= mesh_size:
+            return moved
+    raise TreeError(f"trees.networks.{name}.root = {root.tolist()} lies outside the domain "
+                    f"(nearest cell centre {dist:.3g} mm away)")
 
 
 # ----------------------------------------------------------------------------- terminals
@@ -250,12 +263,39 @@ def _split_many(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
+def _relocate_terminal(x, parent, tree, radius, t, required, epsilon, planar, locator, rng,
+                       n_candidates: int = 48) -> bool:
+    """Move terminal t (in place) to the nearby spot with the most clearance from other trees."""
+    other = np.flatnonzero((parent >= 0) & (tree != tree[t]))
+    r_t = radius[t]
+    rho = required * rng.uniform(1.0, 4.0, n_candidates)
+    if planar:
+        ang = rng.uniform(0, 2 * np.pi, n_candidates)
+        step = np.stack([np.cos(ang), np.sin(ang), np.zeros(n_candidates)], axis=1)
+    else:
+        step = rng.normal(size=(n_candidates, 3))
+        step /= np.linalg.norm(step, axis=1, keepdims=True)
+    cand = x[t] + rho[:, None] * step
+    inside = locator.contains(cand)
+    if not inside.any():
+        return False
+    cand = cand[inside]
+    margin = point_clearance(cand, x[parent[other]], x[other], radius[other],
+                             search=4 * required) - r_t - epsilon
+    best = int(np.argmax(margin))
+    if margin[best] <= 0:
+        return False
+    x[t] = cand[best]
+    return True
+
+
 def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bool,
                          locator: MeshLocator, max_rounds: int):
     """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps."""
     n_repaired = n_terminals_moved = 0
     history = []
     seen: dict[tuple[int, int], int] = {}
+    rng = np.random.default_rng(12345)
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
         viol = find_violations(x, parent, radius, tree, epsilon)
@@ -286,18 +326,14 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             key = (min(a, b), max(a, b))
             seen[key] = seen.get(key, 0) + 1
             if seen[key] > 2:
-                # moving the vessels did not help twice: the terminals themselves are too close
-                cand = [(True, r_, m, sm, m, away) for _, r_, m, sm, _, away in cand
-                        if fixed[m] and parent[m] >= 0]
-                for k, c in enumerate(cand):
-                    away = c[5].copy()
-                    if planar:
-                        away[2] = 0.0
-                        if np.linalg.norm(away) < 1e-12:
-                            other = b if c[2] == a else a
-                            away = x[c[2]] - x[other]
-                            away[2] = 0.0
-                    cand[k] = c[:5] + (away,)
+                # moving the vessels did not help twice: relocate a terminal to a clear spot nearby
+                terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
+                if terms and _relocate_terminal(x, parent, tree, radius, terms[0][4], viol.required[i],
+                                                epsilon, planar, locator, rng):
+                    moved.update((a, b))
+                    n_repaired += 1
+                    n_terminals_moved += 1
+                    continue
             for pinned, _, m, sm, at_node, away in cand:
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(away) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
@@ -342,6 +378,13 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 break
         x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
                                              np.reshape(split_off, (-1, 3)))
+        if rnd > 140 and log.isEnabledFor(10):
+            for i in order[:6]:
+                a, b = int(viol.a[i]), int(viol.b[i])
+                log.debug("viol a=%d (fixed %s/%s, r %.3g) b=%d (fixed %s/%s, r %.3g) s=%.3f t=%.3f d=%.4g req=%.4g a=%s %s b=%s %s seen=%d",
+                          a, fixed[a], fixed[parent[a]], radius[a], b, fixed[b], fixed[parent[b]], radius[b],
+                          viol.s[i], viol.t[i], viol.distance[i], viol.required[i],
+                          np.round(x[parent[a]], 4), np.round(x[a], 4), np.round(x[parent[b]], 4), np.round(x[b], 4), seen.get((min(a,b),max(a,b)),0))
         if rnd % 5 == 0 or len(viol) < 20:
             log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
     raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
@@ -374,8 +417,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
         root = np.asarray(net["root"], float) if net["root"] is not None else \
             default_root(domain, net["kind"], per_kind[net["kind"]])
         per_kind[net["kind"]] += 1
-        _check_root(name, root, locator, domain["mesh_size"])
-        roots.append(root)
+        roots.append(_place_root(name, root, locator, domain["mesh_size"]))
         infos.append(TreeInfo(name=name, kind=net["kind"], root_pressure=float(net["root_pressure"]),
                               pressure_drop=float(net["pressure_drop"]), flow=float(net["flow"]),
                               n_terminals=int(net["terminals"])))

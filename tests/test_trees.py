@@ -1,0 +1,256 @@
+"""Vascular trees: optimality of the pieces, hydraulic invariants, non-intersection, files."""
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+from scipy.optimize import minimize
+
+from liverstudy import config as lsconfig
+from liverstudy.io.forest_files import ForestFileError, read_forest, write_forest
+from liverstudy.mesh import generate as meshgen
+from liverstudy.mesh.locate import MeshLocator
+from liverstudy.trees.annealing import anneal
+from liverstudy.trees.forest import levels, subtree_terminal_counts
+from liverstudy.trees.generate import TreeError, build_forest
+from liverstudy.trees.geometry import optimize_geometry, weighted_length
+from liverstudy.trees.intersect import find_violations, segment_distance
+from liverstudy.trees.power import murray_radius, segment_power, weight_coefficient
+from liverstudy.trees.stats import strahler, tree_statistics
+from liverstudy.trees.topology import hierarchical_tree
+
+ETA, M_B = 3.6e-6, 0.6
+
+
+def test_weight_is_the_power_at_the_murray_radius():
+    Q = np.array([0.01, 1.0, 80.0])
+    r = murray_radius(Q, ETA, M_B)
+    w = weight_coefficient(ETA, M_B) * Q ** (2 / 3)
+    assert np.allclose(segment_power(1.0, r, Q, ETA, M_B), w, rtol=1e-14)
+    # and the Murray radius minimises the power of a segment
+    for q in Q:
+        res = minimize(lambda rr: segment_power(1.0, rr[0], q, ETA, M_B), [0.5 * murray_radius(q, ETA, M_B)],
+                       method="Nelder-Mead", options={"xatol": 1e-12, "fatol": 1e-16})
+        assert res.x[0] == pytest.approx(murray_radius(q, ETA, M_B), rel=1e-5)
+
+
+def test_geometry_of_one_branch_node_is_the_weighted_fermat_point():
+    x = np.array([[0, 10, 0], [1, 1, 0], [-5, -3, 0], [6, -4, 0]], float)
+    parent = np.array([-1, 0, 1, 1])
+    w = np.array([0, 2.0, 1.2, 1.0])
+    fixed = np.array([1, 0, 1, 1], bool)
+    res = optimize_geometry(x, parent, w, fixed, tol=1e-15, max_iter=20000, min_length=1e-12)
+    ref = minimize(lambda p: sum(wi * np.linalg.norm(p - x[i, :2]) for i, wi in ((0, 2.0), (2, 1.2), (3, 1.0))),
+                   [0.0, 0.0], method="Nelder-Mead", options={"xatol": 1e-12, "fatol": 1e-15, "maxiter": 5000})
+    assert res.converged
+    assert res.f_after == pytest.approx(ref.fun, rel=1e-10)
+    assert np.allclose(res.position[1, :2], ref.x, atol=1e-4)
+    assert res.position[1, 2] == 0.0
+
+
+def test_geometry_is_the_global_optimum_of_a_small_tree():
+    rng = np.random.default_rng(3)
+    terms = rng.uniform(-5, 5, (12, 3))
+    x, parent, fixed = hierarchical_tree(np.array([0.0, 8.0, 0.0]), terms)
+    nt = subtree_terminal_counts(parent)
+    w = nt ** (2 / 3)
+    delta = 1e-3
+    res = optimize_geometry(x, parent, w, fixed, tol=1e-14, max_iter=20000, min_length=delta)
+    free = np.flatnonzero(~fixed)
+
+    def f(v):
+        y = x.copy()
+        y[free] = v.reshape(-1, 3)
+        return weighted_length(y, parent, w, delta)
+    ref = minimize(f, x[free].ravel(), method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 20000})
+    assert res.f_after <= ref.fun * (1 + 1e-9)
+    assert res.f_after < res.f_before
+
+
+def _f(x, parent, scale):
+    nt = subtree_terminal_counts(parent)
+    return weighted_length(x, parent, scale * nt ** (2 / 3))
+
+
+@pytest.mark.parametrize("relocate", [0, 2])
+def test_annealing_delta_f_is_exact(relocate):
+    rng = np.random.default_rng(4)
+    x, parent, fixed = hierarchical_tree(np.array([0.0, 10.0, 0.0]), np.pad(rng.uniform(-7, 7, (300, 2)), ((0, 0), (0, 1))))
+    nt = subtree_terminal_counts(parent)
+    f0 = _f(x, parent, 1.0)
+    res = anneal(x, parent, nt, ~fixed, 1.0, 20000, 1e-2, 1e-5, 8, seed=5, relocate=relocate)
+    assert res.accepted > 0
+    f1 = _f(res.position, res.parent, 1.0)
+    assert f1 - f0 == pytest.approx(res.delta_f, rel=1e-9, abs=1e-9 * f0)
+    assert np.array_equal(res.nterm, subtree_terminal_counts(res.parent))
+    levels(res.parent)                                   # still one connected, acyclic tree
+    assert np.all(res.position[fixed] == x[fixed])       # roots and terminals never move
+
+
+def test_segment_distance_against_brute_force():
+    rng = np.random.default_rng(0)
+    p0, p1, q0, q1 = (rng.normal(size=(300, 3)) for _ in range(4))
+    p1[:5] = p0[:5] + (q1[:5] - q0[:5])          # parallel
+    q1[5:10] = q0[5:10]                            # a point
+    d, s, t = segment_distance(p0, p1, q0, q1)
+    u = np.linspace(0, 1, 401)
+    brute = np.empty(len(d))
+    for i in range(len(d)):
+        P = p0[i] + u[:, None] * (p1[i] - p0[i])
+        Q = q0[i] + u[:, None] * (q1[i] - q0[i])
+        brute[i] = np.min(np.linalg.norm(P[:, None] - Q[None, :], axis=2))
+    assert np.all(d <= brute + 1e-12) and np.all(brute - d < 1e-2)
+    cp, cq = p0 + s[:, None] * (p1 - p0), q0 + t[:, None] * (q1 - q0)
+    assert np.allclose(np.linalg.norm(cp - cq, axis=1), d)
+
+
+def test_strahler_orders():
+    assert strahler(np.array([-1, 0, 1, 1, 2, 2])).tolist() == [0, 2, 2, 1, 1, 1]
+    assert strahler(np.array([-1, 0, 1, 1, 2, 2, 3, 3])).tolist() == [0, 3, 2, 2, 1, 1, 1, 1]
+
+
+def _cfg(domain, n=150, **trees):
+    cfg = lsconfig.resolve({"domain": domain, "trees": dict({"annealing": {"rounds": 2}}, **trees)})
+    for net in cfg["trees"]["networks"].values():
+        net["terminals"] = n
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def disk_case():
+    cfg = _cfg({"kind": "disk", "radius": 10.0, "mesh_size": 1.0}, n=400)
+    mesh = meshgen.disk(10.0, 1.0)
+    return mesh, cfg, build_forest(mesh, cfg["domain"], cfg["trees"])
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_case():
+    cfg = _cfg({"kind": "ellipsoid", "semi_axes": [10.0, 8.0, 6.0], "mesh_size": 1.5}, n=300)
+    mesh = meshgen.ellipsoid((10.0, 8.0, 6.0), 1.5)
+    return mesh, cfg, build_forest(mesh, cfg["domain"], cfg["trees"])
+
+
+@pytest.fixture(scope="module")
+def liver_case():
+    cfg = _cfg({"kind": "liver", "liver_scale": 0.5, "mesh_size": 6.0}, n=300,
+               networks={"hepatic_artery": {"kind": "supply", "terminals": 300, "flow": 40.0,
+                                            "root_pressure": 1.2, "pressure_drop": 0.9},
+                         "portal_vein": {"kind": "supply", "terminals": 300, "flow": 160.0,
+                                         "root_pressure": 0.5, "pressure_drop": 0.2},
+                         "hepatic_vein": {"kind": "drain", "terminals": 300, "flow": 200.0,
+                                          "root_pressure": 0.0, "pressure_drop": 0.3}})
+    mesh = meshgen.liver(0.5, 6.0)
+    return mesh, cfg, build_forest(mesh, cfg["domain"], cfg["trees"])
+
+
+@pytest.mark.parametrize("case", ["disk_case", "ellipsoid_case", "liver_case"])
+def test_tree_invariants(case, request):
+    mesh, cfg, forest = request.getfixturevalue(case)
+    x, parent = forest.position, forest.parent
+    n = forest.n_nodes
+    lv = levels(parent)                                             # connected and acyclic
+    assert sum(len(v) for v in lv) == n
+    seg = forest.segments()
+    nchild = np.bincount(parent[seg], minlength=n)
+    for i, info in enumerate(forest.trees):
+        mine = forest.tree == i
+        term = np.flatnonzero(mine & (nchild == 0) & (parent >= 0))
+        assert len(term) == info.n_terminals
+        # equal terminal flow and Kirchhoff
+        assert np.allclose(forest.flow[term], info.flow / len(term), rtol=1e-13)
+        root = np.flatnonzero(mine & (parent < 0))
+        assert len(root) == 1
+        top = np.flatnonzero(parent == root[0])
+        assert forest.flow[top].sum() == pytest.approx(info.flow, rel=1e-12)
+        # equal pressure drop from the root to every terminal
+        dp = forest.pressure[term] - info.root_pressure
+        assert np.allclose(np.abs(dp), info.pressure_drop, rtol=0, atol=1e-12 * info.pressure_drop)
+        assert np.all(np.sign(dp) == (-1 if info.kind == "supply" else 1))
+    inner = seg[nchild[seg] > 0]
+    inflow = np.zeros(n)
+    np.add.at(inflow, parent[seg], forest.flow[seg])
+    assert np.allclose(inflow[inner], forest.flow[inner], rtol=1e-12)
+    # Poiseuille on every segment, Murray at every bifurcation
+    ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
+    pois = 8 * 3.6e-6 * ell * forest.flow[seg] / (math.pi * forest.radius[seg] ** 4)
+    assert np.allclose(np.abs(forest.pressure[seg] - forest.pressure[parent[seg]]), pois, rtol=1e-9, atol=1e-13)
+    r3 = np.zeros(n)
+    np.add.at(r3, parent[seg], forest.radius[seg] ** 3)
+    bif = seg[nchild[seg] >= 2]
+    assert np.allclose(r3[bif], forest.radius[bif] ** 3, rtol=1e-12)
+    # terminals in the domain, no two trees closer than r_a + r_b + eps
+    locator = MeshLocator(mesh)
+    leaves = forest.terminals()
+    assert locator.contains(x[leaves]).all()
+    if mesh.dim == 3:
+        assert locator.segments_inside(x[parent[seg]], x[seg], 0.5 * cfg["domain"]["mesh_size"]).all()
+    v = find_violations(x, parent, forest.radius, forest.tree, cfg["trees"]["clearance"])
+    assert len(v) == 0
+    assert forest.attrs["kirchhoff_max_rel"] < 1e-12 and forest.attrs["murray_max_rel"] < 1e-12
+
+
+def test_annealing_and_geometry_improve_the_power(disk_case):
+    _, _, forest = disk_case
+    for t in forest.trees:
+        a = t.attrs
+        assert a["f_annealed"] <= a["f_initial_topology_optimal_geometry"] < a["f_initial"]
+
+
+def test_statistics(disk_case):
+    _, _, forest = disk_case
+    s = tree_statistics(forest, 0)
+    assert s["n_terminals"] == 400 and s["n_bifurcations"] == 399
+    assert s["murray_exponent_median"] == pytest.approx(3.0, abs=1e-6)
+    assert 0 < s["radius_ratio_mean"] < 1 and s["strahler_max"] >= 5
+    seg = forest.segments(0)
+    ell = forest.lengths(seg)
+    assert s["blood_volume_mm3"] == pytest.approx(np.sum(np.pi * forest.radius[seg] ** 2 * ell))
+
+
+def test_forest_file_roundtrip_and_vtp(disk_case, tmp_path):
+    import vtk
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    _, _, forest = disk_case
+    paths = write_forest(forest, tmp_path / "trees.nc", {"liverstudy_step": "trees"})
+    back = read_forest(paths[0])
+    for name in ("position", "parent", "tree", "radius", "flow", "pressure", "active"):
+        assert np.array_equal(getattr(back, name), getattr(forest, name), equal_nan=True)
+    assert [t.name for t in back.trees] == ["supply", "drain"]
+    assert back.trees[0].attrs["eta"] == ETA
+    with xr.open_dataset(paths[0]) as ds:
+        assert ds["radius"].attrs["units"] == "mm" and ds.attrs["supply_n_terminals"] == 400
+    reader = vtk.vtkXMLPolyDataReader()
+    reader.SetFileName(str(paths[1]))
+    reader.Update()
+    poly = reader.GetOutput()
+    assert poly.GetNumberOfLines() == len(forest.segments())
+    r = vtk_to_numpy(poly.GetCellData().GetArray("radius"))
+    assert np.array_equal(r, forest.radius[forest.segments()])
+    assert poly.GetCellData().GetArray("strahler") is not None
+
+
+def test_forest_file_errors(tmp_path):
+    with pytest.raises(ForestFileError, match="not found"):
+        read_forest(tmp_path / "none.nc")
+    xr.Dataset({"position": (("node", "xyz"), np.zeros((2, 3)))}).to_netcdf(tmp_path / "bad.nc")
+    with pytest.raises(ForestFileError, match="missing variables parent"):
+        read_forest(tmp_path / "bad.nc")
+
+
+def test_root_outside_the_domain_is_refused():
+    cfg = _cfg({"kind": "disk", "radius": 10.0, "mesh_size": 1.0}, n=10)
+    cfg["trees"]["networks"]["supply"]["root"] = [0.0, 15.0, 0.0]
+    with pytest.raises(TreeError, match=r"trees.networks.supply.root = \[0.0, 15.0, 0.0\] lies outside"):
+        build_forest(meshgen.disk(10.0, 1.0), cfg["domain"], cfg["trees"])
+
+
+def test_same_seed_same_forest_other_seed_other_forest():
+    mesh = meshgen.disk(5.0, 1.0)
+    cfg = _cfg({"kind": "disk", "radius": 5.0, "mesh_size": 1.0}, n=60)
+    a = build_forest(mesh, cfg["domain"], cfg["trees"])
+    b = build_forest(mesh, cfg["domain"], cfg["trees"])
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.parent, b.parent)
+    cfg["trees"]["seed"] = 2
+    c = build_forest(mesh, cfg["domain"], cfg["trees"])
+    assert not np.array_equal(a.position[: len(c.position)], c.position[: len(a.position)])
