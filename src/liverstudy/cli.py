@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from . import __version__
@@ -77,6 +78,45 @@ run_trees.__doc__ = ("power-optimal, non-intersecting vascular trees in the mesh
                      "(+ .vtp for ParaView, statistics .md/.csv)")
 
 
+def run_resect(cfg: dict, args) -> None:
+    import json
+
+    from .io.forest_files import read_forest, write_forest
+    from .io.mesh_files import read_mesh, write_mesh
+    from .io.provenance import attributes
+    from .resect.cut import cut_mesh, plane_indicator, resect_forest
+    from .trees.stats import to_markdown
+
+    res = cfg["resection"]
+    mesh = read_mesh(args.mesh)
+    forest = read_forest(args.trees)
+    if res["plane"] is None:
+        removed = lambda x: np.zeros(np.asarray(x).shape[:-1], bool)
+    else:
+        removed = plane_indicator(res["plane"]["point"], res["plane"]["normal"], res["offset"])
+    remnant, kept_cells = cut_mesh(mesh, removed)
+    eta = float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
+    resected, rows = resect_forest(forest, removed, res["inflow_factor"], eta)
+    out = Path(args.out)
+    prov = attributes("resect", {"resection": res})
+    write_forest(resected, out, prov, texts={f"{out.stem}-resection.md": to_markdown(rows)})
+    msh = out.with_name("mesh.msh")
+    write_mesh(remnant, msh, dict(prov, source_mesh=str(args.mesh)))
+    summary = json.loads(msh.with_suffix(".json").read_text())
+    summary["source_cells"] = kept_cells.tolist()
+    msh.with_suffix(".json").write_text(json.dumps(summary))
+    for r in rows:
+        log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
+                 r["tree"], r["N_vessel_before"], r["N_vessel"], r["N_term_before"], r["N_term"],
+                 r["N_orphan"], r["N_sealed"], r["Q_perf"])
+    log.info("remnant mesh: %d of %d cells, measure %.6g (was %.6g)", len(remnant.cells),
+             len(mesh.cells), remnant.volume(), mesh.volume())
+
+
+run_resect.__doc__ = ("cut the mesh and the trees by resection.plane, mark orphans, redistribute "
+                      "flow x resection.inflow_factor: trees.nc (+ .vtp, table) and mesh.msh beside it")
+
+
 def _not_yet(issue: str):
     def run(cfg, args):
         raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
@@ -88,7 +128,7 @@ def _not_yet(issue: str):
 STEPS = {
     "mesh": ((), run_mesh),
     "trees": (("mesh",), run_trees),
-    "resect": (("mesh", "trees"), _not_yet("resection, with the vascular trees issue")),
+    "resect": (("mesh", "trees"), run_resect),
     "homogenize": (("mesh", "trees"), _not_yet("homogenization issue")),
     "perfuse": (("mesh", "coefficients"), _not_yet("perfusion issue")),
     "grow": (("mesh", "trees", "coefficients", "reference"), _not_yet("growth issue")),

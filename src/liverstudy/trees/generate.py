@@ -23,7 +23,7 @@ from ..seeding import rng as seeded_rng
 from .annealing import anneal
 from .forest import Forest, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
-from .hydraulics import Hydraulics, check_hydraulics, solve_hydraulics
+from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
 from .intersect import find_violations, point_clearance
 from .power import murray_radius, segment_power, weight_coefficient
 
@@ -229,24 +229,6 @@ def _assemble(builds: list[TreeBuild]) -> tuple[np.ndarray, np.ndarray, np.ndarr
         fixed.append(b.fixed)
         offset += len(b.parent)
     return np.concatenate(xs), np.concatenate(parents), np.concatenate(trees), np.concatenate(fixed)
-
-
-def forest_hydraulics(x, parent, tree, infos: list[TreeInfo], eta: float, active=None):
-    """Flows, radii, pressures of all trees (each tree's terminals share its Q_perf equally)."""
-    n = len(parent)
-    active = np.ones(n, bool) if active is None else active
-    leaf = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0) & active
-    flow, radius, pressure = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
-    lv_all = levels(parent)
-    for i, info in enumerate(infos):
-        mine = tree == i
-        qt = np.where(leaf & mine, info.flow / max(int(np.sum(leaf & mine)), 1), 0.0)
-        lv = [nodes[mine[nodes]] for nodes in lv_all]
-        lv = [nodes for nodes in lv if len(nodes)]
-        h = solve_hydraulics(x, np.where(mine, parent, -1), qt, eta, info.root_pressure,
-                             info.pressure_drop, info.kind, lv)
-        flow[mine], radius[mine], pressure[mine] = h.flow[mine], h.radius[mine], h.pressure[mine]
-    return flow, radius, pressure
 
 
 def _split_many(x, parent, tree, fixed, segs, s, offsets):

@@ -98,3 +98,44 @@ def check_hydraulics(x, parent, h: Hydraulics, eta: float) -> dict:
         "poiseuille_max_rel": float((np.abs(dp - pois) / np.maximum(pois, 1e-300)).max(initial=0.0)),
         "murray_max_rel": float(murray.max(initial=0.0)),
     }
+
+
+def forest_hydraulics(x, parent, tree, infos, eta: float, active=None):
+    """Flows, radii, pressures of all trees (each tree's terminals share its Q_perf equally)."""
+    n = len(parent)
+    active = np.ones(n, bool) if active is None else np.asarray(active, bool)
+    leaf = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0) & active
+    flow, radius, pressure = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
+    lv_all = levels(parent)
+    for i, info in enumerate(infos):
+        mine = tree == i
+        qt = np.where(leaf & mine, info.flow / max(int(np.sum(leaf & mine)), 1), 0.0)
+        lv = [nodes[mine[nodes]] for nodes in lv_all]
+        lv = [nodes for nodes in lv if len(nodes)]
+        h = solve_hydraulics(x, np.where(mine, parent, -1), qt, eta, info.root_pressure,
+                             info.pressure_drop, info.kind, lv)
+        flow[mine], radius[mine], pressure[mine] = h.flow[mine], h.radius[mine], h.pressure[mine]
+    return flow, radius, pressure
+
+
+
+
+def fixed_radius_pressures(x, parent, flow, radius, tree, infos, eta: float) -> np.ndarray:
+    """Node pressures from Poiseuille with given flows and radii, from each tree's root pressure.
+
+    Used after a resection, when the vessels keep their radii and only the flows change.
+    Segments without flow (sealed or orphaned) take their parent's pressure.
+    """
+    n = len(parent)
+    pressure = np.zeros(n)
+    sign = np.array([-1.0 if t.kind == "supply" else 1.0 for t in infos])[tree]
+    pressure[parent < 0] = np.array([infos[t].root_pressure for t in tree[parent < 0]])
+    c = 8.0 * eta / math.pi
+    for nodes in levels(parent)[1:]:
+        p = parent[nodes]
+        ell = np.linalg.norm(x[nodes] - x[p], axis=1)
+        q = np.nan_to_num(flow[nodes])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dp = np.where((q > 0) & (radius[nodes] > 0), c * ell * q / radius[nodes] ** 4, 0.0)
+        pressure[nodes] = pressure[p] + sign[nodes] * dp
+    return pressure
