@@ -78,7 +78,8 @@ def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(
     _snakemake(wd)                                           # `all`: the implemented stages
     run = wd / "results/default/mesh-base"
     for name in ("mesh.msh", "mesh.xdmf", "mesh.h5", "mesh.json",
-                 "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md"):
+                 "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md",
+                 "trees-base/resect-base/trees.nc", "trees-base/resect-base/mesh.xdmf"):
         assert (run / name).exists(), name
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
@@ -92,8 +93,9 @@ def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(
 
     # a growth parameter touches neither the mesh nor the trees ...
     assert "Nothing to be done" in edit("growth", {"E": 6.0}).stdout
-    # ... the tree seed reruns the trees only ...
-    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "all": 1}
-    # ... and a mesh parameter reruns the mesh and, through it, the trees
+    # ... the resection reruns only the resection, the tree seed the trees and what follows ...
+    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "all": 1}
+    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "all": 1}
+    # ... and a mesh parameter reruns everything from the mesh on
     out = edit("domain", {"mesh_size": 0.8}).stdout
-    assert _job_counts(out) == {"mesh": 1, "trees": 1, "all": 1} and "params" in out.lower()
+    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "all": 1} and "params" in out.lower()

@@ -6,7 +6,12 @@ rule resect:
         trees=STUDY.pattern("trees", "trees.nc"),
     output:
         mesh=STUDY.pattern("resect", "mesh.msh"),
+        xdmf=STUDY.pattern("resect", "mesh.xdmf"),
+        h5=STUDY.pattern("resect", "mesh.h5"),
+        summary=STUDY.pattern("resect", "mesh.json"),
         trees=STUDY.pattern("resect", "trees.nc"),
+        vtp=STUDY.pattern("resect", "trees.vtp"),
+        table=STUDY.pattern("resect", "trees-resection.md"),
     log:
         STUDY.log("resect"),
     benchmark:

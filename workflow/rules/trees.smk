@@ -3,6 +3,9 @@ rule trees:
         mesh=STUDY.pattern("mesh", "mesh.msh"),
     output:
         trees=STUDY.pattern("trees", "trees.nc"),
+        vtp=STUDY.pattern("trees", "trees.vtp"),
+        table=STUDY.pattern("trees", "trees-statistics.md"),
+        csv=STUDY.pattern("trees", "trees-statistics.csv"),
     log:
         STUDY.log("trees"),
     benchmark:
