@@ -254,3 +254,16 @@ def test_same_seed_same_forest_other_seed_other_forest():
     cfg["trees"]["seed"] = 2
     c = build_forest(mesh, cfg["domain"], cfg["trees"])
     assert not np.array_equal(a.position[: len(c.position)], c.position[: len(a.position)])
+
+
+def test_min_length_is_enforced():
+    from liverstudy.trees.generate import enforce_min_length
+
+    rng = np.random.default_rng(8)
+    x, parent, fixed = hierarchical_tree(np.array([0.0, 5.0, 0.0]), rng.uniform(-3, 3, (40, 3)))
+    branch = np.flatnonzero(~fixed)
+    x[branch[5]] = x[np.flatnonzero(parent == branch[5])[0]]       # collapse onto a child
+    x[branch[9]] = x[parent[branch[9]]]                             # and onto a parent
+    assert enforce_min_length(x, parent, fixed, 0.05) == 0
+    seg = np.flatnonzero(parent >= 0)
+    assert np.linalg.norm(x[seg] - x[parent[seg]], axis=1).min() >= 0.05 - 1e-12

@@ -173,26 +173,37 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
 
 
 def enforce_min_length(x, parent, fixed, min_length, passes: int = 10) -> int:
-    """Lengthen segments shorter than l- by moving a free endpoint (in place); returns how many remain."""
+    """Lengthen segments shorter than l- by moving a free endpoint (in place); returns how many remain.
+
+    A short segment's proximal branch node slides back towards its own parent; if that
+    node is fixed (a root), the distal branch node moves towards its children.
+    """
     seg = np.flatnonzero(parent >= 0)
+    n = len(parent)
     for _ in range(passes):
         ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
         short = seg[ell < min_length]
         if len(short) == 0:
             return 0
-        for v in short:
-            p = parent[v]
-            if not fixed[p] and parent[p] >= 0:
-                target, node = x[parent[p]], p          # slide the branch node back towards its parent
-            elif not fixed[v]:
-                kids = np.flatnonzero(parent == v)
-                target, node = x[kids].mean(axis=0), v
-            else:
-                continue
-            d = target - x[node]
-            dist = np.linalg.norm(d)
-            if dist > 0:
-                x[node] += d / dist * min(min_length, 0.5 * dist)
+        p = parent[short]
+        back = ~fixed[p] & (parent[p] >= 0)
+        node = np.where(back, p, short)
+        ok = back | ~fixed[short]
+        node = np.unique(node[ok])
+        via_parent = ~fixed[node] & (parent[node] >= 0) & np.isin(node, p[back])
+        target = np.empty((len(node), 3))
+        target[via_parent] = x[parent[node[via_parent]]]
+        kids_sum = np.zeros((n, 3))
+        kids_n = np.zeros(n)
+        np.add.at(kids_sum, parent[seg], x[seg])
+        np.add.at(kids_n, parent[seg], 1)
+        rest = node[~via_parent]
+        target[~via_parent] = kids_sum[rest] / np.maximum(kids_n[rest], 1)[:, None]
+        d = target - x[node]
+        dist = np.linalg.norm(d, axis=1)
+        step = np.minimum(min_length, 0.5 * dist)
+        move = dist > 0
+        x[node[move]] += d[move] / dist[move, None] * step[move, None]
     ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
     return int(np.sum(ell < min_length))
 
