@@ -101,6 +101,7 @@ def test_trees_step_is_reproducible(cli, tmp_path, disk_mesh):
         cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", tmp_path / name / "trees.nc", check=True)
     with xr.open_dataset(tmp_path / "a/trees.nc") as a, xr.open_dataset(tmp_path / "b/trees.nc") as b:
         assert a.equals(b) and a.attrs["liverstudy_config_hash"] == b.attrs["liverstudy_config_hash"]
+        assert a.attrs["supply_stat_n_terminals"] == 40 and a.attrs["drain_stat_murray_exponent_median"] == pytest.approx(3)
     assert (tmp_path / "a/trees.vtp").read_bytes() == (tmp_path / "b/trees.vtp").read_bytes()
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
         "trees-statistics.csv", "trees-statistics.md", "trees.nc", "trees.vtp"]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,9 @@ def run_trees(cfg: dict, args) -> None:
                         f"{cfg['domain']['kind']} is {want}D")
     forest = build_forest(mesh, cfg["domain"], cfg["trees"])
     rows = statistics_table(forest)
+    forest = forest.replace(trees=tuple(
+        replace(t, attrs=dict(t.attrs, **{f"stat_{k}": v for k, v in row.items() if k not in ("tree", "kind")}))
+        for t, row in zip(forest.trees, rows)))
     out = Path(args.out)
     paths = write_forest(forest, out, attributes("trees", {"domain": cfg["domain"], "trees": cfg["trees"]}),
                          texts={f"{out.stem}-statistics.md": to_markdown(rows),
