@@ -85,6 +85,26 @@ def _replace_child(children, p, old, new):
 
 
 @njit(cache=True)
+def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
+    """u moves under b, v under a; terminal counts change by +d on path1 and -d on path2.
+
+    (u, v, pu, pv, d) applies a swap, (u, v, pv, pu, -d) undoes it.
+    """
+    parent[u] = b
+    parent[v] = a
+    _replace_child(children, a, u, v)
+    _replace_child(children, b, v, u)
+    for i in range(n1):
+        w = path1[i]
+        nterm[w] += d
+        p23[w] = nterm[w] ** (2.0 / 3.0)
+    for i in range(n2):
+        w = path2[i]
+        nterm[w] -= d
+        p23[w] = nterm[w] ** (2.0 / 3.0)
+
+
+@njit(cache=True)
 def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_end, relocate, seed):
     np.random.seed(seed)
     n = parent.shape[0]
@@ -177,18 +197,7 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
         f_old = _cost(x, parent, p23, aff, mm)
         # tentative swap
         d1 = nterm[v] - nterm[u]
-        parent[u] = pv
-        parent[v] = pu
-        _replace_child(children, pu, u, v)
-        _replace_child(children, pv, v, u)
-        for i in range(n1):
-            w = path1[i]
-            nterm[w] += d1
-            p23[w] = nterm[w] ** (2.0 / 3.0)
-        for i in range(n2):
-            w = path2[i]
-            nterm[w] -= d1
-            p23[w] = nterm[w] ** (2.0 / 3.0)
+        _swap(parent, children, nterm, p23, u, v, pu, pv, path1, n1, path2, n2, d1)
         for q in range(3):
             old_pu[q] = x[pu, q]
             old_pv[q] = x[pv, q]
@@ -206,18 +215,7 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
         for q in range(3):
             x[pu, q] = old_pu[q]
             x[pv, q] = old_pv[q]
-        parent[u] = pu
-        parent[v] = pv
-        _replace_child(children, pu, v, u)
-        _replace_child(children, pv, u, v)
-        for i in range(n1):
-            w = path1[i]
-            nterm[w] -= d1
-            p23[w] = nterm[w] ** (2.0 / 3.0)
-        for i in range(n2):
-            w = path2[i]
-            nterm[w] += d1
-            p23[w] = nterm[w] ** (2.0 / 3.0)
+        _swap(parent, children, nterm, p23, u, v, pv, pu, path1, n1, path2, n2, -d1)
     return valid, accepted, total
 
 
