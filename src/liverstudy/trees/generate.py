@@ -318,8 +318,10 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             cand.sort(key=lambda c: (c[0], c[1]))
             key = (min(a, b), max(a, b))
             seen[key] = seen.get(key, 0) + 1
-            if seen[key] > 2:
-                # moving the vessels did not help twice: relocate a terminal to a clear spot nearby
+            thick = max(radius[a], radius[b]) > 3.0 * min(radius[a], radius[b])
+            if seen[key] > 2 or thick:
+                # a terminal by a much thicker vessel, or moving the vessels did not help
+                # twice: relocate the terminal to a clear spot nearby
                 terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
                 if terms and _relocate_terminal(x, parent, tree, radius, terms[0][4], viol.required[i],
                                                 epsilon, planar, locator, rng):
@@ -330,7 +332,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             for pinned, _, m, sm, at_node, away in cand:
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(away) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + 0.25 * viol.required[i]) * away / np.linalg.norm(away)
+                    target = x[at_node] + (deficit[i] + 0.5 * viol.required[i]) * away / np.linalg.norm(away)
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         moved.update(int(k) for k in (a, b, at_node))
@@ -354,7 +356,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     else:
                         direction = np.cross(x[m] - x[parent[m]], x[other] - x[parent[other]])
                         direction /= max(np.linalg.norm(direction), 1e-300)
-                amount = (deficit[i] + 0.25 * viol.required[i]) * direction
+                amount = (deficit[i] + 0.5 * viol.required[i]) * direction
                 base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
                 if not planar and not locator.contains((base + amount)[None])[0]:
                     continue
@@ -416,8 +418,11 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                               n_terminals=int(net["terminals"])))
     r_term = np.array([murray_radius(t.flow / t.n_terminals, eta, m_b) for t in infos])
     r_root = np.array([murray_radius(t.flow, eta, m_b) for t in infos])
-    min_sep = 1.1 * (r_term[:, None] + r_term[None, :]) + eps        # Murray-radius estimates
-    root_clear = 1.1 * (r_term[:, None] + r_root[None, :]) + eps
+    # Murray-radius estimates; final terminal radii come out up to ~2x larger. A 2D domain
+    # is too crowded at paper scale for more than 1.1x, a 3D one has room for 2.5x.
+    k = 1.1 if mesh.dim == 2 else 2.5
+    min_sep = k * (r_term[:, None] + r_term[None, :]) + eps
+    root_clear = k * (r_term[:, None] + r_root[None, :]) + eps
     rng = seeded_rng(cfg["seed"], "terminals")
     terminals = sample_terminals(locator, [t.n_terminals for t in infos], min_sep, rng,
                                  roots, root_clear)
