@@ -24,7 +24,7 @@ from .annealing import anneal
 from .forest import Forest, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
-from .intersect import find_violations, point_clearance
+from .intersect import SegmentIndex, find_violations
 from .power import murray_radius, segment_power, weight_coefficient
 
 log = get_logger(__name__)
@@ -256,11 +256,12 @@ def _split_many(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
-def _relocate_terminal(x, parent, tree, radius, t, required, epsilon, planar, locator, rng,
+def _relocate_terminal(x, tree, radius, t, required, epsilon, planar, locator, rng, index,
                        n_candidates: int = 48) -> bool:
-    """Move terminal t (in place) to the nearby spot with the most clearance from other trees."""
-    other = np.flatnonzero((parent >= 0) & (tree != tree[t]))
-    r_t = radius[t]
+    """Move terminal t (in place) to the nearby spot with the most clearance from other trees.
+
+    ``index(tree)`` gives a SegmentIndex of the segments of all other trees.
+    """
     rho = required * rng.uniform(1.0, 4.0, n_candidates)
     if planar:
         ang = rng.uniform(0, 2 * np.pi, n_candidates)
@@ -273,8 +274,7 @@ def _relocate_terminal(x, parent, tree, radius, t, required, epsilon, planar, lo
     if not inside.any():
         return False
     cand = cand[inside]
-    margin = point_clearance(cand, x[parent[other]], x[other], radius[other],
-                             search=4 * required) - r_t - epsilon
+    margin = index(tree[t]).clearance(cand, search=4 * required) - radius[t] - epsilon
     best = int(np.argmax(margin))
     if margin[best] <= 0:
         return False
@@ -297,6 +297,15 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
                      n_repaired, n_terminals_moved, rnd)
             return x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved, history
+        indices: dict[int, SegmentIndex] = {}
+
+        def other_trees(i, x=x, parent=parent, radius=radius):
+            """Segments of all trees but i at the start of this round (built once per round)."""
+            if i not in indices:
+                segs = np.flatnonzero((parent >= 0) & (tree != i))
+                indices[i] = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs])
+            return indices[i]
+
         # one repair per segment and round: the segment with the worse deficit moves
         deficit = viol.required - viol.distance
         order = np.argsort(-deficit)
@@ -323,8 +332,8 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 # a terminal by a much thicker vessel, or moving the vessels did not help
                 # twice: relocate the terminal to a clear spot nearby
                 terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
-                if terms and _relocate_terminal(x, parent, tree, radius, terms[0][4], viol.required[i],
-                                                epsilon, planar, locator, rng):
+                if terms and _relocate_terminal(x, tree, radius, terms[0][4], viol.required[i],
+                                                epsilon, planar, locator, rng, other_trees):
                     moved.update((a, b))
                     n_repaired += 1
                     n_terminals_moved += 1

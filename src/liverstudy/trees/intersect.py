@@ -128,26 +128,36 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
     return Violations(seg[sa][bad], seg[sb][bad], d[bad], req[bad], s[bad], t[bad])
 
 
+class SegmentIndex:
+    """KD-tree over the pieces of a set of segments, for clearance queries of points."""
+
+    def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray):
+        self.x0, self.x1, self.radius = x0, x1, radius
+        ell = np.linalg.norm(x1 - x0, axis=1)
+        self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
+        self.piece_seg, mid = _pieces(x0, x1, self.h)
+        self.kd = cKDTree(mid) if len(mid) else None
+
+    def clearance(self, points: np.ndarray, search: float) -> np.ndarray:
+        """Per point: min over segments within ``search`` of (axis distance - radius); +inf if none."""
+        out = np.full(len(points), np.inf)
+        if self.kd is None or len(points) == 0:
+            return out
+        hits = self.kd.query_ball_point(points, search + self.h)
+        rows = np.repeat(np.arange(len(points)), [len(hh) for hh in hits])
+        if len(rows) == 0:
+            return out
+        segs = self.piece_seg[np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits])]
+        n = len(self.x0)
+        key = np.unique(rows * n + segs)
+        rows, segs = key // n, key % n
+        p = points[rows]
+        d, _, _ = segment_distance(p, p, self.x0[segs], self.x1[segs])
+        np.minimum.at(out, rows, d - self.radius[segs])
+        return out
+
+
 def point_clearance(points: np.ndarray, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray,
                     search: float) -> np.ndarray:
-    """For each point: min over segments x0-x1 within ``search`` of (axis distance - radius).
-
-    +inf where no segment is that close.
-    """
-    out = np.full(len(points), np.inf)
-    if len(x0) == 0 or len(points) == 0:
-        return out
-    ell = np.linalg.norm(x1 - x0, axis=1)
-    h = max(float(np.median(ell)), 1e-9)
-    piece_seg, mid = _pieces(x0, x1, h)
-    hits = cKDTree(mid).query_ball_point(points, search + h)
-    rows = np.repeat(np.arange(len(points)), [len(hh) for hh in hits])
-    if len(rows) == 0:
-        return out
-    segs = piece_seg[np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits])]
-    key = np.unique(rows * len(x0) + segs)
-    rows, segs = key // len(x0), key % len(x0)
-    p = points[rows]
-    d, _, _ = segment_distance(p, p, x0[segs], x1[segs])
-    np.minimum.at(out, rows, d - radius[segs])
-    return out
+    """For each point: min over segments x0-x1 within ``search`` of (axis distance - radius)."""
+    return SegmentIndex(x0, x1, radius).clearance(points, search)
