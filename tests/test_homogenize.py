@@ -2,7 +2,11 @@
 import numpy as np
 import pytest
 
-from liverstudy.homogenize.averaging import clip_interval, tensor_sums
+from liverstudy.homogenize.averaging import clip_interval, point_sums, segment_sums
+
+
+def tensor_sums(centres, p0, p1, w, R, dim):
+    return segment_sums(centres, p0, p1, w, np.zeros((len(p0), 0)), R, dim)[0]
 
 
 def test_vessel_inside_crossing_and_outside_the_ball():
@@ -63,3 +67,25 @@ def test_isotropic_network_gives_isotropic_spd_tensor():
 def test_bad_radius():
     with pytest.raises(ValueError, match="av_radius"):
         tensor_sums(np.zeros((1, 3)), np.zeros((1, 3)), np.ones((1, 3)), np.ones(1), 0.0, 3)
+
+
+def test_scalar_sums_weight_the_clipped_fraction():
+    p0, p1 = np.array([[-2.0, 0, 0], [0, -2.0, 0]]), np.array([[2.0, 0, 0], [0, 2.0, 0]])
+    w = np.array([[3.0, 1.0], [5.0, 1.0]])
+    T, S = segment_sums(np.zeros((1, 3)), p0, p1, np.ones(2), w, 1.0, 3)
+    assert np.allclose(S[0], [0.5 * 3 + 0.5 * 5, 1.0])          # half of each segment is inside
+    assert np.allclose(T[0], np.diag([2.0, 2.0, 0.0]))           # 0.5 * 16 / 4 per axis
+
+
+def test_point_sums():
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-3, 3, (5000, 3))
+    w = rng.uniform(size=(5000, 2))
+    centres = rng.uniform(-3, 3, (30, 3))
+    S = point_sums(centres, pts, w, 0.8, 3)
+    for c, s in zip(centres, S):
+        inside = np.linalg.norm(pts - c, axis=1) <= 0.8
+        assert np.allclose(s, w[inside].sum(axis=0), rtol=1e-13)
+    S2 = point_sums(centres[:, :2], pts, w, 0.8, 2)
+    inside = np.linalg.norm(pts[:, :2] - centres[0, :2], axis=1) <= 0.8
+    assert np.allclose(S2[0], w[inside].sum(axis=0))

@@ -1,4 +1,4 @@
-"""Averaging-volume sums over vessel segments, with exact clipping of each segment to the AV.
+"""Averaging-volume sums over vessel segments and points, with exact clipping to the AV.
 
 For every AV centre c (a cell centroid) and every segment p0 -> p1 we need the part of the
 segment inside the AV: the parameter interval [t0, t1] of p0 + t (p1 - p0) within the ball
@@ -8,12 +8,15 @@ paper's eq. for K_IJ then is
 
     sum_a r_a^4 dx_I dx_J / l  with dx = (t1 - t0) d_a (in-plane part in 2D), l = (t1 - t0) |d_a|,
 
-which is linear in t1 - t0: cutting a segment into pieces and clipping each piece gives
-exactly the same sum. Segments are cut into pieces no longer than R / 2 and binned on a
-uniform grid of spacing R + h_piece / 2, so only the 3^d neighbouring bins of a centre are
-visited, and work and memory grow with (cells x segments per AV), never cells x segments.
+and a volume-weighted average uses the clipped volume pi r^2 (t1 - t0) |d_a|. Both are
+linear in t1 - t0, so cutting a segment into pieces and clipping each piece gives the
+same sums. Pieces (no longer than R / 2) and points are binned on a uniform grid of
+spacing R + R / 4, so only the 3^d neighbouring bins of a centre are visited: work grows
+with cells x (segments per AV) and memory with cells + segments, never their product.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -38,6 +41,57 @@ def clip_interval(p0: np.ndarray, p1: np.ndarray, center: np.ndarray, R: float) 
     return t0, t1
 
 
+@dataclass(frozen=True)
+class Grid:
+    """Items (by position) binned on a uniform grid; 3D layout, a single z layer in 2D."""
+
+    origin: np.ndarray      # (3,)
+    spacing: float
+    shape: np.ndarray       # (3,) int64
+    start: np.ndarray       # (n_bins + 1,) CSR offsets
+    items: np.ndarray       # item indices sorted by bin
+
+    @classmethod
+    def build(cls, positions: np.ndarray, centers: np.ndarray, spacing: float, dim: int) -> "Grid":
+        pos = np.asarray(positions, float)[:, :dim]
+        cen = np.asarray(centers, float)[:, :dim]
+        lo = np.minimum(pos.min(axis=0), cen.min(axis=0)) - spacing
+        hi = np.maximum(pos.max(axis=0), cen.max(axis=0)) + spacing
+        shape = np.ones(3, dtype=np.int64)
+        shape[:dim] = np.ceil((hi - lo) / spacing).astype(np.int64) + 1
+        origin = np.zeros(3)
+        origin[:dim] = lo
+        idx = np.zeros((len(pos), 3), dtype=np.int64)
+        idx[:, :dim] = np.floor((pos - lo) / spacing).astype(np.int64)
+        flat = (idx[:, 0] * shape[1] + idx[:, 1]) * shape[2] + idx[:, 2]
+        counts = np.bincount(flat, minlength=int(np.prod(shape)))
+        return cls(origin, float(spacing), shape, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                   np.argsort(flat, kind="stable").astype(np.int64))
+
+
+@njit(cache=True)
+def _neighbour_bins(c, origin, spacing, shape, dim, out):
+    """Flat indices of the (up to 27) bins around the bin of point c; returns how many."""
+    base = np.zeros(3, dtype=np.int64)
+    for k in range(dim):
+        base[k] = int(np.floor((c[k] - origin[k]) / spacing))
+    n = 0
+    for ix in range(base[0] - 1, base[0] + 2):
+        if ix < 0 or ix >= shape[0]:
+            continue
+        for iy in range(base[1] - 1, base[1] + 2):
+            if iy < 0 or iy >= shape[1]:
+                continue
+            lo = base[2] - 1 if dim == 3 else 0
+            hi = base[2] + 2 if dim == 3 else 1
+            for iz in range(lo, hi):
+                if iz < 0 or iz >= shape[2]:
+                    continue
+                out[n] = (ix * shape[1] + iy) * shape[2] + iz
+                n += 1
+    return n
+
+
 @njit(cache=True)
 def _clip(p0, d, c, R, dim):
     a = 0.0
@@ -59,83 +113,102 @@ def _clip(p0, d, c, R, dim):
 
 
 @njit(cache=True)
-def _permeability_sums(centers, starts, dirs, length3, weight, bin_of, bin_start, bin_items,
-                       origin, spacing, shape, R, dim, out):
-    """out[c] += weight * (t1 - t0) * d (x) d / |d| over pieces clipped to the AV of centre c."""
-    nb = np.empty(3, dtype=np.int64)
+def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape, bstart, items,
+                  R, dim, T, S):
+    """T[c] += wt (t1 - t0) d (x) d / |d|;  S[c, k] += ws[k] (t1 - t0), over pieces clipped to AV c."""
+    bins = np.empty(27, dtype=np.int64)
     for ci in range(centers.shape[0]):
         c = centers[ci]
-        for k in range(3):
-            nb[k] = 0
-        for k in range(dim):
-            nb[k] = int(np.floor((c[k] - origin[k]) / spacing))
-        for ix in range(nb[0] - 1, nb[0] + 2):
-            if ix < 0 or ix >= shape[0]:
-                continue
-            for iy in range(nb[1] - 1, nb[1] + 2):
-                if iy < 0 or iy >= shape[1]:
+        nb = _neighbour_bins(c, origin, spacing, shape, dim, bins)
+        for q in range(nb):
+            b = bins[q]
+            for r in range(bstart[b], bstart[b + 1]):
+                j = items[r]
+                frac = _clip(starts[j], dirs[j], c, R, dim)
+                if frac <= 0.0:
                     continue
-                for iz in range(nb[2] - 1 if dim == 3 else 0, nb[2] + 2 if dim == 3 else 1):
-                    if iz < 0 or iz >= shape[2]:
-                        continue
-                    b = (ix * shape[1] + iy) * shape[2] + iz
-                    for q in range(bin_start[b], bin_start[b + 1]):
-                        j = bin_items[q]
-                        frac = _clip(starts[j], dirs[j], c, R, dim)
-                        if frac <= 0.0:
-                            continue
-                        s = weight[j] * frac / length3[j]
-                        for I in range(dim):
-                            for J in range(dim):
-                                out[ci, I, J] += s * dirs[j, I] * dirs[j, J]
+                s = wt[j] * frac / length3[j]
+                for I in range(dim):
+                    for J in range(dim):
+                        T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
+                for k in range(ws.shape[1]):
+                    S[ci, k] += ws[j, k] * frac
 
 
-def _pieces(p0, p1, h):
-    ell = np.linalg.norm(p1 - p0, axis=1)
-    m = np.maximum(1, np.ceil(ell / h).astype(np.int64))
-    seg = np.repeat(np.arange(len(p0)), m)
-    k = np.arange(len(seg)) - np.repeat(np.cumsum(m) - m, m)
-    t0 = k / m[seg]
-    t1 = (k + 1) / m[seg]
-    d = p1 - p0
-    return seg, p0[seg] + t0[:, None] * d[seg], p0[seg] + t1[:, None] * d[seg]
+@njit(cache=True)
+def _point_sums(centers, points, w, origin, spacing, shape, bstart, items, R, dim, S):
+    """S[c, k] += w[p, k] for every point p within distance R of centre c."""
+    bins = np.empty(27, dtype=np.int64)
+    for ci in range(centers.shape[0]):
+        c = centers[ci]
+        nb = _neighbour_bins(c, origin, spacing, shape, dim, bins)
+        for q in range(nb):
+            b = bins[q]
+            for r in range(bstart[b], bstart[b + 1]):
+                j = items[r]
+                d2 = 0.0
+                for k in range(dim):
+                    e = points[j, k] - c[k]
+                    d2 += e * e
+                if d2 <= R * R:
+                    for k in range(w.shape[1]):
+                        S[ci, k] += w[j, k]
 
 
-def tensor_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, weight: np.ndarray,
-                R: float, dim: int) -> np.ndarray:
-    """S[c] = sum_a weight_a (t1 - t0) d_a (x) d_a / |d_a|_3D over the AV of radius R at each centre.
-
-    centers (m, >= dim); p0, p1 (k, 3) segment ends; d_a and the clipping use the first
-    ``dim`` components (the plane for dim = 2), |d_a| is the full 3D length.
-    """
-    if R <= 0:
+def _check_radius(R: float) -> None:
+    if not R > 0:
         raise ValueError(f"homogenization.av_radius must be > 0, got {R}")
+
+
+def _pad3(a: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(a), 3))
+    out[:, : a.shape[1]] = a
+    return out
+
+
+def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_weight: np.ndarray,
+                 scalar_weights: np.ndarray, R: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Clipped sums over the AV of radius R at each centre.
+
+    T[c] = sum_a tensor_weight_a (t1 - t0) d_a (x) d_a / |d_a|  (dim x dim; in-plane d in 2D)
+    S[c, k] = sum_a scalar_weights[a, k] (t1 - t0)   (t1 - t0: the clipped fraction of segment a)
+    centers (m, >= dim); p0, p1 (n, 3); |d_a| is the 3D length.
+    """
+    _check_radius(R)
+    ws = np.asarray(scalar_weights, float).reshape(len(p0), -1)
     m = len(centers)
-    out = np.zeros((m, dim, dim))
+    T, S = np.zeros((m, dim, dim)), np.zeros((m, ws.shape[1]))
     if len(p0) == 0 or m == 0:
-        return out
-    h = 0.5 * R
-    seg, a, b = _pieces(np.asarray(p0, float), np.asarray(p1, float), h)
+        return T, S
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    ell = np.linalg.norm(p1 - p0, axis=1)
+    pieces = np.maximum(1, np.ceil(ell / (0.5 * R)).astype(np.int64))
+    seg = np.repeat(np.arange(len(p0)), pieces)
+    k = np.arange(len(seg)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    d = p1 - p0
+    a = p0[seg] + (k / pieces[seg])[:, None] * d[seg]
+    b = p0[seg] + ((k + 1) / pieces[seg])[:, None] * d[seg]
     length3 = np.linalg.norm(b - a, axis=1)
     keep = length3 > 0
     seg, a, b, length3 = seg[keep], a[keep], b[keep], length3[keep]
-    dirs = np.ascontiguousarray((b - a)[:, :dim])
-    starts = np.ascontiguousarray(a[:, :dim])
-    mid = 0.5 * (a + b)[:, :dim]
-    spacing = R + 0.5 * h
-    lo = np.minimum(mid.min(axis=0), np.asarray(centers)[:, :dim].min(axis=0)) - spacing
-    hi = np.maximum(mid.max(axis=0), np.asarray(centers)[:, :dim].max(axis=0)) + spacing
-    shape = np.ones(3, dtype=np.int64)
-    shape[:dim] = np.ceil((hi - lo) / spacing).astype(np.int64) + 1
-    origin = np.zeros(3)
-    origin[:dim] = lo
-    idx = np.floor((mid - lo) / spacing).astype(np.int64)
-    flat = (idx[:, 0] * shape[1] + idx[:, 1]) * shape[2] + (idx[:, 2] if dim == 3 else 0)
-    order = np.argsort(flat, kind="stable")
-    counts = np.bincount(flat, minlength=int(np.prod(shape)))
-    bin_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    c = np.zeros((m, 3))
-    c[:, :dim] = np.asarray(centers)[:, :dim]
-    _permeability_sums(c, starts, dirs, length3, np.asarray(weight, float)[seg], flat, bin_start,
-                       order.astype(np.int64), origin, float(spacing), shape, float(R), dim, out)
-    return out
+    piece_ws = ws[seg] / pieces[seg][:, None]          # a piece holds 1/m of its segment
+    grid = Grid.build(0.5 * (a + b), centers, 1.25 * R, dim)
+    _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(a[:, :dim]),
+                  np.ascontiguousarray((b - a)[:, :dim]), length3,
+                  np.asarray(tensor_weight, float)[seg], np.ascontiguousarray(piece_ws),
+                  grid.origin, grid.spacing, grid.shape, grid.start, grid.items, float(R), dim, T, S)
+    return T, S
+
+
+def point_sums(centers: np.ndarray, points: np.ndarray, weights: np.ndarray, R: float, dim: int) -> np.ndarray:
+    """S[c, k] = sum of weights[p, k] over points p within R of centre c (in-plane in 2D)."""
+    _check_radius(R)
+    w = np.asarray(weights, float).reshape(len(points), -1)
+    S = np.zeros((len(centers), w.shape[1]))
+    if len(points) == 0 or len(centers) == 0:
+        return S
+    grid = Grid.build(points, centers, R, dim)
+    _point_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(np.asarray(points, float)[:, :dim]),
+                np.ascontiguousarray(w), grid.origin, grid.spacing, grid.shape, grid.start, grid.items,
+                float(R), dim, S)
+    return S
