@@ -289,6 +289,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
     history = []
     seen: dict[tuple[int, int], int] = {}
     rng = np.random.default_rng(12345)
+    margin = 0.25 if planar else 0.5      # extra clearance of a repair, as a fraction of r_a + r_b + eps
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
         viol = find_violations(x, parent, radius, tree, epsilon)
@@ -327,7 +328,8 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             cand.sort(key=lambda c: (c[0], c[1]))
             key = (min(a, b), max(a, b))
             seen[key] = seen.get(key, 0) + 1
-            thick = max(radius[a], radius[b]) > 3.0 * min(radius[a], radius[b])
+            # (3D only: in a crowded plane a moved terminal's own segment finds new neighbours)
+            thick = not planar and max(radius[a], radius[b]) > 3.0 * min(radius[a], radius[b])
             if seen[key] > 2 or thick:
                 # a terminal by a much thicker vessel, or moving the vessels did not help
                 # twice: relocate the terminal to a clear spot nearby
@@ -341,7 +343,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             for pinned, _, m, sm, at_node, away in cand:
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(away) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + 0.5 * viol.required[i]) * away / np.linalg.norm(away)
+                    target = x[at_node] + (deficit[i] + margin * viol.required[i]) * away / np.linalg.norm(away)
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         moved.update(int(k) for k in (a, b, at_node))
@@ -365,7 +367,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     else:
                         direction = np.cross(x[m] - x[parent[m]], x[other] - x[parent[other]])
                         direction /= max(np.linalg.norm(direction), 1e-300)
-                amount = (deficit[i] + 0.5 * viol.required[i]) * direction
+                amount = (deficit[i] + margin * viol.required[i]) * direction
                 base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
                 if not planar and not locator.contains((base + amount)[None])[0]:
                     continue
