@@ -121,6 +121,36 @@ run_resect.__doc__ = ("cut the mesh and the trees by resection.plane, mark orpha
                       "flow x resection.inflow_factor: trees.nc (+ .vtp, table) and mesh.msh beside it")
 
 
+def run_homogenize(cfg: dict, args) -> None:
+    from .homogenize.coefficients import homogenize
+    from .io.coefficients_files import write_coefficients
+    from .io.forest_files import read_forest
+    from .io.mesh_files import read_mesh
+    from .io.provenance import attributes
+
+    h = cfg["homogenization"]
+    mesh = read_mesh(args.mesh)
+    forest = read_forest(args.trees)
+    planar = bool(forest.attrs.get("planar", 0))
+    if planar != (mesh.dim == 2):
+        raise StepError(f"--mesh {args.mesh} is {mesh.dim}D but --trees {args.trees} was grown in a "
+                        f"{'2D' if planar else '3D'} domain")
+    eta = float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
+    t0 = time.perf_counter()
+    coeff = homogenize(mesh, forest, h["av_radius"], h["r_thresh"], h["source_sigma"], eta)
+    coeff.attrs.update(K_micro=h["K_micro"], time_s=time.perf_counter() - t0)
+    paths = write_coefficients(coeff, mesh, args.out, attributes("homogenize", {"homogenization": h}))
+    a = coeff.attrs
+    log.info("homogenized %d cells, AV %g mm, r_thresh %g mm in %.1f s: inflow %.6g (error %.2e), "
+             "%d/%d outlets", len(mesh.cells), h["av_radius"], h["r_thresh"], a["time_s"], a["inflow"],
+             a["mass_balance_in_relative"], a["n_outlets_supply"], a["n_outlets_drain"])
+    log.info("wrote %s", ", ".join(str(p) for p in paths))
+
+
+run_homogenize.__doc__ = ("averaged permeabilities, perfusion coefficients, exact-mass sources and "
+                          "sinks per cell: homogenized.nc (+ .xdmf, .png in 2D)")
+
+
 def _not_yet(issue: str):
     def run(cfg, args):
         raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
@@ -133,7 +163,7 @@ STEPS = {
     "mesh": ((), run_mesh),
     "trees": (("mesh",), run_trees),
     "resect": (("mesh", "trees"), run_resect),
-    "homogenize": (("mesh", "trees"), _not_yet("homogenization issue")),
+    "homogenize": (("mesh", "trees"), run_homogenize),
     "perfuse": (("mesh", "coefficients"), _not_yet("perfusion issue")),
     "grow": (("mesh", "trees", "coefficients", "reference"), _not_yet("growth issue")),
     "collect": (("inputs",), _not_yet("growth issue: study collection")),
