@@ -118,3 +118,31 @@ def test_trees_bad_input(cli, tmp_path, disk_mesh, sets, code, message):
     proc = cli("trees", "--mesh", disk_mesh, *SMALL_TREES, *sets, "--out", out)
     assert proc.returncode == code and message in proc.stderr
     assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_homogenize_step_and_bad_input(cli, tmp_path, disk_mesh):
+    import xarray as xr
+    trees = tmp_path / "trees.nc"
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees, check=True)
+    out = tmp_path / "h" / "homogenized.nc"
+    cli("homogenize", "--mesh", disk_mesh, "--trees", trees, "--set", "homogenization.av_radius=2",
+        "--out", out, check=True)
+    with xr.open_dataset(out) as ds:
+        assert ds["K_supply"].dims == ("cell", "i", "j") and ds["K_supply"].attrs["units"] == "mm3 s kg-1"
+        assert float((ds["source_in"] * ds["cell_volume"]).sum()) == pytest.approx(80.0, rel=1e-12)
+        assert ds.attrs["av_radius"] == 2.0 and ds.attrs["K_micro"] == pytest.approx(1 / 180)
+    assert sorted(p.name for p in out.parent.iterdir()) == [
+        "homogenized.h5", "homogenized.nc", "homogenized.png", "homogenized.xdmf"]
+    bad = tmp_path / "bad"
+    proc = cli("homogenize", "--mesh", disk_mesh, "--trees", trees, "--set", "homogenization.av_radius=0",
+               "--out", bad / "h.nc")
+    assert proc.returncode == 2 and "'homogenization.av_radius' = 0 is invalid" in proc.stderr
+    notrees = tmp_path / "notrees.nc"
+    xr.Dataset({"position": (("node", "xyz"), np.zeros((2, 3)))}).to_netcdf(notrees)
+    proc = cli("homogenize", "--mesh", disk_mesh, "--trees", notrees, "--out", bad / "h.nc")
+    assert proc.returncode == 1 and "missing variables parent" in proc.stderr
+    ball = tmp_path / "ball" / "mesh.msh"
+    cli("mesh", "--set", "domain.kind=ellipsoid", "--set", "domain.mesh_size=3", "--out", ball, check=True)
+    proc = cli("homogenize", "--mesh", ball, "--trees", trees, "--out", bad / "h.nc")
+    assert proc.returncode == 1 and "is 3D but --trees" in proc.stderr
+    assert not bad.exists()

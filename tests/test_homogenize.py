@@ -89,3 +89,101 @@ def test_point_sums():
     S2 = point_sums(centres[:, :2], pts, w, 0.8, 2)
     inside = np.linalg.norm(pts[:, :2] - centres[0, :2], axis=1) <= 0.8
     assert np.allclose(S2[0], w[inside].sum(axis=0))
+
+
+# ----------------------------------------------------------------------------- compartments, beta, sources
+
+import math  # noqa: E402
+
+from liverstudy.homogenize.coefficients import av_volume, homogenize  # noqa: E402
+from liverstudy.homogenize.compartments import compartmentalize  # noqa: E402
+from liverstudy.homogenize.sources import spread  # noqa: E402
+from liverstudy.mesh import generate as meshgen  # noqa: E402
+from liverstudy.trees.forest import Forest, TreeInfo  # noqa: E402
+from liverstudy.trees.generate import forest_hydraulics  # noqa: E402
+
+ETA = 3.6e-6
+
+
+def _two_level_forest():
+    """A supplying tree root -> b (thick) -> 4 thin terminal segments, and a draining mirror image."""
+    def tree(sign, offset):
+        x = np.array([[0, sign * 4.0, 0], [0, sign * 1.0, 0], [-0.6, sign * 0.4, 0], [0.6, sign * 0.4, 0],
+                      [-0.3, sign * 0.2, 0], [0.3, sign * 0.2, 0]])
+        parent = np.array([-1, 0, 1, 1, 1, 1]) + np.array([0, offset, offset, offset, offset, offset])
+        parent[0] = -1
+        return x, parent
+    xs, ps = tree(1, 0)
+    xd, pd = tree(-1, 6)
+    x = np.vstack([xs, xd])
+    parent = np.concatenate([ps, pd])
+    tree_id = np.repeat([0, 1], 6)
+    infos = (TreeInfo("supply", "supply", 0.4, 0.2, 8.0, 4, {"eta": ETA}),
+             TreeInfo("drain", "drain", 0.0, 0.2, 8.0, 4, {"eta": ETA}))
+    flow, radius, pressure = forest_hydraulics(x, parent, tree_id, infos, ETA)
+    return Forest(position=x, parent=parent, tree=tree_id, radius=radius, flow=flow, pressure=pressure,
+                  active=np.ones(12, bool), trees=infos, attrs={"planar": 1})
+
+
+def test_compartments_of_a_two_level_tree():
+    f = _two_level_forest()
+    thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())        # root segment upper, the rest lower
+    comps = compartmentalize(f, thresh)
+    s = comps["supply"]
+    assert s.upper.tolist() == [1] and sorted(s.lower.tolist()) == [2, 3, 4, 5]
+    assert s.outlets.tolist() == [1] and s.outlet_flow[0] == pytest.approx(8.0)
+    assert sorted(s.terminals.tolist()) == [2, 3, 4, 5]
+    assert s.micro_pressure == pytest.approx(0.2) and comps["drain"].micro_pressure == pytest.approx(0.2)
+    # everything resolved: the terminals themselves are the outlets
+    allup = compartmentalize(f, 1e-6)["supply"]
+    assert sorted(allup.outlets.tolist()) == [2, 3, 4, 5] and allup.outlet_flow.sum() == pytest.approx(8.0)
+
+
+def test_beta_and_mean_pressure_match_a_hand_computation():
+    f = _two_level_forest()
+    thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())
+    mesh = meshgen.disk(5.0, 0.5)
+    R = 1.5
+    c = homogenize(mesh, f, R, thresh, None, ETA)
+    cell = int(np.argmin(np.linalg.norm(mesh.centroids() - [0.0, 0.5], axis=1)))
+    centre = mesh.centroids()[cell]
+    # by hand: lower supplying segments 2..5, all wholly inside the AV around (0, 0.5)
+    segs = [2, 3, 4, 5]
+    assert all(np.linalg.norm(f.position[[s, f.parent[s]], :2] - centre, axis=1).max() < R for s in segs)
+    ell = np.array([np.linalg.norm(f.position[s] - f.position[f.parent[s]]) for s in segs])
+    r = f.radius[segs]
+    vol = math.pi * r**2 * ell
+    p_a = 0.5 * (f.pressure[segs] + f.pressure[f.parent[segs]])
+    p_bar = np.sum(vol * p_a) / vol.sum()
+    assert c.p_supply_bar[cell] == pytest.approx(p_bar, rel=1e-12)
+    q_bar = f.flow[segs].sum() / av_volume(R, 2)
+    assert c.beta_supply[cell] == pytest.approx(q_bar / abs(p_bar - 0.2), rel=1e-12)
+    K = sum(r_**4 * np.outer(d, d) / l_ for r_, d, l_ in
+            zip(r, [f.position[s, :2] - f.position[f.parent[s], :2] for s in segs], ell))
+    assert np.allclose(c.K_supply[cell], math.pi / (8 * ETA * av_volume(R, 2)) * K, rtol=1e-12)
+    assert np.allclose(c.K_supply, np.transpose(c.K_supply, (0, 2, 1)))
+    assert np.all(np.linalg.eigvalsh(c.K_supply) >= -1e-12 * np.abs(c.K_supply).max())
+
+
+@pytest.mark.parametrize("sigma", [0.01, 0.2, 0.7, 2.0])
+def test_sources_conserve_the_inflow_exactly(sigma):
+    mesh = meshgen.disk(10.0, 0.5)
+    rng = np.random.default_rng(0)
+    pts = np.pad(rng.uniform(-9.5, 9.5, (50, 2)), ((0, 0), (0, 1)))
+    pts = pts[np.linalg.norm(pts, axis=1) < 9.8]
+    Q = rng.uniform(0.1, 3.0, len(pts))
+    src = spread(mesh, pts, Q, sigma)
+    assert np.sum(src * mesh.cell_volumes()) == pytest.approx(Q.sum(), rel=1e-12)
+    assert np.all(src >= 0)
+
+
+def test_homogenized_mass_balance_and_sigma_independence():
+    f = _two_level_forest()
+    mesh = meshgen.disk(5.0, 0.5)
+    totals = []
+    for sigma in (0.1, 0.5, None):
+        c = homogenize(mesh, f, 1.0, 0.05, sigma, ETA)
+        assert abs(c.attrs["mass_balance_in_relative"]) < 1e-12
+        assert abs(c.attrs["mass_balance_out_relative"]) < 1e-12
+        totals.append(np.sum(c.source_in * c.cell_volume))
+    assert np.allclose(totals, 8.0, rtol=1e-12)

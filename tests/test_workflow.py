@@ -74,28 +74,36 @@ def test_bad_config_stops_with_the_key(tmp_path):
 
 
 def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(tmp_path):
+    """`all` builds the deepest implemented stage; a config edit reruns exactly the affected jobs."""
     wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}}))
     _snakemake(wd)                                           # `all`: the implemented stages
     run = wd / "results/default/mesh-base"
     for name in ("mesh.msh", "mesh.xdmf", "mesh.h5", "mesh.json",
                  "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md",
-                 "trees-base/resect-base/trees.nc", "trees-base/resect-base/mesh.xdmf"):
+                 "trees-base/resect-base/trees.nc", "trees-base/resect-base/mesh.xdmf",
+                 "trees-base/healthy/homogenize-base/homogenized.nc",
+                 "trees-base/resect-base/homogenize-base/homogenized.nc"):
         assert (run / name).exists(), name
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
     assert "Nothing to be done" in _snakemake(wd, "-n").stdout
 
     def edit(section, values):
+        """Change the config, list what would rerun, then bring the study up to date."""
         cfg = yaml.safe_load((wd / "config/config.yaml").read_text())
         cfg.setdefault(section, {}).update(values)
         (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
-        return _snakemake(wd, "-n")
+        dry = _snakemake(wd, "-n")
+        _snakemake(wd)
+        return dry
 
     # a growth parameter touches neither the mesh nor the trees ...
     assert "Nothing to be done" in edit("growth", {"E": 6.0}).stdout
     # ... the resection reruns only the resection, the tree seed the trees and what follows ...
-    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "all": 1}
-    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "all": 1}
+    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "homogenize": 1, "all": 1}
+    assert _job_counts(edit("homogenization", {"av_radius": 2.0}).stdout) == {"homogenize": 2, "all": 1}
+    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "homogenize": 2, "all": 1}
     # ... and a mesh parameter reruns everything from the mesh on
     out = edit("domain", {"mesh_size": 0.8}).stdout
-    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "all": 1} and "params" in out.lower()
+    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2, "all": 1}
+    assert "params" in out.lower()

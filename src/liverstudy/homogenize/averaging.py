@@ -175,7 +175,8 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     centers (m, >= dim); p0, p1 (n, 3); |d_a| is the 3D length.
     """
     _check_radius(R)
-    ws = np.asarray(scalar_weights, float).reshape(len(p0), -1)
+    ws = np.asarray(scalar_weights, float)
+    ws = ws[:, None] if ws.ndim == 1 else ws
     m = len(centers)
     T, S = np.zeros((m, dim, dim)), np.zeros((m, ws.shape[1]))
     if len(p0) == 0 or m == 0:
@@ -203,7 +204,8 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
 def point_sums(centers: np.ndarray, points: np.ndarray, weights: np.ndarray, R: float, dim: int) -> np.ndarray:
     """S[c, k] = sum of weights[p, k] over points p within R of centre c (in-plane in 2D)."""
     _check_radius(R)
-    w = np.asarray(weights, float).reshape(len(points), -1)
+    w = np.asarray(weights, float)
+    w = w[:, None] if w.ndim == 1 else w
     S = np.zeros((len(centers), w.shape[1]))
     if len(points) == 0 or len(centers) == 0:
         return S
