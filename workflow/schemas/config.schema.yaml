@@ -306,7 +306,9 @@ properties:
         exclusiveMinimum: 0
         default: null
         units: mm
-        description: Width of the Gaussian spreading each resolved outlet; null means av_radius / 2.
+        description: >-
+          Standard deviation of the Gaussian that spreads each resolved outlet's flow; null
+          means av_radius / 3 (3 sigma = the AV radius, so the inflow stays within the AV).
       K_micro:
         type: number
         exclusiveMinimum: 0

@@ -1,0 +1,87 @@
+"""Homogenization timings: the paper's disk (about 46,000 triangles, full-size trees) at AV 1 and 5 mm,
+a 3D liver case, and the grid kernel against a brute-force reference.
+
+    .venv/bin/python benchmarks/homogenize.py [--liver-terminals 16000 --liver-mesh-size 3.5]
+        -> results/benchmarks/homogenize.json, results/benchmarks/homogenize-av*.png
+"""
+import argparse
+import time
+
+import numpy as np
+from _common import OUT_DIR, peak_rss_mib, timer, write
+
+from liverstudy import config as lsconfig
+from liverstudy.homogenize.averaging import clip_interval, segment_sums
+from liverstudy.homogenize.coefficients import homogenize
+from liverstudy.io.coefficients_files import plot_2d
+from liverstudy.mesh.build import build_mesh
+from liverstudy.trees.generate import build_forest
+
+
+def case(sets):
+    cfg = lsconfig.load(None, sets)
+    mesh = build_mesh(cfg["domain"])
+    t0 = time.perf_counter()
+    forest = build_forest(mesh, cfg["domain"], cfg["trees"])
+    return cfg, mesh, forest, time.perf_counter() - t0
+
+
+def run(mesh, forest, R, label, png=None):
+    rec = {"case": label, "av_radius": R, "cells": len(mesh.cells), "segments": int(np.sum(forest.parent >= 0))}
+    with timer(rec):
+        c = homogenize(mesh, forest, R, 0.1, None, 3.6e-6)
+    rec.update(peak_rss_mib=round(peak_rss_mib(), 1), mass_balance_in_relative=c.attrs["mass_balance_in_relative"],
+               n_lower_supply=c.attrs["n_lower_supply"], beta_supply_median=float(np.median(c.beta_supply)))
+    if png:
+        plot_2d(mesh, c, png)
+        rec["png"] = str(png)
+    print(rec, flush=True)
+    return rec
+
+
+def brute_force_check():
+    rng = np.random.default_rng(0)
+    p0 = rng.uniform(-10, 10, (4000, 3))
+    p1 = p0 + rng.normal(scale=0.4, size=p0.shape)
+    w = rng.uniform(size=4000)
+    centres = rng.uniform(-10, 10, (2000, 3))
+    R = 2.0
+    t0 = time.perf_counter()
+    T, _ = segment_sums(centres, p0, p1, w, np.zeros((4000, 0)), R, 3)
+    fast = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    d = p1 - p0
+    ell = np.linalg.norm(d, axis=1)
+    ref = np.empty_like(T)
+    for k, c in enumerate(centres):
+        a, b = clip_interval(p0, p1, c, R)
+        ref[k] = np.einsum("a,ai,aj->ij", w * np.maximum(b - a, 0) / ell, d, d)
+    brute = time.perf_counter() - t0
+    return {"centres": 2000, "segments": 4000, "grid_s": fast, "brute_force_s": brute,
+            "speed_up": brute / fast, "max_abs_difference": float(np.abs(T - ref).max()),
+            "max_abs_value": float(np.abs(ref).max())}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--liver-terminals", type=int, default=16000)
+    ap.add_argument("--liver-mesh-size", type=float, default=3.5)
+    args = ap.parse_args()
+    segment_sums(np.zeros((1, 3)), np.zeros((1, 3)), np.ones((1, 3)), np.ones(1), np.ones((1, 1)), 1.0, 3)  # JIT
+    results = {"targets": {"disk_av1_s": 30, "disk_av5_s": 120}, "brute_force": brute_force_check()}
+    print(results["brute_force"], flush=True)
+    _, mesh, forest, t_trees = case(["domain.mesh_size=0.125", "trees.networks.supply.terminals=21991",
+                                     "trees.networks.drain.terminals=21929"])
+    results["disk"] = [run(mesh, forest, R, "disk paper", OUT_DIR / f"homogenize-av{R:g}.png") for R in (1.0, 5.0)]
+    results["disk_trees_s"] = t_trees
+    n = args.liver_terminals
+    _, mesh, forest, t_trees = case(["domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
+                                     f"trees.networks.supply.terminals={n}", "trees.networks.supply.flow=1000",
+                                     f"trees.networks.drain.terminals={n}", "trees.networks.drain.flow=1000"])
+    results["liver"] = [run(mesh, forest, 5.0, f"liver, {n} terminals per tree")]
+    results["liver_trees_s"] = t_trees
+    write("homogenize", results)
+
+
+if __name__ == "__main__":
+    main()
