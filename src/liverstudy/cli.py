@@ -82,33 +82,40 @@ run_trees.__doc__ = ("power-optimal, non-intersecting vascular trees in the mesh
                      "(+ .vtp for ParaView, statistics .md/.csv)")
 
 
-def run_resect(cfg: dict, args) -> None:
-    import json
+def _mesh_and_forest(args, cfg: dict):
+    """The --mesh and --trees inputs, checked to be of one dimension, and the trees' viscosity."""
+    from .io.forest_files import read_forest
+    from .io.mesh_files import read_mesh
 
-    from .io.forest_files import read_forest, write_forest
-    from .io.mesh_files import read_mesh, write_mesh
+    mesh = read_mesh(args.mesh)
+    forest = read_forest(args.trees)
+    planar = bool(forest.attrs.get("planar", 0))
+    if planar != (mesh.dim == 2):
+        raise StepError(f"--mesh {args.mesh} is {mesh.dim}D but --trees {args.trees} was grown in a "
+                        f"{'2D' if planar else '3D'} domain")
+    return mesh, forest, float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
+
+
+def run_resect(cfg: dict, args) -> None:
+    from .io.forest_files import write_forest
+    from .io.mesh_files import write_mesh
     from .io.provenance import attributes
     from .resect.cut import cut_mesh, plane_indicator, resect_forest
     from .trees.stats import to_markdown
 
     res = cfg["resection"]
-    mesh = read_mesh(args.mesh)
-    forest = read_forest(args.trees)
+    mesh, forest, eta = _mesh_and_forest(args, cfg)
     if res["plane"] is None:
         removed = lambda x: np.zeros(np.asarray(x).shape[:-1], bool)
     else:
         removed = plane_indicator(res["plane"]["point"], res["plane"]["normal"], res["offset"])
     remnant, kept_cells = cut_mesh(mesh, removed)
-    eta = float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
     resected, rows = resect_forest(forest, removed, res["inflow_factor"], eta)
     out = Path(args.out)
     prov = attributes("resect", {"resection": res})
     write_forest(resected, out, prov, texts={f"{out.stem}-resection.md": to_markdown(rows)})
-    msh = out.with_name("mesh.msh")
-    write_mesh(remnant, msh, dict(prov, source_mesh=str(args.mesh)))
-    summary = json.loads(msh.with_suffix(".json").read_text())
-    summary["source_cells"] = kept_cells.tolist()
-    msh.with_suffix(".json").write_text(json.dumps(summary))
+    write_mesh(remnant, out.with_name("mesh.msh"), dict(prov, source_mesh=str(args.mesh)),
+               extra={"source_cells": kept_cells.tolist()})
     for r in rows:
         log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
                  r["tree"], r["N_vessel_before"], r["N_vessel"], r["N_term_before"], r["N_term"],
@@ -124,18 +131,10 @@ run_resect.__doc__ = ("cut the mesh and the trees by resection.plane, mark orpha
 def run_homogenize(cfg: dict, args) -> None:
     from .homogenize.coefficients import homogenize
     from .io.coefficients_files import write_coefficients
-    from .io.forest_files import read_forest
-    from .io.mesh_files import read_mesh
     from .io.provenance import attributes
 
     h = cfg["homogenization"]
-    mesh = read_mesh(args.mesh)
-    forest = read_forest(args.trees)
-    planar = bool(forest.attrs.get("planar", 0))
-    if planar != (mesh.dim == 2):
-        raise StepError(f"--mesh {args.mesh} is {mesh.dim}D but --trees {args.trees} was grown in a "
-                        f"{'2D' if planar else '3D'} domain")
-    eta = float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
+    mesh, forest, eta = _mesh_and_forest(args, cfg)
     t0 = time.perf_counter()
     coeff = homogenize(mesh, forest, h["av_radius"], h["r_thresh"], h["source_sigma"], eta)
     coeff.attrs.update(K_micro=h["K_micro"], time_s=time.perf_counter() - t0)

@@ -70,8 +70,8 @@ class Grid:
 
 
 @njit(cache=True)
-def _neighbour_bins(c, origin, spacing, shape, dim, out):
-    """Flat indices of the (up to 27) bins around the bin of point c; returns how many."""
+def _candidates(c, origin, spacing, shape, bstart, items, dim, out):
+    """Items of the (up to 27) bins around the bin of point c, written to out; returns how many."""
     base = np.zeros(3, dtype=np.int64)
     for k in range(dim):
         base[k] = int(np.floor((c[k] - origin[k]) / spacing))
@@ -87,8 +87,10 @@ def _neighbour_bins(c, origin, spacing, shape, dim, out):
             for iz in range(lo, hi):
                 if iz < 0 or iz >= shape[2]:
                     continue
-                out[n] = (ix * shape[1] + iy) * shape[2] + iz
-                n += 1
+                b = (ix * shape[1] + iy) * shape[2] + iz
+                for r in range(bstart[b], bstart[b + 1]):
+                    out[n] = items[r]
+                    n += 1
     return n
 
 
@@ -116,43 +118,37 @@ def _clip(p0, d, c, R, dim):
 def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape, bstart, items,
                   R, dim, T, S):
     """T[c] += wt (t1 - t0) d (x) d / |d|;  S[c, k] += ws[k] (t1 - t0), over pieces clipped to AV c."""
-    bins = np.empty(27, dtype=np.int64)
+    buf = np.empty(items.shape[0], dtype=np.int64)
     for ci in range(centers.shape[0]):
         c = centers[ci]
-        nb = _neighbour_bins(c, origin, spacing, shape, dim, bins)
-        for q in range(nb):
-            b = bins[q]
-            for r in range(bstart[b], bstart[b + 1]):
-                j = items[r]
-                frac = _clip(starts[j], dirs[j], c, R, dim)
-                if frac <= 0.0:
-                    continue
-                s = wt[j] * frac / length3[j]
-                for I in range(dim):
-                    for J in range(dim):
-                        T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
-                for k in range(ws.shape[1]):
-                    S[ci, k] += ws[j, k] * frac
+        for q in range(_candidates(c, origin, spacing, shape, bstart, items, dim, buf)):
+            j = buf[q]
+            frac = _clip(starts[j], dirs[j], c, R, dim)
+            if frac <= 0.0:
+                continue
+            s = wt[j] * frac / length3[j]
+            for I in range(dim):
+                for J in range(dim):
+                    T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
+            for k in range(ws.shape[1]):
+                S[ci, k] += ws[j, k] * frac
 
 
 @njit(cache=True)
 def _point_sums(centers, points, w, origin, spacing, shape, bstart, items, R, dim, S):
     """S[c, k] += w[p, k] for every point p within distance R of centre c."""
-    bins = np.empty(27, dtype=np.int64)
+    buf = np.empty(items.shape[0], dtype=np.int64)
     for ci in range(centers.shape[0]):
         c = centers[ci]
-        nb = _neighbour_bins(c, origin, spacing, shape, dim, bins)
-        for q in range(nb):
-            b = bins[q]
-            for r in range(bstart[b], bstart[b + 1]):
-                j = items[r]
-                d2 = 0.0
-                for k in range(dim):
-                    e = points[j, k] - c[k]
-                    d2 += e * e
-                if d2 <= R * R:
-                    for k in range(w.shape[1]):
-                        S[ci, k] += w[j, k]
+        for q in range(_candidates(c, origin, spacing, shape, bstart, items, dim, buf)):
+            j = buf[q]
+            d2 = 0.0
+            for k in range(dim):
+                e = points[j, k] - c[k]
+                d2 += e * e
+            if d2 <= R * R:
+                for k in range(w.shape[1]):
+                    S[ci, k] += w[j, k]
 
 
 def _check_radius(R: float) -> None:

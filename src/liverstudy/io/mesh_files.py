@@ -34,15 +34,15 @@ def _meshio(mesh: Mesh) -> meshio.Mesh:
     )
 
 
-def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict) -> dict[str, Path]:
-    """Write mesh.msh, mesh.xdmf/.h5 (cells only, same order) and mesh.json (summary + provenance)."""
+def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict | None = None) -> dict[str, Path]:
+    """Write mesh.msh, mesh.xdmf/.h5 (cells only, same order) and mesh.json (summary, provenance, extra)."""
     out = mesh_outputs(msh_path)
     if out["msh"].suffix != ".msh":
         raise MeshFileError(f"mesh output must end in .msh: {out['msh']}")
     with atomic_outputs(out["msh"], out["xdmf"], out["h5"], out["json"]) as (msh, xdmf, _h5, js):
         meshio.write(msh, _meshio(mesh), file_format="gmsh22", binary=False)
         meshio.write(xdmf, meshio.Mesh(mesh.points, [(mesh.cell_type, mesh.cells)]))
-        js.write_text(json.dumps({"summary": mesh.summary(), "provenance": attributes}, indent=2))
+        js.write_text(json.dumps({"summary": mesh.summary(), "provenance": attributes, **(extra or {})}))
     return out
 
 
