@@ -256,9 +256,9 @@ def _split_many(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
-def _relocate_terminal(x, tree, radius, t, required, epsilon, planar, locator, rng, index,
+def _relocate_terminal(x, parent, tree, radius, t, required, epsilon, planar, locator, rng, index,
                        n_candidates: int = 48) -> bool:
-    """Move terminal t (in place) to the nearby spot with the most clearance from other trees.
+    """Move terminal t (in place) to the nearby spot where its whole segment is clearest of other trees.
 
     ``index(tree)`` gives a SegmentIndex of the segments of all other trees.
     """
@@ -270,11 +270,13 @@ def _relocate_terminal(x, tree, radius, t, required, epsilon, planar, locator, r
         step = rng.normal(size=(n_candidates, 3))
         step /= np.linalg.norm(step, axis=1, keepdims=True)
     cand = x[t] + rho[:, None] * step
-    inside = locator.contains(cand)
-    if not inside.any():
+    cand = cand[locator.contains(cand)]
+    if len(cand) == 0:
         return False
-    cand = cand[inside]
-    margin = index(tree[t]).clearance(cand, search=4 * required) - radius[t] - epsilon
+    along = np.array([0.25, 0.5, 0.75, 1.0])
+    samples = x[parent[t]] + along[None, :, None] * (cand - x[parent[t]])[:, None, :]
+    clear = index(tree[t]).clearance(samples.reshape(-1, 3), search=4 * required)
+    margin = clear.reshape(len(cand), len(along)).min(axis=1) - radius[t] - epsilon
     best = int(np.argmax(margin))
     if margin[best] <= 0:
         return False
@@ -288,6 +290,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
     n_repaired = n_terminals_moved = 0
     history = []
     seen: dict[tuple[int, int], int] = {}
+    relocated: dict[int, int] = {}          # a terminal is relocated at most 3 times
     rng = np.random.default_rng(12345)
     margin = 0.25 if planar else 0.5      # extra clearance of a repair, as a fraction of r_a + r_b + eps
     for rnd in range(max_rounds):
@@ -334,8 +337,10 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 # a terminal by a much thicker vessel, or moving the vessels did not help
                 # twice: relocate the terminal to a clear spot nearby
                 terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
-                if terms and _relocate_terminal(x, tree, radius, terms[0][4], viol.required[i],
-                                                epsilon, planar, locator, rng, other_trees):
+                if terms and relocated.get(terms[0][4], 0) < 3 and _relocate_terminal(
+                        x, parent, tree, radius, terms[0][4], viol.required[i], epsilon, planar,
+                        locator, rng, other_trees):
+                    relocated[terms[0][4]] = relocated.get(terms[0][4], 0) + 1
                     moved.update((a, b))
                     n_repaired += 1
                     n_terminals_moved += 1
