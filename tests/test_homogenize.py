@@ -172,9 +172,10 @@ def test_sources_conserve_the_inflow_exactly(sigma):
     pts = np.pad(rng.uniform(-9.5, 9.5, (50, 2)), ((0, 0), (0, 1)))
     pts = pts[np.linalg.norm(pts, axis=1) < 9.8]
     Q = rng.uniform(0.1, 3.0, len(pts))
-    src = spread(mesh, pts, Q, sigma)
-    assert np.sum(src * mesh.cell_volumes()) == pytest.approx(Q.sum(), rel=1e-12)
-    assert np.all(src >= 0)
+    per_cell = spread(mesh, pts, Q, sigma, max_pairs=5000)[:, 0]      # several chunks
+    assert per_cell.sum() == pytest.approx(Q.sum(), rel=1e-12)
+    assert np.all(per_cell >= 0)
+    assert np.allclose(per_cell, spread(mesh, pts, Q, sigma)[:, 0], rtol=1e-12, atol=1e-15)
 
 
 def test_homogenized_mass_balance_and_sigma_independence():

@@ -10,9 +10,11 @@ paper's eq. for K_IJ then is
 
 and a volume-weighted average uses the clipped volume pi r^2 (t1 - t0) |d_a|. Both are
 linear in t1 - t0, so cutting a segment into pieces and clipping each piece gives the
-same sums. Pieces (no longer than R / 2) and points are binned on a uniform grid of
-spacing R + R / 4, so only the 3^d neighbouring bins of a centre are visited: work grows
-with cells x (segments per AV) and memory with cells + segments, never their product.
+same sums. Pieces (no longer than R / 4) are binned by midpoint on a grid of spacing
+R / 4 with precomputed per-bin sums: a bin wholly inside an AV adds its sums at once,
+only the bins cut by the AV's boundary clip their pieces. Points are binned on a grid of
+spacing R (3^d neighbouring bins per centre). Memory grows with cells + segments, never
+their product.
 """
 from __future__ import annotations
 
@@ -115,23 +117,62 @@ def _clip(p0, d, c, R, dim):
 
 
 @njit(cache=True)
+def _bin_box_distances(c, origin, spacing, ix, iy, iz, dim, pad):
+    """(min, max) distance from c to the box of bin (ix, iy, iz) grown by pad."""
+    lo2 = 0.0
+    hi2 = 0.0
+    idx = (ix, iy, iz)
+    for k in range(dim):
+        a = origin[k] + idx[k] * spacing - pad
+        b = a + spacing + 2.0 * pad
+        near = max(a - c[k], 0.0, c[k] - b)
+        far = max(abs(c[k] - a), abs(c[k] - b))
+        lo2 += near * near
+        hi2 += far * far
+    return np.sqrt(lo2), np.sqrt(hi2)
+
+
+@njit(cache=True)
 def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape, bstart, items,
-                  R, dim, T, S):
-    """T[c] += wt (t1 - t0) d (x) d / |d|;  S[c, k] += ws[k] (t1 - t0), over pieces clipped to AV c."""
-    buf = np.empty(items.shape[0], dtype=np.int64)
+                  bin_T, bin_S, half, R, dim, T, S):
+    """T[c] += wt (t1 - t0) d (x) d / |d|;  S[c, k] += ws[k] (t1 - t0), over pieces clipped to AV c.
+
+    Bins wholly inside the AV add their precomputed sums (bin_T, bin_S); only bins cut by
+    the AV boundary clip their pieces one by one.
+    """
+    reach = int(np.ceil((R + half) / spacing))
     for ci in range(centers.shape[0]):
         c = centers[ci]
-        for q in range(_candidates(c, origin, spacing, shape, bstart, items, dim, buf)):
-            j = buf[q]
-            frac = _clip(starts[j], dirs[j], c, R, dim)
-            if frac <= 0.0:
-                continue
-            s = wt[j] * frac / length3[j]
-            for I in range(dim):
-                for J in range(dim):
-                    T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
-            for k in range(ws.shape[1]):
-                S[ci, k] += ws[j, k] * frac
+        base = np.zeros(3, dtype=np.int64)
+        for k in range(dim):
+            base[k] = int(np.floor((c[k] - origin[k]) / spacing))
+        zlo = base[2] - reach if dim == 3 else 0
+        zhi = base[2] + reach + 1 if dim == 3 else 1
+        for ix in range(max(base[0] - reach, 0), min(base[0] + reach + 1, shape[0])):
+            for iy in range(max(base[1] - reach, 0), min(base[1] + reach + 1, shape[1])):
+                for iz in range(max(zlo, 0), min(zhi, shape[2])):
+                    near, far = _bin_box_distances(c, origin, spacing, ix, iy, iz, dim, half)
+                    if near > R:
+                        continue
+                    b = (ix * shape[1] + iy) * shape[2] + iz
+                    if far <= R:
+                        for I in range(dim):
+                            for J in range(dim):
+                                T[ci, I, J] += bin_T[b, I, J]
+                        for k in range(ws.shape[1]):
+                            S[ci, k] += bin_S[b, k]
+                        continue
+                    for r in range(bstart[b], bstart[b + 1]):
+                        j = items[r]
+                        frac = _clip(starts[j], dirs[j], c, R, dim)
+                        if frac <= 0.0:
+                            continue
+                        s = wt[j] * frac / length3[j]
+                        for I in range(dim):
+                            for J in range(dim):
+                                T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
+                        for k in range(ws.shape[1]):
+                            S[ci, k] += ws[j, k] * frac
 
 
 @njit(cache=True)
@@ -179,7 +220,8 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
         return T, S
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     ell = np.linalg.norm(p1 - p0, axis=1)
-    pieces = np.maximum(1, np.ceil(ell / (0.5 * R)).astype(np.int64))
+    h = 0.25 * R                                          # piece length bound
+    pieces = np.maximum(1, np.ceil(ell / h).astype(np.int64))
     seg = np.repeat(np.arange(len(p0)), pieces)
     k = np.arange(len(seg)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
     d = p1 - p0
@@ -189,11 +231,20 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     keep = length3 > 0
     seg, a, b, length3 = seg[keep], a[keep], b[keep], length3[keep]
     piece_ws = ws[seg] / pieces[seg][:, None]          # a piece holds 1/m of its segment
-    grid = Grid.build(0.5 * (a + b), centers, 1.25 * R, dim)
+    piece_wt = np.asarray(tensor_weight, float)[seg]
+    dirs = (b - a)[:, :dim]
+    grid = Grid.build(0.5 * (a + b), centers, 0.25 * R, dim)
+    n_bins = len(grid.start) - 1
+    flat = np.empty(len(seg), dtype=np.int64)
+    flat[grid.items] = np.repeat(np.arange(n_bins), np.diff(grid.start))
+    bin_T = np.zeros((n_bins, dim, dim))
+    np.add.at(bin_T, flat, (piece_wt / length3)[:, None, None] * dirs[:, :, None] * dirs[:, None, :])
+    bin_S = np.zeros((n_bins, ws.shape[1]))
+    np.add.at(bin_S, flat, piece_ws)
     _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(a[:, :dim]),
-                  np.ascontiguousarray((b - a)[:, :dim]), length3,
-                  np.asarray(tensor_weight, float)[seg], np.ascontiguousarray(piece_ws),
-                  grid.origin, grid.spacing, grid.shape, grid.start, grid.items, float(R), dim, T, S)
+                  np.ascontiguousarray(dirs), length3, piece_wt, np.ascontiguousarray(piece_ws),
+                  grid.origin, grid.spacing, grid.shape, grid.start, grid.items, bin_T, bin_S,
+                  0.5 * h, float(R), dim, T, S)
     return T, S
 
 

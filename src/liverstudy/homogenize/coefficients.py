@@ -28,7 +28,7 @@ from ..mesh.domain import Mesh
 from ..trees.forest import Forest
 from .averaging import point_sums, segment_sums
 from .compartments import Compartment, compartmentalize
-from .sources import spread, spread_weights
+from .sources import spread
 
 
 @dataclass(frozen=True)
@@ -89,16 +89,14 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
     K_s, beta_s, p_s = _compartment_fields(mesh, forest, comps["supply"], av_radius, eta)
     K_d, beta_d, p_d = _compartment_fields(mesh, forest, comps["drain"], av_radius, eta)
     sup, drn = comps["supply"], comps["drain"]
-    source_in = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma)
+    source_in = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma)[:, 0] / vol
     # outflow: distributed drain outlet flows, their pressures, and the coefficient that passes them
-    rows, cells, w = spread_weights(mesh, forest.position[drn.outlets], sigma)
-    qw = drn.outlet_flow[rows] * w
-    m = len(mesh.cells)
-    sink_rate = np.bincount(cells, weights=qw, minlength=m) / vol
+    q_out = drn.outlet_flow
+    sums = spread(mesh, forest.position[drn.outlets], np.stack([q_out, q_out * forest.pressure[drn.outlets]], 1),
+                  sigma)
+    sink_rate = sums[:, 0] / vol
     with np.errstate(invalid="ignore", divide="ignore"):
-        p_out = np.bincount(cells, weights=qw * forest.pressure[drn.outlets][rows], minlength=m) \
-            / np.bincount(cells, weights=qw, minlength=m)
-    p_out = np.where(sink_rate > 0, p_out, 0.0)
+        p_out = np.where(sums[:, 0] > 0, sums[:, 1] / sums[:, 0], 0.0)
     p_ref = np.where(np.isfinite(p_d), p_d, drn.micro_pressure)
     dp = np.abs(p_ref - p_out)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -21,37 +21,45 @@ QUADRATURE = {
 }
 
 
-def spread_weights(mesh: Mesh, points: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Normalised cell weights of a Gaussian at each point: (point index, cell index, weight).
+def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
+           max_pairs: int = 2_000_000) -> np.ndarray:
+    """Per-cell sums of values_u * w_uc, w_uc the normalised Gaussian weight of point u on cell c.
 
-    For each point the weights sum to one.
+    values (n,) or (n, k); for each point the weights sum to one over the cells, so
+    result.sum(axis=0) == values.sum(axis=0) to round-off. Points are processed in
+    chunks of at most ``max_pairs`` (point, cell) pairs, so memory stays bounded.
     """
     if not sigma > 0:
         raise ValueError(f"homogenization.source_sigma must be > 0, got {sigma}")
+    vals = np.asarray(values, float)
+    vals = vals[:, None] if vals.ndim == 1 else vals
     d = mesh.dim
     centroids = mesh.centroids()
     kd = cKDTree(centroids)
     pts = np.asarray(points, float)[:, :d]
+    vol = mesh.cell_volumes()
     reach = 4.0 * sigma + float(np.max(np.linalg.norm(mesh.points[mesh.cells] - centroids[:, None], axis=2)))
-    hits = kd.query_ball_point(pts, reach)
-    rows = np.repeat(np.arange(len(pts)), [len(h) for h in hits])
-    cells = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if len(rows) else np.zeros(0, np.int64)
-    qp = np.einsum("qv,cvk->cqk", QUADRATURE[d], mesh.points[mesh.cells[cells]])      # (pairs, q, d)
-    r2 = np.sum((qp - pts[rows][:, None, :]) ** 2, axis=2)
-    g = np.exp(-0.5 * r2 / sigma**2).mean(axis=1) * mesh.cell_volumes()[cells]
-    total = np.bincount(rows, weights=g, minlength=len(pts))
-    empty = np.flatnonzero(total <= 0)
-    if len(empty):                              # sigma below the mesh resolution
-        _, nearest = kd.query(pts[empty])
-        rows = np.concatenate([rows, empty])
-        cells = np.concatenate([cells, nearest])
-        g = np.concatenate([g, np.ones(len(empty))])
-        total[empty] = 1.0
-    return rows, cells, g / total[rows]
-
-
-def spread(mesh: Mesh, points: np.ndarray, flows: np.ndarray, sigma: float) -> np.ndarray:
-    """Cell mean of sum_u Q_u G(x - x_u) [s^-1]; sum_c result_c V_c == sum_u Q_u to round-off."""
-    rows, cells, w = spread_weights(mesh, points, sigma)
-    per_cell = np.bincount(cells, weights=np.asarray(flows, float)[rows] * w, minlength=len(mesh.cells))
-    return per_cell / mesh.cell_volumes()
+    out = np.zeros((len(mesh.cells), vals.shape[1]))
+    per_point = max(1, int(len(kd.query_ball_point(pts[:1], reach)[0])) if len(pts) else 1)
+    chunk = max(1, max_pairs // per_point)
+    for lo in range(0, len(pts), chunk):
+        p = pts[lo:lo + chunk]
+        hits = kd.query_ball_point(p, reach)
+        rows = np.repeat(np.arange(len(p)), [len(h) for h in hits])
+        cells = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if len(rows) else \
+            np.zeros(0, np.int64)
+        qp = np.einsum("qv,cvk->cqk", QUADRATURE[d], mesh.points[mesh.cells[cells]])
+        r2 = np.sum((qp - p[rows][:, None, :]) ** 2, axis=2)
+        g = np.exp(-0.5 * r2 / sigma**2).mean(axis=1) * vol[cells]
+        total = np.bincount(rows, weights=g, minlength=len(p))
+        empty = np.flatnonzero(total <= 0)
+        if len(empty):                          # sigma below the mesh resolution
+            _, nearest = kd.query(p[empty])
+            rows = np.concatenate([rows, empty])
+            cells = np.concatenate([cells, nearest])
+            g = np.concatenate([g, np.ones(len(empty))])
+            total[empty] = 1.0
+        w = g / total[rows]
+        for k in range(vals.shape[1]):
+            out[:, k] += np.bincount(cells, weights=vals[lo:lo + chunk][rows, k] * w, minlength=len(out))
+    return out
