@@ -345,10 +345,11 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     n_repaired += 1
                     n_terminals_moved += 1
                     continue
+            extra = margin * (1 + seen[key] // 3)      # escalate for pairs that keep coming back
             for pinned, _, m, sm, at_node, away in cand:
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(away) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + margin * viol.required[i]) * away / np.linalg.norm(away)
+                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * away / np.linalg.norm(away)
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         moved.update(int(k) for k in (a, b, at_node))
@@ -372,7 +373,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     else:
                         direction = np.cross(x[m] - x[parent[m]], x[other] - x[parent[other]])
                         direction /= max(np.linalg.norm(direction), 1e-300)
-                amount = (deficit[i] + margin * viol.required[i]) * direction
+                amount = (deficit[i] + extra * viol.required[i]) * direction
                 base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
                 if not planar and not locator.contains((base + amount)[None])[0]:
                     continue
