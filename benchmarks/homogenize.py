@@ -64,23 +64,29 @@ def brute_force_check():
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--liver-terminals", type=int, default=16000)
-    ap.add_argument("--liver-mesh-size", type=float, default=3.5)
+    ap.add_argument("--liver-terminals", type=int, nargs="*", default=[16000])
+    ap.add_argument("--liver-mesh-size", type=float, nargs="*", default=[3.5])
+    ap.add_argument("--skip-disk", action="store_true")
+    ap.add_argument("--name", default="homogenize")
     args = ap.parse_args()
     segment_sums(np.zeros((1, 3)), np.zeros((1, 3)), np.ones((1, 3)), np.ones(1), np.ones((1, 1)), 1.0, 3)  # JIT
     results = {"targets": {"disk_av1_s": 30, "disk_av5_s": 120}, "brute_force": brute_force_check()}
     print(results["brute_force"], flush=True)
-    _, mesh, forest, t_trees = case(["domain.mesh_size=0.125", "trees.networks.supply.terminals=21991",
-                                     "trees.networks.drain.terminals=21929"])
-    results["disk"] = [run(mesh, forest, R, "disk paper", OUT_DIR / f"homogenize-av{R:g}.png") for R in (1.0, 5.0)]
-    results["disk_trees_s"] = t_trees
-    n = args.liver_terminals
-    _, mesh, forest, t_trees = case(["domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
-                                     f"trees.networks.supply.terminals={n}", "trees.networks.supply.flow=1000",
-                                     f"trees.networks.drain.terminals={n}", "trees.networks.drain.flow=1000"])
-    results["liver"] = [run(mesh, forest, 5.0, f"liver, {n} terminals per tree")]
-    results["liver_trees_s"] = t_trees
-    write("homogenize", results)
+    if not args.skip_disk:
+        _, mesh, forest, t_trees = case(["domain.mesh_size=0.125", "trees.networks.supply.terminals=21991",
+                                         "trees.networks.drain.terminals=21929"])
+        results["disk"] = [run(mesh, forest, R, "disk paper", OUT_DIR / f"homogenize-av{R:g}.png")
+                           for R in (1.0, 5.0)]
+        results["disk_trees_s"] = t_trees
+    results["liver"] = []
+    for n, h in zip(args.liver_terminals, args.liver_mesh_size):
+        _, mesh, forest, t_trees = case(["domain.kind=liver", f"domain.mesh_size={h}",
+                                         f"trees.networks.supply.terminals={n}", "trees.networks.supply.flow=1000",
+                                         f"trees.networks.drain.terminals={n}", "trees.networks.drain.flow=1000"])
+        rec = run(mesh, forest, 5.0, f"liver, {n} terminals per tree, mesh_size {h}")
+        rec["trees_s"] = t_trees
+        results["liver"].append(rec)
+    write(args.name, results)
 
 
 if __name__ == "__main__":
