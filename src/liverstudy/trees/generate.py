@@ -347,9 +347,10 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     continue
             extra = margin * (1 + seen[key] // 3)      # escalate for pairs that keep coming back
             for pinned, _, m, sm, at_node, away in cand:
-                if pinned and parent[at_node] >= 0 and np.linalg.norm(away) > 1e-12:
+                lateral = away * np.array([1.0, 1.0, 0.0]) if planar else away   # terminals stay in the plane
+                if pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * away / np.linalg.norm(away)
+                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * lateral / np.linalg.norm(lateral)
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         moved.update(int(k) for k in (a, b, at_node))
