@@ -151,10 +151,12 @@ def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape
         for ix in range(max(base[0] - reach, 0), min(base[0] + reach + 1, shape[0])):
             for iy in range(max(base[1] - reach, 0), min(base[1] + reach + 1, shape[1])):
                 for iz in range(max(zlo, 0), min(zhi, shape[2])):
+                    b = (ix * shape[1] + iy) * shape[2] + iz
+                    if bstart[b] == bstart[b + 1]:
+                        continue
                     near, far = _bin_box_distances(c, origin, spacing, ix, iy, iz, dim, half)
                     if near > R:
                         continue
-                    b = (ix * shape[1] + iy) * shape[2] + iz
                     if far <= R:
                         for I in range(dim):
                             for J in range(dim):
