@@ -345,7 +345,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     n_repaired += 1
                     n_terminals_moved += 1
                     continue
-            extra = margin * (1 + seen[key] // 3)      # escalate for pairs that keep coming back
+            extra = margin
             for pinned, _, m, sm, at_node, away in cand:
                 lateral = away * np.array([1.0, 1.0, 0.0]) if planar else away   # terminals stay in the plane
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
