@@ -20,7 +20,7 @@ from ..mesh.domain import Mesh
 from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM
 from ..mesh.locate import MeshLocator
 from ..seeding import rng as seeded_rng
-from .annealing import anneal
+from .annealing import anneal, children_table
 from .forest import Forest, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
@@ -302,6 +302,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                      n_repaired, n_terminals_moved, rnd)
             return x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved, history
         indices: dict[int, SegmentIndex] = {}
+        kids = children_table(parent)          # the topology is fixed within a round
 
         def other_trees(i, x=x, parent=parent, radius=radius):
             """Segments of all trees but i at the start of this round (built once per round)."""
@@ -345,7 +346,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     n_repaired += 1
                     n_terminals_moved += 1
                     continue
-            extra = margin
+            extra = margin * (1 + seen[key] // 3)      # escalate for pairs that keep coming back
             for pinned, _, m, sm, at_node, away in cand:
                 lateral = away * np.array([1.0, 1.0, 0.0]) if planar else away   # terminals stay in the plane
                 if pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
@@ -380,7 +381,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     continue
                 if at_node >= 0:
                     x[at_node] = base + amount
-                    moved.update(int(k) for k in np.flatnonzero(parent == at_node))
+                    moved.update(int(k) for k in kids[at_node] if k >= 0)
                     moved.add(int(at_node))
                 else:
                     split_seg.append(m)
@@ -391,13 +392,6 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 break
         x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
                                              np.reshape(split_off, (-1, 3)))
-        if rnd > 140 and log.isEnabledFor(10):
-            for i in order[:6]:
-                a, b = int(viol.a[i]), int(viol.b[i])
-                log.debug("viol a=%d (fixed %s/%s, r %.3g) b=%d (fixed %s/%s, r %.3g) s=%.3f t=%.3f d=%.4g req=%.4g a=%s %s b=%s %s seen=%d",
-                          a, fixed[a], fixed[parent[a]], radius[a], b, fixed[b], fixed[parent[b]], radius[b],
-                          viol.s[i], viol.t[i], viol.distance[i], viol.required[i],
-                          np.round(x[parent[a]], 4), np.round(x[a], 4), np.round(x[parent[b]], 4), np.round(x[b], 4), seen.get((min(a,b),max(a,b)),0))
         if rnd % 5 == 0 or len(viol) < 20:
             log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
     raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
