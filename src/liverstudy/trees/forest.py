@@ -80,15 +80,6 @@ class Forest:
         segs = self.segments() if segs is None else segs
         return np.linalg.norm(self.position[segs] - self.position[self.parent[segs]], axis=1)
 
-    def tree_index(self, name: str) -> int:
-        names = [t.name for t in self.trees]
-        if name not in names:
-            raise KeyError(f"no tree named {name!r} (trees: {', '.join(names)})")
-        return names.index(name)
-
-    def nodes_of(self, tree: int) -> np.ndarray:
-        return np.flatnonzero(self.tree == tree)
-
 
 def levels(parent: np.ndarray) -> list[np.ndarray]:
     """Nodes grouped by depth (level 0 = roots); raises if some node never reaches a root."""
@@ -102,13 +93,6 @@ def levels(parent: np.ndarray) -> list[np.ndarray]:
     if seen != len(parent):
         raise ValueError(f"{len(parent) - seen} nodes are not connected to a root (cycle?)")
     return out
-
-
-def depth(parent: np.ndarray) -> np.ndarray:
-    d = np.empty(len(parent), dtype=np.int64)
-    for k, lv in enumerate(levels(parent)):
-        d[lv] = k
-    return d
 
 
 def children_csr(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

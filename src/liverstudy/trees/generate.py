@@ -26,6 +26,7 @@ from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
 from .intersect import SegmentIndex, find_violations
 from .power import murray_radius, segment_power, weight_coefficient
+from .topology import hierarchical_tree
 
 log = get_logger(__name__)
 
@@ -129,8 +130,6 @@ def _weights(parent, lv, scale):
 def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: float, m_b: float,
                   cfg: dict, seed: int, name: str) -> TreeBuild:
     """Topology and geometry of one tree (power-optimal at Murray radii), positions in mm."""
-    from .topology import hierarchical_tree
-
     t0 = time.perf_counter()
     x, parent, fixed = hierarchical_tree(root, terminals)
     n_term = len(terminals)

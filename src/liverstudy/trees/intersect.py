@@ -155,9 +155,3 @@ class SegmentIndex:
         d, _, _ = segment_distance(p, p, self.x0[segs], self.x1[segs])
         np.minimum.at(out, rows, d - self.radius[segs])
         return out
-
-
-def point_clearance(points: np.ndarray, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray,
-                    search: float) -> np.ndarray:
-    """For each point: min over segments x0-x1 within ``search`` of (axis distance - radius)."""
-    return SegmentIndex(x0, x1, radius).clearance(points, search)
