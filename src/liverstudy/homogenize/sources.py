@@ -40,7 +40,8 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
     vol = mesh.cell_volumes()
     reach = 4.0 * sigma + float(np.max(np.linalg.norm(mesh.points[mesh.cells] - centroids[:, None], axis=2)))
     out = np.zeros((len(mesh.cells), vals.shape[1]))
-    per_point = max(1, int(len(kd.query_ball_point(pts[:1], reach)[0])) if len(pts) else 1)
+    probe = pts[np.linspace(0, len(pts) - 1, min(len(pts), 32)).astype(int)] if len(pts) else pts
+    per_point = max([1] + [len(h) for h in kd.query_ball_point(probe, reach)])
     chunk = max(1, max_pairs // per_point)
     for lo in range(0, len(pts), chunk):
         p = pts[lo:lo + chunk]

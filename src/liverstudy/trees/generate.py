@@ -92,23 +92,26 @@ def sample_terminals(locator: MeshLocator, counts: list[int], min_sep: np.ndarra
     segment is the thickest vessel; another tree's terminal under it cannot be avoided).
     """
     out: list[np.ndarray] = []
+    kds: list[cKDTree] = []
     for i, n in enumerate(counts):
         pts = locator.sample(n, rng)
+        todo = np.arange(n)                    # only resampled points need a new check
         for _ in range(max_rounds):
-            bad = np.zeros(n, bool)
-            for j, other in enumerate(out):
-                d, _ = cKDTree(other).query(pts)
-                bad |= d < min_sep[i, j]
+            bad = np.zeros(len(todo), bool)
+            for j, kd in enumerate(kds):
+                bad |= kd.query(pts[todo])[0] < min_sep[i, j]
             for j, root in enumerate(roots or []):
                 if j != i:
-                    bad |= np.linalg.norm(pts - root, axis=1) < root_clearance[i, j]
-            if not bad.any():
+                    bad |= np.linalg.norm(pts[todo] - root, axis=1) < root_clearance[i, j]
+            todo = todo[bad]
+            if len(todo) == 0:
                 break
-            pts[bad] = locator.sample(int(bad.sum()), rng)
+            pts[todo] = locator.sample(len(todo), rng)
         else:
             raise TreeError(f"could not place {n} terminals clear of the other trees: "
                             "too many terminals for the domain")
         out.append(pts)
+        kds.append(cKDTree(pts))
     return out
 
 
