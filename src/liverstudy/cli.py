@@ -150,6 +150,75 @@ run_homogenize.__doc__ = ("averaged permeabilities, perfusion coefficients, exac
                           "sinks per cell: homogenized.nc (+ .xdmf, .png in 2D)")
 
 
+def _dolfinx_mesh_path(mesh_arg: str | Path) -> Path:
+    """The XDMF that the mesh (or resect) step wrote beside ``mesh.msh``."""
+    from .io.mesh_files import mesh_outputs
+
+    path = Path(mesh_arg)
+    xdmf = path if path.suffix == ".xdmf" else mesh_outputs(path)["xdmf"]
+    if not xdmf.exists():
+        raise StepError(f"--mesh {mesh_arg}: no {xdmf.name} beside it (written by `liverstudy mesh`)")
+    return xdmf
+
+
+def _quiet_other_ranks(comm) -> None:
+    if comm.rank != 0:
+        import logging
+        logging.getLogger("liverstudy").setLevel(logging.WARNING)
+
+
+def run_perfuse(cfg: dict, args) -> None:
+    from mpi4py import MPI
+
+    from .fem import compat
+    from .io.coefficients_files import read_coefficients
+    from .io.mesh_files import read_mesh
+    from .io.perfusion_files import write_perfusion
+    from .io.provenance import attributes
+    from .perfuse.fields import from_dataset, validate
+    from .perfuse.postprocess import boundary_cells
+    from .perfuse.problem import PerfusionProblem
+
+    comm = MPI.COMM_WORLD
+    _quiet_other_ranks(comm)
+    pc = cfg["perfusion"]
+    mesh_np = read_mesh(args.mesh)
+    ds = read_coefficients(args.coefficients)
+    fields = from_dataset(ds, source=f"--coefficients {args.coefficients}")
+    validate(fields, len(mesh_np.cells), mesh_np.dim, mesh_np.centroids(),
+             ds["centroid"].values if "centroid" in ds else None, source=f"--coefficients {args.coefficients}")
+    mesh = compat.read_mesh(_dolfinx_mesh_path(args.mesh), comm)
+    t0 = time.perf_counter()
+    prob = PerfusionProblem(mesh, fields, degree=pc["degree"], solver=pc["solver"],
+                            direct_max_dofs=pc["direct_max_dofs"], rtol=pc["rtol"], max_it=pc["max_it"],
+                            preconditioner=pc["preconditioner"], petsc_options=pc["petsc_options"])
+    log.info("perfusion: P%d, %d dofs on %d rank(s), %s solver", pc["degree"], prob.n_dofs, comm.size,
+             prob.solver.method)
+    info = prob.solve()
+    balance = prob.mass_balance()
+    cells = prob.cell_results()
+    attrs = {"solver": info.description, "solver_method": info.method, "solver_iterations": info.iterations,
+             "solver_relative_residual": info.residual, "solve_time_s": info.seconds,
+             "assembly_time_s": prob.assembly_seconds, "total_time_s": time.perf_counter() - t0,
+             "n_dofs": prob.n_dofs, "degree": pc["degree"], "mpi_ranks": comm.size,
+             "K_micro": fields.K_micro, "av_radius": float(ds.attrs.get("av_radius", np.nan)),
+             "r_thresh": float(ds.attrs.get("r_thresh", np.nan)),
+             "total_inflow": balance["inflow"], "total_outflow": balance["outflow"],
+             "mass_balance_relative": balance["mass_balance_relative"]}
+    log.info("solved in %.2f s (%s, %d iterations, residual %.2e); inflow %.6g, outflow %.6g mm^3/s, "
+             "mass balance %.2e", info.seconds, info.description, info.iterations, info.residual,
+             balance["inflow"], balance["outflow"], balance["mass_balance_relative"])
+    paths = write_perfusion(args.out, mesh_np, prob.split(), cells, mesh_np.cell_volumes(),
+                            boundary_cells(mesh_np.cells), attrs,
+                            attributes("perfuse", {"perfusion": pc}), comm)
+    prob.destroy()
+    log.info("wrote %s", ", ".join(str(p) for p in paths))
+
+
+run_perfuse.__doc__ = ("three-compartment Darcy pressures, flow densities and velocities: perfusion.nc "
+                       "(+ .xdmf, .png)")
+
+
 def _not_yet(issue: str):
     def run(cfg, args):
         raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
@@ -163,7 +232,7 @@ STEPS = {
     "trees": (("mesh",), run_trees),
     "resect": (("mesh", "trees"), run_resect),
     "homogenize": (("mesh", "trees"), run_homogenize),
-    "perfuse": (("mesh", "coefficients"), _not_yet("perfusion issue")),
+    "perfuse": (("mesh", "coefficients"), run_perfuse),
     "grow": (("mesh", "trees", "coefficients", "reference"), _not_yet("growth issue")),
     "collect": (("inputs",), _not_yet("growth issue: study collection")),
     "report": (("study",), _not_yet("growth issue: study report")),

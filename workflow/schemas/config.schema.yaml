@@ -335,6 +335,13 @@ properties:
         minimum: 1
         default: 300000
         description: auto uses the direct solver up to this many degrees of freedom.
+      preconditioner:
+        enum: [gamg, fieldsplit]
+        default: gamg
+        description: >-
+          Preconditioner of the iterative solver (CG): gamg = smoothed-aggregation AMG on the
+          whole blocked system (near-null space one constant per compartment); fieldsplit =
+          block-diagonal, one BoomerAMG per compartment.
       rtol:
         type: number
         exclusiveMinimum: 0

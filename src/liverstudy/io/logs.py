@@ -25,7 +25,15 @@ def setup_logging(log_file: str | Path | None = None, level: int = logging.INFO)
         h.setFormatter(fmt)
         logger.addHandler(h)
     logger.propagate = False
+    root = logging.getLogger()
+    if not any(isinstance(f, _QuietRoot) for f in root.filters):
+        root.addFilter(_QuietRoot())    # setuptools' INFO lines from FFCx/cffi JIT compilation
     return logger
+
+
+class _QuietRoot(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.WARNING
 
 
 def get_logger(name: str) -> logging.Logger:

@@ -1,0 +1,82 @@
+"""The perfusion problem on a DOLFINx mesh: assemble, solve, post-process.
+
+    prob = PerfusionProblem(mesh, fields, degree=2, solver="auto")
+    info = prob.solve()           # pressures in prob.p (blocked space, components supply/micro/drain)
+    cells = prob.cell_results()   # per-cell means in mesh-file order (rank 0)
+
+For the growth step pass F (a UFL deformation gradient of a displacement Function that
+the caller updates between solves): the problem is then posed in the reference
+configuration with K_micro pulled back and is reassembled at every solve.
+"""
+from __future__ import annotations
+
+import dolfinx.fem
+import dolfinx.fem.petsc
+from petsc4py import PETSc
+
+from ..fem import compat
+from . import postprocess
+from .fields import CoefficientFields
+from .forms import bilinear_form, coefficient_functions, linear_form
+from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
+
+
+class PerfusionProblem:
+    def __init__(self, mesh, fields: CoefficientFields, degree: int = 2, solver: str = "auto",
+                 direct_max_dofs: int = 300_000, rtol: float = 1e-10, max_it: int = 1000,
+                 preconditioner: str = "gamg", petsc_options: dict | None = None, F=None, quadrature_degree: int | None = None):
+        self.mesh, self.degree, self.F = mesh, degree, F
+        self.P = compat.pressure_space(mesh, degree)
+        self.p = dolfinx.fem.Function(self.P, name="pressures")
+        self.coefficients = coefficient_functions(mesh, fields, F)
+        qd = quadrature_degree or (2 * degree + (2 if F is not None else 0))
+        dx = compat.ufl_mesh_measure(mesh, qd)
+        self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
+        self.L = dolfinx.fem.form(linear_form(self.P, self.coefficients, dx))
+        self.n_dofs = self.P.dofmap.index_map.size_global * self.P.dofmap.index_map_bs
+        method = choose(solver, self.n_dofs, direct_max_dofs)
+        self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
+                                   base=None if method == "direct" else PRECONDITIONERS[preconditioner])
+        self.A = dolfinx.fem.petsc.create_matrix(self.a)
+        self.b = dolfinx.fem.petsc.create_vector(self.L)
+        self.assembly_seconds = 0.0
+
+    def assemble(self) -> None:
+        import time
+        t0 = time.perf_counter()
+        self.A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(self.A, self.a)
+        self.A.assemble()
+        with self.b.localForm() as loc:
+            loc.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(self.b, self.L)
+        self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.assembly_seconds = time.perf_counter() - t0
+
+    def solve(self) -> SolveInfo:
+        """Assemble (again: F may have changed) and solve; raises SolverError on failure."""
+        self.assemble()
+        x = compat.petsc_vec(self.p)
+        info = self.solver.solve(self.A, self.b, x)
+        self.p.x.scatter_forward()
+        return info
+
+    def split(self) -> list:
+        """The three pressures as separate collapsed Functions (for output)."""
+        out = []
+        for i, name in enumerate(("p_supply", "p_micro", "p_drain")):
+            sub = self.p.sub(i).collapse()
+            sub.name = name
+            out.append(sub)
+        return out
+
+    def cell_results(self) -> dict:
+        return postprocess.cell_results(self.mesh, self.p, self.coefficients, self.degree, self.F)
+
+    def mass_balance(self) -> dict:
+        return postprocess.mass_balance(self.mesh, self.p, self.coefficients, self.degree)
+
+    def destroy(self) -> None:
+        self.solver.destroy()
+        self.A.destroy()
+        self.b.destroy()

@@ -1,0 +1,129 @@
+"""Linear solves of the perfusion system: MUMPS where small, CG + AMG where large.
+
+The iterative default is CG preconditioned by GAMG on the whole blocked system (block
+size 3: the three pressures of a node are aggregated together and the near-null space
+is one constant per compartment), which handles the strong pointwise beta coupling that
+defeats a block-diagonal (fieldsplit additive) preconditioner; the fieldsplit variant is
+one PETSc option set away (``perfusion.petsc_options``). Every solve checks the true
+residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+DIRECT = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 1,
+        "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi",
+        "mg_levels_ksp_max_it": 2}
+FIELDSPLIT_HYPRE = {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "additive",
+                    **{f"fieldsplit_{i}_{k}": v for i in range(3)
+                       for k, v in (("ksp_type", "preonly"), ("pc_type", "hypre"),
+                                    ("pc_hypre_type", "boomeramg"))}}
+
+PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT_HYPRE}
+
+
+class SolverError(RuntimeError):
+    """The linear solver failed; the message names the solver, the residual and the iterations."""
+
+
+@dataclass
+class SolveInfo:
+    method: str               # "direct" or "iterative"
+    description: str          # e.g. "cg/gamg" or "preonly/lu(mumps)"
+    iterations: int
+    residual: float           # true relative residual ||b - A x|| / ||b||
+    seconds: float
+    n_dofs: int
+
+
+def choose(method: str, n_dofs: int, direct_max_dofs: int) -> str:
+    if method == "auto":
+        return "direct" if n_dofs <= direct_max_dofs else "iterative"
+    if method not in ("direct", "iterative"):
+        raise ValueError(f"perfusion.solver must be auto, direct or iterative, got {method!r}")
+    return method
+
+
+class LinearSolver:
+    """A KSP configured once (options under its own prefix) and reused for every solve."""
+
+    _count = 0
+
+    def __init__(self, comm, method: str, rtol: float = 1e-10, max_it: int = 1000,
+                 petsc_options: dict | None = None, block_size: int = 3, base: dict | None = None):
+        LinearSolver._count += 1
+        self.prefix = f"liverstudy_{LinearSolver._count}_"
+        self.method, self.rtol, self.max_it, self.block_size = method, rtol, max_it, block_size
+        opts = dict(base if base is not None else (DIRECT if method == "direct" else GAMG))
+        if method == "iterative":
+            opts.update(ksp_rtol=rtol, ksp_atol=0.0, ksp_max_it=max_it, ksp_norm_type="unpreconditioned")
+        opts.update(petsc_options or {})
+        self.options = opts
+        self.ksp = PETSc.KSP().create(comm)
+        self.ksp.setOptionsPrefix(self.prefix)
+        db = PETSc.Options()
+        for k, v in opts.items():
+            db[f"{self.prefix}{k}"] = v if not isinstance(v, bool) else str(v).lower()
+        self._nullspace = None
+
+    def set_near_nullspace(self, A: PETSc.Mat) -> None:
+        """One constant vector per block component (GAMG's coarse space)."""
+        bs = self.block_size
+        vecs = []
+        for i in range(bs):
+            v = A.createVecRight()
+            arr = v.getArray()
+            arr[:] = 0.0
+            arr[i::bs] = 1.0
+            v.setArray(arr)
+            vecs.append(v)
+        ns = PETSc.NullSpace().create(vectors=vecs, comm=A.getComm())
+        A.setNearNullSpace(ns)
+        self._nullspace = (ns, vecs)
+
+    def solve(self, A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec) -> SolveInfo:
+        t0 = time.perf_counter()
+        A.setBlockSize(self.block_size) if A.getBlockSize() != self.block_size else None
+        if self.method == "iterative":
+            self.set_near_nullspace(A)
+        self.ksp.setOperators(A)
+        self.ksp.setFromOptions()
+        self.ksp.solve(b, x)
+        its = self.ksp.getIterationNumber()
+        reason = self.ksp.getConvergedReason()
+        r = b.duplicate()
+        A.mult(x, r)
+        r.aypx(-1.0, b)
+        bnorm = b.norm()
+        res = r.norm() / bnorm if bnorm > 0 else r.norm()
+        pc = self.ksp.getPC()
+        desc = f"{self.ksp.getType()}/{pc.getType()}"
+        if pc.getType() == "lu":
+            desc += f"({pc.getFactorSolverType()})"
+        info = SolveInfo(self.method, desc, int(its), float(res), time.perf_counter() - t0,
+                         int(A.getSize()[0]))
+        limit = max(1e3 * self.rtol, 1e-8) if self.method == "iterative" else 1e-8
+        if reason < 0 or not np.isfinite(res) or res > limit:
+            why = _reason_name(reason)
+            raise SolverError(f"perfusion solver {desc} failed ({why}) after {its} iterations: "
+                              f"relative residual {res:.3e} (tolerance {self.rtol:.1e}, "
+                              f"limit {limit:.1e}); see perfusion.solver / perfusion.petsc_options")
+        return info
+
+    def destroy(self) -> None:
+        self.ksp.destroy()
+        db = PETSc.Options()
+        for k in self.options:
+            db.delValue(f"{self.prefix}{k}")
+
+
+def _reason_name(reason: int) -> str:
+    for name in dir(PETSc.KSP.ConvergedReason):
+        if not name.startswith("_") and getattr(PETSc.KSP.ConvergedReason, name) == reason:
+            return name
+    return f"reason {reason}"
