@@ -1,0 +1,299 @@
+"""The perfusion step: manufactured solutions, exact uniform states, mass balance, solvers, files."""
+import subprocess
+
+import numpy as np
+import pytest
+import ufl
+import xarray as xr
+from mpi4py import MPI
+
+import dolfinx
+import dolfinx.fem
+import dolfinx.mesh
+from conftest import BIN, clean_mpi_env
+from liverstudy.fem import cellwise, compat
+from liverstudy.io.coefficients_files import FIELDS as COEFF_FIELDS
+from liverstudy.io.mesh_files import write_mesh
+from liverstudy.mesh import generate
+from liverstudy.perfuse.fields import CoefficientFields, validate
+from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
+from liverstudy.perfuse.postprocess import boundary_cells
+from liverstudy.perfuse.problem import PerfusionProblem
+from liverstudy.perfuse.solver import LinearSolver, SolverError
+
+
+# --------------------------------------------------------------------------- manufactured solutions
+
+def _exact(x, d):
+    z = x[2] if d == 3 else 0
+    p = (1 + ufl.sin(ufl.pi * x[0]) * ufl.cos(ufl.pi * x[1]) + 0.5 * z,
+         ufl.cos(x[0] + 2 * x[1] - z),
+         ufl.exp(0.5 * x[0] * x[1]) - z * z)
+    if d == 2:
+        K = [ufl.as_matrix([[2 + ufl.sin(x[0]), 0.5], [0.5, 1 + x[1] ** 2]]),
+             ufl.as_matrix([[0.3, 0.1 * x[0]], [0.1 * x[0], 0.2 + x[1]]]),
+             ufl.as_matrix([[1 + x[0] * x[1], -0.4], [-0.4, 1.5]])]
+    else:
+        K = [ufl.as_matrix([[2 + x[0], 0.3, 0.1], [0.3, 1.5 + x[1] ** 2, 0.2], [0.1, 0.2, 1 + x[2]]]),
+             ufl.as_matrix([[0.3, 0.05 * x[0], 0], [0.05 * x[0], 0.2 + x[1], 0.02], [0, 0.02, 0.25]]),
+             ufl.as_matrix([[1 + x[0] * x[1], -0.4, 0], [-0.4, 1.5, 0.3 * x[2]], [0, 0.3 * x[2], 2.0]])]
+    beta_s, beta_d, beta_out = 1 + x[0], 2 + x[1], 0.5 + x[0] * x[1]
+    return p, K, beta_s, beta_d, beta_out
+
+
+def _mms_errors(d, n, degree):
+    mesh = (dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n) if d == 2
+            else dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, n, n, n))
+    x = ufl.SpatialCoordinate(mesh)
+    p, K, bs, bd, bo = _exact(x, d)
+    c = UFLCoefficients(K=tuple(K), beta_supply=bs, beta_drain=bd, beta_out=bo, p_out=0.0, source_in=0.0)
+    f = (-ufl.div(K[0] * ufl.grad(p[0])) + bs * (p[0] - p[1]),
+         -ufl.div(K[1] * ufl.grad(p[1])) + bs * (p[1] - p[0]) + bd * (p[1] - p[2]),
+         -ufl.div(K[2] * ufl.grad(p[2])) + bd * (p[2] - p[1]) + bo * p[2])
+    nrm = ufl.FacetNormal(mesh)
+    g = tuple(ufl.dot(K[i] * ufl.grad(p[i]), nrm) for i in range(3))
+    qd = 2 * degree + 4
+    dx = compat.ufl_mesh_measure(mesh, qd)
+    ds = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": qd})
+    P = compat.pressure_space(mesh, degree)
+    a = dolfinx.fem.form(bilinear_form(P, c, dx))
+    L = dolfinx.fem.form(linear_form(P, c, dx, f=f, g=g, ds=ds))
+    A = dolfinx.fem.petsc.assemble_matrix(a)
+    A.assemble()
+    b = dolfinx.fem.petsc.assemble_vector(L)
+    ph = dolfinx.fem.Function(P)
+    LinearSolver(mesh.comm, "direct").solve(A, b, compat.petsc_vec(ph))
+    ph.x.scatter_forward()
+    e = [ph[i] - p[i] for i in range(3)]
+    l2 = np.sqrt(sum(cellwise.integral(mesh, ei * ei, 2 * degree + 6) for ei in e))
+    h1 = np.sqrt(sum(cellwise.integral(mesh, ufl.inner(ufl.grad(ei), ufl.grad(ei)), 2 * degree + 6) for ei in e))
+    return l2, h1
+
+
+@pytest.mark.parametrize("d, degree, sizes", [(2, 1, (4, 8, 16)), (2, 2, (4, 8, 16)),
+                                              (3, 1, (3, 6, 12)), (3, 2, (2, 4, 8))],
+                         ids=["P1-triangles", "P2-triangles", "P1-tetrahedra", "P2-tetrahedra"])
+def test_manufactured_solution_converges_at_the_optimal_rates(d, degree, sizes):
+    """Anisotropic, varying K_i and beta_i, full coupling: L2 rate p+1 and H1 rate p (+-0.2)."""
+    errs = np.array([_mms_errors(d, n, degree) for n in sizes])
+    rates = np.log(errs[:-1] / errs[1:]) / np.log(np.array(sizes[1:]) / np.array(sizes[:-1]))[:, None]
+    print(f"d={d} P{degree} L2, H1 rates {rates.round(3).tolist()}")
+    assert abs(rates[-1, 0] - (degree + 1)) < 0.2, rates
+    assert abs(rates[-1, 1] - degree) < 0.2, rates
+    assert np.all(np.diff(errs[:, 0]) < 0)
+
+
+# --------------------------------------------------------------------------- meshes with coefficient arrays
+
+@pytest.fixture(scope="module")
+def disk(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pdisk")
+    mesh = generate.disk(5.0, 0.5)
+    write_mesh(mesh, d / "mesh.msh", {})
+    return mesh, d / "mesh.xdmf", d
+
+
+def _uniform(m, dim, theta=0.3, bs=2.0, bd=3.0, bo=4.0, p_out=0.1, K=0.7):
+    I = np.broadcast_to(K * np.eye(dim), (m, dim, dim)).copy()
+    full = lambda v: np.full(m, float(v))
+    return CoefficientFields(K_supply=I, K_drain=I.copy(), beta_supply=full(bs), beta_drain=full(bd),
+                             beta_out=full(bo), p_out=full(p_out), source_in=full(theta), K_micro=0.01)
+
+
+def _random(mesh, seed=1):
+    rng = np.random.default_rng(seed)
+    m, d = len(mesh.cells), mesh.dim
+    A = rng.normal(size=(m, d, d))
+    K = np.einsum("mij,mkj->mik", A, A) + 0.05 * np.eye(d)
+    xc = mesh.centroids()
+    out_region = (xc[:, 1] < -2.0).astype(float)
+    return CoefficientFields(K_supply=K, K_drain=0.5 * K, beta_supply=rng.uniform(1, 20, m),
+                             beta_drain=rng.uniform(1, 20, m), beta_out=50.0 * out_region,
+                             p_out=0.05 * out_region, source_in=np.exp(-(xc ** 2).sum(1)),
+                             K_micro=1 / 180)
+
+
+def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk):
+    """theta, beta constant: p_d = p_out + theta/beta_out, p_m = p_d + theta/beta_d, p_s = p_m + theta/beta_s."""
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _uniform(len(mesh_np.cells), 2)
+    prob = PerfusionProblem(mesh, c, degree=2, solver="direct")
+    prob.solve()
+    p_d = 0.1 + 0.3 / 4.0
+    p_m = p_d + 0.3 / 3.0
+    p_s = p_m + 0.3 / 2.0
+    cells = prob.cell_results()
+    for name, want in (("p_supply", p_s), ("p_micro", p_m), ("p_drain", p_d)):
+        assert np.abs(cells[name] - want).max() < 1e-12
+    assert np.abs(cells["q_supply"] - 0.3).max() < 1e-12
+    assert np.abs(cells["q_drain"] + 0.3).max() < 1e-12
+    assert np.abs(cells["q_micro"]).max() < 1e-12
+    assert np.abs(cells["w_supply_magnitude"]).max() < 1e-11
+
+
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_mass_balance_holds_to_solver_tolerance_on_a_nonuniform_case(disk, solver):
+    """int theta_in = int beta_out (p_drain - p_out), outflow only in part of the domain."""
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    prob = PerfusionProblem(mesh, _random(mesh_np), degree=2, solver=solver, rtol=1e-11)
+    info = prob.solve()
+    mb = prob.mass_balance()
+    assert info.method == solver
+    assert mb["inflow"] == pytest.approx(float(np.sum(np.exp(-(mesh_np.centroids() ** 2).sum(1))
+                                                      * mesh_np.cell_volumes())), rel=1e-12)
+    assert abs(mb["mass_balance_relative"]) < (1e-12 if solver == "direct" else 1e-9)
+    q = prob.cell_results()
+    # sum_i q_i = 0 pointwise (paper: consistent with beta_ik = beta_ki)
+    assert np.abs(q["q_supply"] + q["q_micro"] + q["q_drain"]).max() < 1e-12 * np.abs(q["q_supply"]).max()
+
+
+def test_iterative_and_direct_solutions_agree(disk):
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _random(mesh_np, seed=3)
+    res = {}
+    for solver, pre in (("direct", "gamg"), ("iterative", "gamg"), ("iterative", "fieldsplit")):
+        prob = PerfusionProblem(mesh, c, degree=1, solver=solver, preconditioner=pre, rtol=1e-12,
+                                max_it=5000)
+        prob.solve()
+        res[(solver, pre)] = prob.p.x.array.copy()
+    ref = res[("direct", "gamg")]
+    for k, v in res.items():
+        assert np.abs(v - ref).max() < 1e-8 * np.abs(ref).max(), k
+
+
+def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk):
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    prob = PerfusionProblem(mesh, _random(mesh_np), degree=1, solver="iterative", max_it=2)
+    with pytest.raises(SolverError, match=r"cg/gamg.*after 2 iterations: relative residual"):
+        prob.solve()
+
+
+def test_reference_configuration_pulls_back_K_micro():
+    """F = c I in 3D: J F^-1 K F^-T = c K, so the solution equals the one with K_micro scaled by c."""
+    mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 4, 4)
+    m = mesh.topology.index_map(3).size_global
+    c = _uniform(m, 3, K=0.2)
+    c = CoefficientFields(**{**c.__dict__, "source_in": np.linspace(0.1, 1.0, m), "K_micro": 0.3})
+    s = 1.3
+    a = PerfusionProblem(mesh, c, degree=1, solver="direct", F=s * ufl.Identity(3))
+    a.solve()
+    b = PerfusionProblem(mesh, c.scaled(K_micro=s), degree=1, solver="direct")
+    b.solve()
+    assert np.abs(a.p.x.array - b.p.x.array).max() < 1e-12
+    # identity F reproduces the current-configuration problem
+    e = PerfusionProblem(mesh, c, degree=1, solver="direct", F=ufl.Identity(3))
+    e.solve()
+    f = PerfusionProblem(mesh, c, degree=1, solver="direct")
+    f.solve()
+    assert np.abs(e.p.x.array - f.p.x.array).max() < 1e-13
+
+
+def test_doubling_the_inflow_doubles_q_supply(disk):
+    """Linearity: with p_out = 0, theta_in -> 2 theta_in doubles every pressure and q."""
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _random(mesh_np)
+    c = CoefficientFields(**{**c.__dict__, "p_out": np.zeros_like(c.p_out)})
+    one, two = (PerfusionProblem(mesh, cc, degree=1, solver="direct") for cc in (c, c.scaled(source_in=2.0)))
+    one.solve()
+    two.solve()
+    q1, q2 = one.cell_results()["q_supply"], two.cell_results()["q_supply"]
+    assert np.abs(q2 - 2 * q1).max() < 1e-12 * np.abs(q1).max()
+
+
+def test_boundary_cells_are_the_cells_with_an_exterior_facet():
+    mesh = generate.disk(5.0, 1.0)
+    on = boundary_cells(mesh.cells)
+    # every boundary facet of the mesh file belongs to exactly one flagged cell
+    fac = {tuple(sorted(f)) for f in mesh.facets}
+    has = np.array([any(tuple(sorted(np.delete(c, i))) in fac for i in range(3)) for c in mesh.cells])
+    assert np.array_equal(on, has) and 0 < on.sum() < len(on)
+
+
+# --------------------------------------------------------------------------- validation and files
+
+def test_validation_names_the_variable():
+    c = _uniform(10, 2)
+    validate(c, 10, 2)
+    with pytest.raises(ValueError, match="another mesh"):
+        validate(c, 11, 2)
+    K = c.K_supply.copy()
+    K[3] = [[1.0, 0.0], [0.0, -0.5]]
+    with pytest.raises(ValueError, match="K_supply has a negative eigenvalue .* at cell 3"):
+        validate(CoefficientFields(**{**c.__dict__, "K_supply": K}), 10, 2)
+    b = c.beta_drain.copy()
+    b[4] = np.nan
+    with pytest.raises(ValueError, match="beta_drain is not finite .* first cell 4"):
+        validate(CoefficientFields(**{**c.__dict__, "beta_drain": b}), 10, 2)
+    with pytest.raises(ValueError, match="beta_out is zero everywhere"):
+        validate(c.scaled(beta_out=0.0), 10, 2)
+
+
+def _coefficients_file(path, mesh, c: CoefficientFields):
+    d = mesh.dim
+    data = {k: ("cell", getattr(c, k)) for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
+    data.update(K_supply=(("cell", "i", "j"), c.K_supply), K_drain=(("cell", "i", "j"), c.K_drain),
+                cell_volume=("cell", mesh.cell_volumes()),
+                centroid=(("cell", "xyz"), np.pad(mesh.centroids(), ((0, 0), (0, 3 - d)))))
+    xr.Dataset(data, attrs={"K_micro": c.K_micro, "av_radius": 1.0, "r_thresh": 0.1}).to_netcdf(path)
+    assert set(COEFF_FIELDS) - {"sink_rate", "p_supply_bar", "p_drain_bar"} <= set(data)
+
+
+def test_cli_writes_the_contract_and_mpi_matches_serial(disk, cli, tmp_path):
+    mesh_np, _, d = disk
+    coeff = tmp_path / "homogenized.nc"
+    _coefficients_file(coeff, mesh_np, _random(mesh_np))
+    serial = tmp_path / "serial" / "perfusion.nc"
+    cli("perfuse", "--set", "perfusion.solver=iterative", "--mesh", d / "mesh.msh", "--coefficients", coeff,
+        "--out", serial, check=True)
+    par = tmp_path / "mpi" / "perfusion.nc"
+    proc = subprocess.run(["mpirun", "-n", "2", str(BIN / "liverstudy"), "perfuse", "--set",
+                           "perfusion.solver=iterative", "--mesh", str(d / "mesh.msh"),
+                           "--coefficients", str(coeff), "--out", str(par)],
+                          capture_output=True, text=True, env=clean_mpi_env())
+    assert proc.returncode == 0, proc.stderr
+    for suffix in (".nc", ".xdmf", ".h5", ".png"):
+        assert serial.with_suffix(suffix).exists() and par.with_suffix(suffix).exists()
+    a, b = xr.open_dataset(serial), xr.open_dataset(par)
+    assert b.attrs["mpi_ranks"] == 2
+    for v in ("p_supply", "p_micro", "p_drain", "q_supply", "q_drain", "w_supply_magnitude", "w_drain"):
+        assert a[v].dims[0] == "cell" and a[v].shape[0] == len(mesh_np.cells)
+        assert float(np.abs(a[v] - b[v]).max()) < 1e-7 * float(np.abs(a[v]).max()), v
+    for k in ("total_inflow", "total_outflow", "mass_balance_relative", "solver_iterations", "solve_time_s"):
+        assert k in a.attrs
+    assert abs(a.attrs["mass_balance_relative"]) < 1e-8
+    assert a["p_supply"].attrs["units"] == "kg mm-1 s-2"
+    assert int(a["on_boundary"].sum()) == int(boundary_cells(mesh_np.cells).sum())
+
+
+@pytest.mark.parametrize("break_it, message", [
+    ("other_mesh", "another mesh"),
+    ("negative_K", "K_drain has a negative eigenvalue"),
+    ("nan", "source_in is not finite"),
+])
+def test_cli_bad_coefficients_fail_clearly_and_write_nothing(disk, cli, tmp_path, break_it, message):
+    mesh_np, _, d = disk
+    c = _random(mesh_np)
+    mesh_for_file = mesh_np
+    if break_it == "other_mesh":
+        mesh_for_file = generate.disk(5.0, 0.8)
+        c = _random(mesh_for_file)
+    elif break_it == "negative_K":
+        K = c.K_drain.copy()
+        K[7] = -K[7]
+        c = CoefficientFields(**{**c.__dict__, "K_drain": K})
+    else:
+        s = c.source_in.copy()
+        s[2] = np.nan
+        c = CoefficientFields(**{**c.__dict__, "source_in": s})
+    coeff = tmp_path / "homogenized.nc"
+    _coefficients_file(coeff, mesh_for_file, c)
+    out = tmp_path / "out" / "perfusion.nc"
+    proc = cli("perfuse", "--mesh", d / "mesh.msh", "--coefficients", coeff, "--out", out)
+    assert proc.returncode == 1
+    assert message in proc.stderr and "homogenized.nc" in proc.stderr
+    assert not out.parent.exists() or not any(out.parent.iterdir())
