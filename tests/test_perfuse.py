@@ -297,3 +297,25 @@ def test_cli_bad_coefficients_fail_clearly_and_write_nothing(disk, cli, tmp_path
     assert proc.returncode == 1
     assert message in proc.stderr and "homogenized.nc" in proc.stderr
     assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_cells_without_lower_vessels_fail_without_and_follow_p_micro_with_the_beta_floor(disk):
+    from liverstudy.perfuse.fields import with_beta_floor
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _random(mesh_np)
+    empty = mesh_np.centroids()[:, 0] > 2.0          # no supplying vessels there
+    K = c.K_supply.copy()
+    K[empty] = 0.0
+    c = CoefficientFields(**{**c.__dict__, "K_supply": K, "beta_supply": np.where(empty, 0.0, c.beta_supply),
+                             "source_in": np.where(empty, 0.0, c.source_in)})
+    with pytest.raises(SolverError, match="zero diagonal entries .*compartment supply.*av_radius"):
+        PerfusionProblem(mesh, c, degree=1, solver="direct").solve()
+    floored, counts = with_beta_floor(c, 1e-6)
+    assert counts["beta_supply_floored_cells"] == int(empty.sum()) and counts["beta_drain_floored_cells"] == 0
+    prob = PerfusionProblem(mesh, floored, degree=1, solver="direct")
+    prob.solve()
+    assert abs(prob.mass_balance()["mass_balance_relative"]) < 1e-12
+    cells = prob.cell_results()
+    deep = mesh_np.centroids()[:, 0] > 3.5          # cells whose dofs see no supplying vessel
+    assert np.abs(cells["p_supply"][deep] - cells["p_micro"][deep]).max() < 1e-3 * np.abs(cells["p_micro"]).max()

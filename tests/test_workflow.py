@@ -82,7 +82,9 @@ def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(
                  "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md",
                  "trees-base/resect-base/trees.nc", "trees-base/resect-base/mesh.xdmf",
                  "trees-base/healthy/homogenize-base/homogenized.nc",
-                 "trees-base/resect-base/homogenize-base/homogenized.nc"):
+                 "trees-base/resect-base/homogenize-base/homogenized.nc",
+                 "trees-base/healthy/homogenize-base/perfuse-base/perfusion.nc",
+                 "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.xdmf"):
         assert (run / name).exists(), name
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
@@ -100,10 +102,13 @@ def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(
     # a growth parameter touches neither the mesh nor the trees ...
     assert "Nothing to be done" in edit("growth", {"E": 6.0}).stdout
     # ... the resection reruns only the resection, the tree seed the trees and what follows ...
-    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "homogenize": 1, "all": 1}
-    assert _job_counts(edit("homogenization", {"av_radius": 2.0}).stdout) == {"homogenize": 2, "all": 1}
-    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "homogenize": 2, "all": 1}
+    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "homogenize": 1, "perfuse": 1,
+                                                                                 "all": 1}
+    assert _job_counts(edit("homogenization", {"av_radius": 2.0}).stdout) == {"homogenize": 2, "perfuse": 2, "all": 1}
+    assert _job_counts(edit("perfusion", {"degree": 1}).stdout) == {"perfuse": 2, "all": 1}
+    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2,
+                                                              "all": 1}
     # ... and a mesh parameter reruns everything from the mesh on
     out = edit("domain", {"mesh_size": 0.8}).stdout
-    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2, "all": 1}
+    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, "all": 1}
     assert "params" in out.lower()

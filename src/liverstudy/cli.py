@@ -175,7 +175,7 @@ def run_perfuse(cfg: dict, args) -> None:
     from .io.mesh_files import read_mesh
     from .io.perfusion_files import write_perfusion
     from .io.provenance import attributes
-    from .perfuse.fields import from_dataset, validate
+    from .perfuse.fields import from_dataset, validate, with_beta_floor
     from .perfuse.postprocess import boundary_cells
     from .perfuse.problem import PerfusionProblem
 
@@ -187,6 +187,12 @@ def run_perfuse(cfg: dict, args) -> None:
     fields = from_dataset(ds, source=f"--coefficients {args.coefficients}")
     validate(fields, len(mesh_np.cells), mesh_np.dim, mesh_np.centroids(),
              ds["centroid"].values if "centroid" in ds else None, source=f"--coefficients {args.coefficients}")
+    fields, floored = with_beta_floor(fields, pc["beta_floor"])
+    if floored["beta_supply_floored_cells"] or floored["beta_drain_floored_cells"]:
+        log.warning("no lower-hierarchy vessels in the AV of %d (supply) / %d (drain) of %d cells: beta "
+                    "floored to %.3g / %.3g mm s/kg (perfusion.beta_floor)", floored["beta_supply_floored_cells"],
+                    floored["beta_drain_floored_cells"], fields.n_cells, floored["beta_supply_floor"],
+                    floored["beta_drain_floor"])
     mesh = compat.read_mesh(_dolfinx_mesh_path(args.mesh), comm)
     t0 = time.perf_counter()
     prob = PerfusionProblem(mesh, fields, degree=pc["degree"], solver=pc["solver"],
@@ -204,7 +210,7 @@ def run_perfuse(cfg: dict, args) -> None:
              "K_micro": fields.K_micro, "av_radius": float(ds.attrs.get("av_radius", np.nan)),
              "r_thresh": float(ds.attrs.get("r_thresh", np.nan)),
              "total_inflow": balance["inflow"], "total_outflow": balance["outflow"],
-             "mass_balance_relative": balance["mass_balance_relative"]}
+             "mass_balance_relative": balance["mass_balance_relative"], **floored}
     log.info("solved in %.2f s (%s, %d iterations, residual %.2e); inflow %.6g, outflow %.6g mm^3/s, "
              "mass balance %.2e", info.seconds, info.description, info.iterations, info.residual,
              balance["inflow"], balance["outflow"], balance["mass_balance_relative"])

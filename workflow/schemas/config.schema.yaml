@@ -335,6 +335,15 @@ properties:
         minimum: 1
         default: 300000
         description: auto uses the direct solver up to this many degrees of freedom.
+      beta_floor:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 1.0e-6
+        description: >-
+          Where an averaging volume holds no lower-hierarchy vessel, beta_supply and beta_drain are
+          raised to beta_floor x their median so that p_supply / p_drain follow p_micro there
+          (symmetric exchange: mass stays exact); 0 disables and such cells make the solve fail.
       preconditioner:
         enum: [gamg, fieldsplit]
         default: gamg

@@ -95,3 +95,25 @@ def validate(c: CoefficientFields, n_cells: int, dim: int, centroids: np.ndarray
         raise ValueError(f"homogenization.K_micro must be > 0, got {c.K_micro}")
     if not (c.beta_out > 0).any():
         raise ValueError(f"{source}: beta_out is zero everywhere: no outflow, the problem is singular")
+
+
+def with_beta_floor(c: CoefficientFields, relative: float) -> tuple[CoefficientFields, dict]:
+    """beta_supply, beta_drain raised to ``relative`` x their median positive value where smaller.
+
+    Where an averaging volume holds no lower-hierarchy vessel a compartment has K = 0 and
+    beta = 0, and its pressure is undefined (a zero row). The floor couples it weakly to the
+    microcirculation instead, so p_supply (p_drain) follows p_micro there; the exchange stays
+    symmetric, so mass is still conserved exactly. Returns the new fields and the number of
+    floored cells per coefficient. relative = 0 leaves the fields unchanged.
+    """
+    counts = {}
+    vals = {}
+    for name in ("beta_supply", "beta_drain"):
+        b = getattr(c, name)
+        pos = b[b > 0]
+        floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
+        low = b < floor
+        counts[f"{name}_floored_cells"] = int(low.sum())
+        counts[f"{name}_floor"] = floor
+        vals[name] = np.where(low, floor, b)
+    return CoefficientFields(**{**c.__dict__, **vals}), counts

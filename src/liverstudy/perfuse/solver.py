@@ -88,6 +88,7 @@ class LinearSolver:
 
     def solve(self, A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec) -> SolveInfo:
         t0 = time.perf_counter()
+        check_diagonal(A, self.block_size)
         A.setBlockSize(self.block_size) if A.getBlockSize() != self.block_size else None
         if self.method == "iterative":
             self.set_near_nullspace(A)
@@ -120,6 +121,22 @@ class LinearSolver:
         db = PETSc.Options()
         for k in self.options:
             db.delValue(f"{self.prefix}{k}")
+
+
+def check_diagonal(A: PETSc.Mat, block_size: int = 3) -> None:
+    """A zero diagonal entry means a dof where a compartment has no permeability and no coupling."""
+    diag = A.getDiagonal()
+    arr = np.abs(diag.getArray())
+    diag.destroy()
+    zero = np.flatnonzero(arr == 0.0)
+    n = A.getComm().tompi4py().allreduce(len(zero)) if A.getComm().getSize() > 1 else len(zero)
+    if n:
+        names = ("supply", "micro", "drain")
+        comps = sorted({names[i % block_size] for i in zero}) if block_size == 3 and len(zero) else []
+        raise SolverError(f"perfusion matrix has {n} zero diagonal entries"
+                          f"{' (compartment ' + ', '.join(comps) + ')' if comps else ''}: cells where "
+                          "K and beta of a compartment vanish (no lower-hierarchy vessels in the AV); "
+                          "increase homogenization.av_radius or homogenization.r_thresh")
 
 
 def _reason_name(reason: int) -> str:
