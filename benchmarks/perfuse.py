@@ -27,16 +27,17 @@ from liverstudy.fem import compat
 from liverstudy.homogenize.coefficients import homogenize
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh.build import build_mesh
-from liverstudy.perfuse.fields import CoefficientFields
+from liverstudy.perfuse.fields import CoefficientFields, with_beta_floor
 from liverstudy.perfuse.problem import PerfusionProblem
 from liverstudy.perfuse.solver import GAMG, LinearSolver
 from liverstudy.trees.generate import build_forest
 
 
 def fields_of(c, K_micro=1 / 180):
-    return CoefficientFields(K_supply=c.K_supply, K_drain=c.K_drain, beta_supply=c.beta_supply,
+    """The pipeline's perfusion inputs: homogenized coefficients with the default beta floor."""
+    return with_beta_floor(CoefficientFields(K_supply=c.K_supply, K_drain=c.K_drain, beta_supply=c.beta_supply,
                              beta_drain=c.beta_drain, beta_out=c.beta_out, p_out=c.p_out,
-                             source_in=c.source_in, K_micro=K_micro)
+                             source_in=c.source_in, K_micro=K_micro), 1e-6)[0]
 
 
 def dolfinx_mesh(mesh, tmp):
@@ -69,7 +70,7 @@ def single_compartment_solves(prob, rtol):
     return out
 
 
-def liver(mesh_sizes, terminals, rtol):
+def liver(mesh_sizes, terminals, rtol, av_radius):
     cfg = lsconfig.load(None, ["domain.kind=liver", f"domain.mesh_size={min(mesh_sizes)}",
                                f"trees.networks.supply.terminals={terminals}", "trees.networks.supply.flow=1000",
                                f"trees.networks.drain.terminals={terminals}", "trees.networks.drain.flow=1000"])
@@ -80,12 +81,13 @@ def liver(mesh_sizes, terminals, rtol):
     seg = forest.parent >= 0
     r_thresh = float(np.quantile(forest.radius[seg], 0.8))
     rows = []
-    for h in mesh_sizes:
+    for h in sorted(mesh_sizes, reverse=True):
         dom = dict(cfg["domain"], mesh_size=h)
         mesh = fine if h == min(mesh_sizes) else build_mesh(dom)
-        rec = {"mesh_size": h, "cells": len(mesh.cells), "r_thresh": r_thresh, "av_radius": 5.0}
+        rec = {"mesh_size": h, "cells": len(mesh.cells), "r_thresh": r_thresh, "av_radius": av_radius}
         t0 = time.perf_counter()
-        c = homogenize(mesh, forest, 5.0, r_thresh, None, cfg["trees"]["eta"])
+        c = homogenize(mesh, forest, av_radius, r_thresh, None, cfg["trees"]["eta"])
+        rec["beta_supply_zero_cells"] = int(np.sum(c.beta_supply == 0))
         rec["homogenize_s"] = round(time.perf_counter() - t0, 2)
         with tempfile.TemporaryDirectory() as tmp:
             dm = dolfinx_mesh(mesh, tmp)
@@ -156,7 +158,8 @@ def disk(rtol):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--liver-mesh-size", type=float, nargs="+", default=[5.0, 4.0, 3.2])
-    ap.add_argument("--liver-terminals", type=int, default=4000)
+    ap.add_argument("--liver-terminals", type=int, default=16000)
+    ap.add_argument("--liver-av-radius", type=float, default=8.0)
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--skip-liver", action="store_true")
@@ -164,7 +167,7 @@ def main():
     results = {"targets": {"coupled_over_three_single": 1.5, "iterations": "flat in refinement"},
                "rtol": args.rtol}
     if not args.skip_liver:
-        results["liver"] = liver(args.liver_mesh_size, args.liver_terminals, args.rtol)
+        results["liver"] = liver(args.liver_mesh_size, args.liver_terminals, args.rtol, args.liver_av_radius)
     if not args.skip_disk:
         results["disk"] = disk(args.rtol)
     write("perfuse", results)

@@ -350,7 +350,7 @@ properties:
         description: >-
           Preconditioner of the iterative solver (CG): gamg = smoothed-aggregation AMG on the
           whole blocked system (near-null space one constant per compartment); fieldsplit =
-          block-diagonal, one BoomerAMG per compartment.
+          symmetric block Gauss-Seidel over the compartments, one GAMG per compartment.
       rtol:
         type: number
         exclusiveMinimum: 0

@@ -2,9 +2,10 @@
 
 The iterative default is CG preconditioned by GAMG on the whole blocked system (block
 size 3: the three pressures of a node are aggregated together and the near-null space
-is one constant per compartment), which handles the strong pointwise beta coupling that
-defeats a block-diagonal (fieldsplit additive) preconditioner; the fieldsplit variant is
-one PETSc option set away (``perfusion.petsc_options``). Every solve checks the true
+is one constant per compartment; SOR smoothing, as Chebyshev's eigenvalue estimate made
+the preconditioner indefinite on liver coefficients), which handles the strong pointwise
+beta coupling; ``fieldsplit`` is CG with a symmetric block Gauss-Seidel preconditioner,
+one GAMG per compartment (cheaper per iteration, about twice the iterations). Every solve checks the true
 residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
 """
 from __future__ import annotations
@@ -17,14 +18,12 @@ from petsc4py import PETSc
 
 DIRECT = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
 GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 1,
-        "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi",
-        "mg_levels_ksp_max_it": 2}
-FIELDSPLIT_HYPRE = {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "additive",
-                    **{f"fieldsplit_{i}_{k}": v for i in range(3)
-                       for k, v in (("ksp_type", "preonly"), ("pc_type", "hypre"),
-                                    ("pc_hypre_type", "boomeramg"))}}
-
-PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT_HYPRE}
+        "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor"}
+FIELDSPLIT = {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "symmetric_multiplicative",
+              "pc_fieldsplit_block_size": 3,
+              **{f"fieldsplit_{i}_{k}": v for i in range(3) for k, v in GAMG.items() if k != "ksp_type"},
+              **{f"fieldsplit_{i}_ksp_type": "preonly" for i in range(3)}}
+PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT}
 
 
 class SolverError(RuntimeError):

@@ -1,0 +1,257 @@
+"""Total-Lagrangian poroelastic growth mechanics (paper, sections kinematics, momentum, constitutive).
+
+    F = I + Grad u = Fe Fg,   Fg = theta^(1/d) I  (det Fg = theta; d = 2 on the disk: planar growth)
+    Psi(Ce) = lambda/8 ln^2(I3) + mu/2 (I1 - d - ln I3),   Ce = Fe^T Fe, I1 = tr Ce, I3 = det Ce
+    P = dPsi/dF - J p F^-T      (S = S' - J p C^-1, S' = 2 Fg^-1 dPsi/dCe Fg^-T)
+    0 = int P : Grad v dX + int_Gamma zeta(u_N) u_N (v . N) dA,
+    zeta(u_N) = 2 alpha / (1 + exp(-2 u_N / u0)) - alpha   (paper, eq. stiffnesscontact)
+
+p is the microcirculation pressure driving the skeleton (see loop.py for its reference level).
+Newton with a backtracking line search; rigid rotations (and, without springs, translations)
+are a null space of the Krylov solver (see Mechanics._null_space).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+import dolfinx.fem
+import dolfinx.fem.petsc
+import dolfinx.mesh
+
+from ..fem import compat
+
+
+class MechanicsError(RuntimeError):
+    """Newton did not converge; the message names the time step and the residual."""
+
+
+@dataclass
+class NewtonInfo:
+    iterations: int
+    residual: float
+    seconds: float
+    null_modes: int
+
+
+def lame(E: float, nu: float) -> tuple[float, float]:
+    return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+
+
+def zeta(u_N, alpha: float, u0: float, exp=np.exp):
+    """Saturating spring stiffness zeta(u_N) [kg mm^-2 s^-2]."""
+    return 2 * alpha / (1 + exp(-2 * u_N / u0)) - alpha
+
+
+class Mechanics:
+    def __init__(self, mesh, E: float, nu: float, alpha: float, u0: float, degree: int = 1,
+                 quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None, max_it: int = 25,
+                 body_force=None, dirichlet=None):
+        self.mesh = mesh
+        d = mesh.geometry.dim
+        self.V = compat.function_space(mesh, "Lagrange", degree, (d,))
+        self.u = dolfinx.fem.Function(self.V, name="displacement")
+        V0 = compat.function_space(mesh, "DG", 0)
+        self.theta = dolfinx.fem.Function(V0, name="theta")
+        self.theta.x.array[:] = 1.0
+        self.p = dolfinx.fem.Function(V0, name="p_drive")       # replaced by set_pressure
+        self._p_expr = self.p
+        self.E, self.nu, self.alpha, self.u0 = E, nu, alpha, u0
+        self.qd = quadrature_degree
+        self.rtol, self.max_it = rtol, max_it
+        from ..fem import cellwise
+        size = cellwise.integral(mesh, 1.0 + 0 * ufl.SpatialCoordinate(mesh)[0], 1) ** ((d - 1) / d)
+        self.atol = atol if atol is not None else 1e-11 * E * size     # force scale E L^(d-1)
+        self.body_force, self.dirichlet = body_force, dirichlet
+        self._build()
+        self.ksp = PETSc.KSP().create(mesh.comm)
+        self._null = None
+
+    # ---------------------------------------------------------------- forms
+    def F(self, u=None):
+        u = self.u if u is None else u
+        return ufl.Identity(self.mesh.geometry.dim) + ufl.grad(u)
+
+    def first_piola(self, F, theta, p):
+        d = self.mesh.geometry.dim
+        lam, mu = lame(self.E, self.nu)
+        F = ufl.variable(F)
+        Fe = F * theta ** (-1.0 / d)
+        Ce = Fe.T * Fe
+        I1, I3 = ufl.tr(Ce), ufl.det(Ce)
+        psi = lam / 8 * ufl.ln(I3) ** 2 + mu / 2 * (I1 - d - ufl.ln(I3))
+        return ufl.diff(psi, F) - ufl.det(F) * p * ufl.inv(F).T
+
+    def _build(self):
+        v, du = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
+        md = {"quadrature_degree": self.qd}
+        dx = ufl.Measure("dx", domain=self.mesh, metadata=md)
+        ds = ufl.Measure("ds", domain=self.mesh, metadata=md)
+        N = ufl.FacetNormal(self.mesh)
+        u_N = ufl.dot(self.u, N)
+        R = ufl.inner(self.first_piola(self.F(), self.theta, self._p_expr), ufl.grad(v)) * dx
+        if self.alpha > 0 and self.dirichlet is None:
+            R = R + zeta(u_N, self.alpha, self.u0, exp=ufl.exp) * u_N * ufl.dot(v, N) * ds
+        if self.body_force is not None:
+            R = R - ufl.dot(self.body_force, v) * dx
+        self.R_ufl = R
+        self.R = dolfinx.fem.form(R)
+        self.J = dolfinx.fem.form(ufl.derivative(R, self.u, du))
+        self.bcs = []
+        if self.dirichlet is not None:
+            g = dolfinx.fem.Function(self.V)
+            compat.interpolate_expression(g, self.dirichlet)
+            fdim = self.mesh.topology.dim - 1
+            self.mesh.topology.create_connectivity(fdim, fdim + 1)
+
+            facets = dolfinx.mesh.exterior_facet_indices(self.mesh.topology)
+            dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
+            self.bcs = [dolfinx.fem.dirichletbc(g, dofs)]
+        self.A = dolfinx.fem.petsc.create_matrix(self.J)
+        self.b = dolfinx.fem.petsc.create_vector(self.R)
+
+    def set_pressure(self, p) -> None:
+        """The driving pressure as a UFL expression (rebuilds the forms if it is a new object)."""
+        if p is not self._p_expr:
+            self._p_expr = p
+            self._build()
+
+    def set_theta(self, theta_cells: np.ndarray) -> None:
+        """Growth factor per cell in mesh-file order."""
+        f = compat.cell_values_to_function(self.theta.function_space, theta_cells)
+        self.theta.x.array[:] = f.x.array
+
+    # ---------------------------------------------------------------- Newton
+    def _assemble(self, jacobian: bool):
+        with self.b.localForm() as loc:
+            loc.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(self.b, self.R)
+        if self.bcs:
+            dolfinx.fem.petsc.apply_lifting(self.b, [self.J], [self.bcs], x0=[compat.petsc_vec(self.u)], scale=-1.0)
+        self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.bcs:
+            dolfinx.fem.petsc.set_bc(self.b, self.bcs, compat.petsc_vec(self.u), -1.0)
+        if jacobian:
+            self.A.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(self.A, self.J, bcs=self.bcs)
+            self.A.assemble()
+            self._configure_ksp()
+        if self._null:      # the residual along unrestrained rigid modes cannot be reduced
+            PETSc.NullSpace().create(vectors=self._null, comm=self.mesh.comm).remove(self.b)
+        return self.b.norm()
+
+    def rigid_modes(self) -> list:
+        """Orthonormal translations and rotations as PETSc vectors."""
+        d = self.mesh.geometry.dim
+        x = self.V.tabulate_dof_coordinates()
+        n = self.V.dofmap.index_map.size_local
+        x = x[:n]
+        c = self.mesh.comm.allreduce(x.sum(axis=0)) / max(self.mesh.comm.allreduce(n), 1)
+        x = x - c
+        modes = []
+        for k in range(d):
+            m = np.zeros((n, d))
+            m[:, k] = 1.0
+            modes.append(m)
+        rot = [(0, 1)] if d == 2 else [(0, 1), (1, 2), (0, 2)]
+        for i, j in rot:
+            m = np.zeros((n, d))
+            m[:, i], m[:, j] = -x[:, j], x[:, i]
+            modes.append(m)
+        vecs = []
+        for m in modes:
+            v = self.A.createVecRight()
+            v.setArray(m.ravel())
+            for w in vecs:
+                v.axpy(-v.dot(w), w)
+            v.normalize()
+            vecs.append(v)
+        return vecs
+
+    def _null_space(self):
+        """Rigid modes handled as a null space: rotations always, translations where unrestrained.
+
+        Normal springs with the reference normal N do not restrain a rigid rotation of a round
+        body, and for a grown, spring-loaded body they even favour it (u_N falls as cos of the
+        angle), so the tangent is singular or indefinite there; rotations are removed from the
+        Newton updates and from the residual (the solution is fixed up to a rigid rotation,
+        which none of the outputs depends on). Translations count only where the springs carry
+        no stiffness (no springs, or u_N = 0 where zeta vanishes).
+        """
+        if self.bcs:
+            return None
+        d = self.mesh.geometry.dim
+        vecs = self.rigid_modes()
+        diag = self.A.getDiagonal()
+        scale = diag.sum() / diag.getSize()
+        free = []
+        for v in vecs[:d]:        # springs have no stiffness at u_N = 0 (zeta(0) = 0)
+            w = v.duplicate()
+            self.A.mult(v, w)
+            if abs(w.dot(v)) < 1e-9 * scale:
+                free.append(v)
+        return free + vecs[d:]
+
+    def _configure_ksp(self):
+        opts = PETSc.Options()
+        pre = "liverstudy_mech_"
+        self.ksp.setOptionsPrefix(pre)
+        for k, v in {"ksp_type": "gmres", "ksp_rtol": 1e-12, "ksp_atol": 1e-14, "ksp_max_it": 2000,
+                     "pc_type": "gamg", "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor",
+                     "ksp_gmres_restart": 200}.items():
+            opts[pre + k] = v
+        self.A.setBlockSize(self.mesh.geometry.dim)
+        self.A.setNearNullSpace(PETSc.NullSpace().create(vectors=self.rigid_modes(), comm=self.mesh.comm))
+        free = self._null_space()
+        if free:
+            self.A.setNullSpace(PETSc.NullSpace().create(vectors=free, comm=self.mesh.comm))
+        self._null = free or []
+        self.ksp.setOperators(self.A)
+        self.ksp.setFromOptions()
+
+    def solve(self, step: int | str = "-") -> NewtonInfo:
+        """Newton on R(u) = 0 from the current u; raises MechanicsError naming ``step`` on failure."""
+        t0 = time.perf_counter()
+        x = compat.petsc_vec(self.u)
+        r0 = self._assemble(jacobian=True)
+        r = r0
+        du = self.A.createVecRight()
+        it = 0
+        while it < self.max_it and not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
+            self.ksp.solve(self.b, du)
+            if self.ksp.getConvergedReason() < 0:
+                raise MechanicsError(f"mechanics linear solve failed at time step {step} (Newton iteration "
+                                     f"{it}, residual {r:.3e}, reason {self.ksp.getConvergedReason()})")
+            x0 = x.copy()
+            step_len, r_new = 1.0, math.inf
+            for _ in range(8):                      # backtracking on ||R||
+                x.waxpy(-step_len, du, x0)
+                self.u.x.scatter_forward()
+                r_new = self._assemble(jacobian=False)
+                if np.isfinite(r_new) and r_new < r * (1 - 1e-4 * step_len) or r_new <= self.atol:
+                    break
+                step_len *= 0.5
+            if not np.isfinite(r_new):
+                raise MechanicsError(f"mechanics Newton diverged at time step {step}: residual {r_new} "
+                                     f"after {it + 1} iterations (inverted elements?)")
+            r = self._assemble(jacobian=True)
+            it += 1
+        if not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
+            raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual {r:.3e} "
+                                 f"(start {r0:.3e}) after {it} iterations")
+        return NewtonInfo(it, float(r), time.perf_counter() - t0, len(self._null or []))
+
+    # ---------------------------------------------------------------- post-processing
+    def J_cells(self) -> np.ndarray | None:
+        """Cell means of J = det F in mesh-file order (rank 0)."""
+        from ..fem import cellwise
+        return compat.function_to_cell_values(cellwise.cell_means(self.mesh, ufl.det(self.F()), self.qd))
+
+    def current_volume(self) -> float:
+        from ..fem import cellwise
+        return cellwise.integral(self.mesh, ufl.det(self.F()), self.qd)
