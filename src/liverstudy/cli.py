@@ -225,6 +225,140 @@ run_perfuse.__doc__ = ("three-compartment Darcy pressures, flow densities and ve
                        "(+ .xdmf, .png)")
 
 
+def _source_cells(mesh_arg, n_cells: int) -> np.ndarray:
+    """Cells of the source (healthy) mesh that the cells of this mesh came from (resect step)."""
+    import json
+
+    from .io.mesh_files import mesh_outputs
+    js = mesh_outputs(mesh_arg)["json"]
+    extra = json.loads(js.read_text()) if js.exists() else {}
+    cells = np.asarray(extra.get("source_cells", np.arange(n_cells)), dtype=np.int64)
+    if len(cells) != n_cells:
+        raise StepError(f"--mesh {mesh_arg}: {js.name} lists {len(cells)} source cells for {n_cells} cells")
+    return cells
+
+
+def _dotted(cfg: dict, key: str):
+    node = cfg
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def _displacement_at(mech):
+    """Callable x (n, 3) -> u(x) (n, 3) for remodelling; points outside the mesh take the nearest dof's u."""
+    from scipy.spatial import cKDTree
+
+    from .fem import compat
+    d = mech.mesh.geometry.dim
+    xdofs = mech.V.tabulate_dof_coordinates()[:, :d]
+    udofs = mech.u.x.array.reshape(-1, d)
+    tree = cKDTree(xdofs)
+
+    def u(x):
+        x = np.asarray(x, float)
+        pts = np.zeros((len(x), 3))
+        pts[:, :d] = x[:, :d]
+        vals = compat.eval_at_points(mech.u, pts).reshape(len(x), d)
+        miss = ~np.isfinite(vals).all(axis=1)
+        if miss.any():
+            vals[miss] = udofs[tree.query(pts[miss, :d])[1]]
+        out = np.zeros((len(x), 3))
+        out[:, :d] = vals
+        return out
+    return u
+
+
+def run_grow(cfg: dict, args) -> None:
+    from mpi4py import MPI
+
+    from .fem import compat
+    from .grow.loop import run_growth
+    from .io.atomic import atomic_outputs
+    from .io.coefficients_files import read_coefficients
+    from .io.forest_files import read_forest, vtp_path, write_forest
+    from .io.growth_files import plot_growth, q_table, to_dataset
+    from .io.mesh_files import read_mesh
+    from .io.perfusion_files import read_perfusion
+    from .io.provenance import attributes
+    from .perfuse.fields import from_dataset, validate, with_beta_floor
+    from .perfuse.postprocess import boundary_cells
+    from .trees.remodel import remodel_forest
+
+    comm = MPI.COMM_WORLD
+    _quiet_other_ranks(comm)
+    g, pc = cfg["growth"], cfg["perfusion"]
+    mesh_np = read_mesh(args.mesh)
+    n = len(mesh_np.cells)
+    ds = read_coefficients(args.coefficients)
+    fields = from_dataset(ds, source=f"--coefficients {args.coefficients}")
+    validate(fields, n, mesh_np.dim, mesh_np.centroids(), ds["centroid"].values if "centroid" in ds else None,
+             source=f"--coefficients {args.coefficients}")
+    fields, _ = with_beta_floor(fields, pc["beta_floor"])
+    ref = read_perfusion(args.reference)
+    src = _source_cells(args.mesh, n)
+    if "q_supply" not in ref or src.max(initial=-1) >= ref.sizes.get("cell", 0):
+        raise StepError(f"--reference {args.reference}: no q_supply for the {src.max() + 1} source cells of "
+                        f"--mesh {args.mesh} (perfusion file of another mesh?)")
+    if np.abs(ref["cell_volume"].values[src] - mesh_np.cell_volumes()).max() > 1e-9 * mesh_np.cell_volumes().max():
+        raise StepError(f"--reference {args.reference}: cell volumes differ from --mesh {args.mesh}'s source cells "
+                        "(perfusion file of another mesh)")
+    q_equi = ref["q_supply"].values[src]
+    p_ref = ref["p_micro"].values[src] if g["pressure_reference"] == "healthy" else None
+    forest = read_forest(args.trees)
+    eta = float(forest.trees[0].attrs.get("eta", cfg["trees"]["eta"]))
+    cell_volume = mesh_np.cell_volumes()
+    on_boundary = boundary_cells(mesh_np.cells)
+    q_max = g["histogram_max_factor"] * float(np.average(np.abs(q_equi), weights=cell_volume))
+    out = Path(args.out)
+    stem = out.stem
+    t_out = sorted({float(t) for t in g["output_times_h"] if t <= g["t_end_h"] + 1e-9})
+    tree_names = {t: out.with_name(f"trees-t{t:g}h.nc") for t in t_out}
+    targets = [out, out.with_suffix(".xdmf"), out.with_suffix(".h5"), out.with_name(f"{stem}-volume.png"),
+               out.with_name(f"{stem}-theta.png"), out.with_name(f"{stem}-histograms.png"),
+               out.with_name(f"{stem}-q_supply.md")]
+    for t in t_out:
+        targets += [tree_names[t], vtp_path(tree_names[t])]
+    mesh = compat.read_mesh(_dolfinx_mesh_path(args.mesh), comm)
+    prov = attributes("grow", {"growth": g, "perfusion": pc})
+    sweep = {f"sweep_{k}": _dotted(cfg, k) for k in cfg["study"]["sweep"]}
+    log.info("growth: %d cells, %g h in steps of %g h, k+ %g /h, m+ %g, theta+ %g, outputs at %s h", n,
+             g["t_end_h"], g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"], t_out)
+    t0 = time.perf_counter()
+    with atomic_outputs(*targets, comm=comm) as tmps:
+        tmp = dict(zip(targets, tmps))
+        V0 = compat.function_space(mesh, "DG", 0)
+        from .fem.compat import XDMFWriter
+        with XDMFWriter(mesh, tmp[targets[1]], comm) as xdmf:
+            def on_output(t, mech, snap):
+                q = compat.cell_values_to_function(V0, snap["q_supply"], "q_supply")
+                xdmf.write([mech.u, mech.theta, q], t)
+                moved = remodel_forest(forest, _displacement_at(mech), eta)
+                if comm.rank == 0:
+                    write_forest(moved, tmp[tree_names[t]], dict(prov, time_h=t))
+                    log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
+                             mech.current_volume() if comm.size == 1 else float("nan"), float(snap["theta"].mean()))
+
+            hist = run_growth(mesh, fields, q_equi, p_ref, g, pc, cell_volume, on_output)
+        if comm.rank == 0:
+            attrs = {"total_time_s": time.perf_counter() - t0, "n_steps": len(hist.step_time_h),
+                     "mean_step_s": float(np.mean(hist.step_seconds)), "pressure_reference": g["pressure_reference"],
+                     "staggered_iterations_per_step": 1, "q_histogram_max": q_max,
+                     "volume_initial": float(mesh_np.volume()), **sweep, **prov}
+            gds = to_dataset(hist, cell_volume, on_boundary, q_equi, g["histogram_bins"], q_max, attrs, mesh_np.dim)
+            gds.to_netcdf(tmp[out], engine="netcdf4")
+            plot_growth(gds, tmp[targets[3]], tmp[targets[4]], tmp[targets[5]])
+            tmp[targets[6]].write_text(q_table(gds))
+    v = hist.volume
+    log.info("grew from %.6g to %.6g (x%.4f) in %.1f s (%.2f s per step)", mesh_np.volume(), v[-1],
+             v[-1] / mesh_np.volume(), time.perf_counter() - t0, float(np.mean(hist.step_seconds)))
+    log.info("wrote %s", ", ".join(str(p) for p in targets))
+
+
+run_grow.__doc__ = ("poroelastic growth driven by hyperperfusion against the healthy reference: growth.nc "
+                    "(+ .xdmf, PNGs, q_supply table, remodelled trees)")
+
+
 def _not_yet(issue: str):
     def run(cfg, args):
         raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
@@ -239,7 +373,7 @@ STEPS = {
     "resect": (("mesh", "trees"), run_resect),
     "homogenize": (("mesh", "trees"), run_homogenize),
     "perfuse": (("mesh", "coefficients"), run_perfuse),
-    "grow": (("mesh", "trees", "coefficients", "reference"), _not_yet("growth issue")),
+    "grow": (("mesh", "trees", "coefficients", "reference"), run_grow),
     "collect": (("inputs",), _not_yet("growth issue: study collection")),
     "report": (("study",), _not_yet("growth issue: study report")),
 }

@@ -391,14 +391,23 @@ properties:
         type: number
         minimum: 0
         default: 5.0e-3
-        units: kg mm^-2 s^-2
-        description: Saturation stiffness of the boundary springs zeta(u_N).
+        units: kg mm^-1 s^-2
+        description: >-
+          Saturation value of the boundary spring law zeta(u_N) = alpha tanh(u_N/u0); the interaction
+          energy per area is zeta(u_N) u_N (stiffness 2 alpha/u0 at u_N = 0).
       u0:
         type: number
         exclusiveMinimum: 0
         default: 1.0
         units: mm
         description: Reference displacement of the spring law.
+      tangential_stiffness:
+        type: number
+        minimum: 0
+        default: 0.01
+        description: >-
+          Weak tangential boundary springs, as a fraction of the normal stiffness 2 alpha/u0; they fix the
+          rigid rotation that normal springs leave free on a round body (0 disables).
       k_plus:
         type: number
         exclusiveMinimum: 0
@@ -437,3 +446,25 @@ properties:
         enum: [1, 2]
         default: 1
         description: Lagrange degree of the displacement.
+      quadrature_degree:
+        type: integer
+        minimum: 1
+        maximum: 10
+        default: 4
+        description: Quadrature degree of the growth forms (theta^(1/d), ln and exp need an explicit one).
+      pressure_reference:
+        enum: [healthy, zero]
+        default: healthy
+        description: >-
+          Pressure that deforms the skeleton: p_micro minus the healthy p_micro at the same material
+          point (healthy; the meshed organ is the perfused, stress-free reference) or p_micro itself (zero).
+      histogram_bins:
+        type: integer
+        minimum: 2
+        default: 150
+        description: Bins of the q_supply histograms (paper, 150).
+      histogram_max_factor:
+        type: number
+        exclusiveMinimum: 0
+        default: 4.0
+        description: Histogram range [0, factor x volume-weighted mean of the homeostatic q_supply].

@@ -3,12 +3,18 @@
     F = I + Grad u = Fe Fg,   Fg = theta^(1/d) I  (det Fg = theta; d = 2 on the disk: planar growth)
     Psi(Ce) = lambda/8 ln^2(I3) + mu/2 (I1 - d - ln I3),   Ce = Fe^T Fe, I1 = tr Ce, I3 = det Ce
     P = dPsi/dF - J p F^-T      (S = S' - J p C^-1, S' = 2 Fg^-1 dPsi/dCe Fg^-T)
-    0 = int P : Grad v dX + int_Gamma zeta(u_N) u_N (v . N) dA,
+    0 = int P : Grad v dX + int_Gamma dW_c/du_N (v . N) dA,   W_c = zeta(u_N) u_N
     zeta(u_N) = 2 alpha / (1 + exp(-2 u_N / u0)) - alpha   (paper, eq. stiffnesscontact)
 
+The paper includes W_c "variationally", so W_c is read as an interaction energy per area:
+its variation restores in both directions (zeta u_N alone as a traction would push
+inwards for u_N < 0) and alpha is a traction [kg mm^-1 s^-2].
+
 p is the microcirculation pressure driving the skeleton (see loop.py for its reference level).
-Newton with a backtracking line search; rigid rotations (and, without springs, translations)
-are a null space of the Krylov solver (see Mechanics._null_space).
+A weak tangential spring (growth.tangential_stiffness, relative to the normal stiffness)
+restrains rigid rotations, which normal springs leave free on a round body; without
+springs the rigid modes are a null space of the Krylov solver. Newton with a backtracking
+line search.
 """
 from __future__ import annotations
 
@@ -44,14 +50,25 @@ def lame(E: float, nu: float) -> tuple[float, float]:
 
 
 def zeta(u_N, alpha: float, u0: float, exp=np.exp):
-    """Saturating spring stiffness zeta(u_N) [kg mm^-2 s^-2]."""
+    """zeta(u_N) = 2 alpha / (1 + exp(-2 u_N / u0)) - alpha = alpha tanh(u_N / u0) [kg mm^-1 s^-2]."""
     return 2 * alpha / (1 + exp(-2 * u_N / u0)) - alpha
+
+
+def spring_force(u_N, alpha: float, u0: float):
+    """dW_c/du_N of the interaction energy W_c = zeta(u_N) u_N (paper; included variationally):
+    zeta'(u_N) u_N + zeta(u_N) -- restoring in both directions, stiffness 2 alpha / u0 at u_N = 0,
+    force saturating at alpha for |u_N| >> u0 [kg mm^-1 s^-2]."""
+    if isinstance(u_N, (float, int, np.ndarray)):
+        t = np.tanh(np.asarray(u_N, float) / u0)
+        return alpha * (t + (1 - t ** 2) * np.asarray(u_N, float) / u0)
+    uN = ufl.variable(u_N)
+    return ufl.diff(zeta(uN, alpha, u0, exp=ufl.exp) * uN, uN)
 
 
 class Mechanics:
     def __init__(self, mesh, E: float, nu: float, alpha: float, u0: float, degree: int = 1,
                  quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None, max_it: int = 25,
-                 body_force=None, dirichlet=None):
+                 body_force=None, dirichlet=None, k_tangential: float = 1e-2):
         self.mesh = mesh
         d = mesh.geometry.dim
         self.V = compat.function_space(mesh, "Lagrange", degree, (d,))
@@ -61,7 +78,7 @@ class Mechanics:
         self.theta.x.array[:] = 1.0
         self.p = dolfinx.fem.Function(V0, name="p_drive")       # replaced by set_pressure
         self._p_expr = self.p
-        self.E, self.nu, self.alpha, self.u0 = E, nu, alpha, u0
+        self.E, self.nu, self.alpha, self.u0, self.k_tangential = E, nu, alpha, u0, k_tangential
         self.qd = quadrature_degree
         self.rtol, self.max_it = rtol, max_it
         from ..fem import cellwise
@@ -93,10 +110,13 @@ class Mechanics:
         dx = ufl.Measure("dx", domain=self.mesh, metadata=md)
         ds = ufl.Measure("ds", domain=self.mesh, metadata=md)
         N = ufl.FacetNormal(self.mesh)
-        u_N = ufl.dot(self.u, N)
         R = ufl.inner(self.first_piola(self.F(), self.theta, self._p_expr), ufl.grad(v)) * dx
         if self.alpha > 0 and self.dirichlet is None:
-            R = R + zeta(u_N, self.alpha, self.u0, exp=ufl.exp) * u_N * ufl.dot(v, N) * ds
+            R = R + spring_force(ufl.dot(self.u, N), self.alpha, self.u0) * ufl.dot(v, N) * ds
+            if self.k_tangential > 0:
+                k_t = self.k_tangential * 2 * self.alpha / self.u0
+                u_T = self.u - ufl.dot(self.u, N) * N
+                R = R + k_t * ufl.dot(u_T, v - ufl.dot(v, N) * N) * ds
         if self.body_force is not None:
             R = R - ufl.dot(self.body_force, v) * dx
         self.R_ufl = R
@@ -174,35 +194,29 @@ class Mechanics:
         return vecs
 
     def _null_space(self):
-        """Rigid modes handled as a null space: rotations always, translations where unrestrained.
-
-        Normal springs with the reference normal N do not restrain a rigid rotation of a round
-        body, and for a grown, spring-loaded body they even favour it (u_N falls as cos of the
-        angle), so the tangent is singular or indefinite there; rotations are removed from the
-        Newton updates and from the residual (the solution is fixed up to a rigid rotation,
-        which none of the outputs depends on). Translations count only where the springs carry
-        no stiffness (no springs, or u_N = 0 where zeta vanishes).
-        """
+        """Rigid modes the tangent does not restrain at all (Rayleigh quotient < 1e-9 of the mean
+        diagonal): all of them without springs. With springs a weak tangential spring
+        (k_tangential x the normal stiffness 2 alpha / u0) restrains the rotation of a round
+        body, which normal springs alone leave free."""
         if self.bcs:
             return None
-        d = self.mesh.geometry.dim
         vecs = self.rigid_modes()
         diag = self.A.getDiagonal()
         scale = diag.sum() / diag.getSize()
         free = []
-        for v in vecs[:d]:        # springs have no stiffness at u_N = 0 (zeta(0) = 0)
+        for v in vecs:
             w = v.duplicate()
             self.A.mult(v, w)
             if abs(w.dot(v)) < 1e-9 * scale:
                 free.append(v)
-        return free + vecs[d:]
+        return free
 
     def _configure_ksp(self):
         opts = PETSc.Options()
         pre = "liverstudy_mech_"
         self.ksp.setOptionsPrefix(pre)
         for k, v in {"ksp_type": "gmres", "ksp_rtol": 1e-12, "ksp_atol": 1e-14, "ksp_max_it": 2000,
-                     "pc_type": "gamg", "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor",
+                     "pc_type": "gamg", "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi",
                      "ksp_gmres_restart": 200}.items():
             opts[pre + k] = v
         self.A.setBlockSize(self.mesh.geometry.dim)

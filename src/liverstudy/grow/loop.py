@@ -1,0 +1,117 @@
+"""The coupled growth time loop (DESIGN.md, growth coupling per time step).
+
+For t_n = 0, dt, ..., t_end (one staggered pass per step, not iterated):
+
+1. perfusion in the reference configuration with the current F (K_micro pulled back;
+   supply and drain coefficients constant there), from the previous step's displacement;
+2. mechanics with theta_n and the microcirculation pressure change p_micro - p_micro_ref
+   (p_micro_ref: the homeostatic p_micro at the same material point, so that the meshed,
+   perfused organ is the stress-free reference; growth.pressure_reference = zero uses p_micro);
+3. q_supply in the current configuration, q = q_0 / J, per cell;
+4. theta_{n+1} = theta_n + dt k(theta_n) gamma(q, q_equi) (forward Euler, law.py).
+
+The coupling is explicit in theta; the step-size error is measured in benchmarks/disk.py
+(dt_h halved) and the pair (perfusion, mechanics) is not iterated within a step.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import ufl
+
+from ..fem import compat
+from ..io.logs import Progress, get_logger
+from ..perfuse.fields import CoefficientFields
+from ..perfuse.problem import PerfusionProblem
+from . import law
+from .mechanics import Mechanics
+
+log = get_logger("grow")
+
+
+@dataclass
+class GrowthHistory:
+    """Per step (``step_*``) and per output time (``snapshots``) results, arrays in mesh-file order."""
+
+    step_time_h: list = field(default_factory=list)
+    volume: list = field(default_factory=list)
+    theta_stats: list = field(default_factory=list)     # (min, mean, max, std), volume weighted
+    newton_iterations: list = field(default_factory=list)
+    perfusion_iterations: list = field(default_factory=list)
+    step_seconds: list = field(default_factory=list)
+    mass_balance: list = field(default_factory=list)
+    snapshots: dict = field(default_factory=dict)       # t_h -> {"theta", "q_supply", "J"}
+
+
+def weighted_stats(values: np.ndarray, weights: np.ndarray) -> tuple[float, float, float, float]:
+    mean = float(np.average(values, weights=weights))
+    std = float(np.sqrt(np.average((values - mean) ** 2, weights=weights)))
+    return float(values.min()), mean, float(values.max()), std
+
+
+def times(dt_h: float, t_end_h: float) -> np.ndarray:
+    n = int(round(t_end_h / dt_h))
+    if abs(n * dt_h - t_end_h) > 1e-9 * max(t_end_h, 1.0):
+        raise ValueError(f"growth.t_end_h = {t_end_h} is not a multiple of growth.dt_h = {dt_h}")
+    return np.arange(n + 1) * dt_h
+
+
+def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref: np.ndarray | None,
+               growth: dict, perfusion: dict, cell_volume: np.ndarray,
+               on_output: Callable | None = None) -> GrowthHistory:
+    """The staggered loop on a DOLFINx mesh; q_equi, p_micro_ref, cell_volume per cell (mesh-file order).
+
+    ``on_output(t_h, mech, snapshot)`` is called at each output time (for files, on every rank).
+    """
+    comm = mesh.comm
+    g = growth
+    steps = times(g["dt_h"], g["t_end_h"])
+    out_times = {float(t) for t in g["output_times_h"] if t <= g["t_end_h"] + 1e-9}
+    mech = Mechanics(mesh, g["E"], g["nu"], g["alpha"], g["u0"], degree=g["degree"],
+                     quadrature_degree=g["quadrature_degree"], k_tangential=g["tangential_stiffness"])
+    perf = PerfusionProblem(mesh, fields, degree=perfusion["degree"], solver=perfusion["solver"],
+                            direct_max_dofs=perfusion["direct_max_dofs"], rtol=perfusion["rtol"],
+                            max_it=perfusion["max_it"], preconditioner=perfusion["preconditioner"],
+                            petsc_options=perfusion["petsc_options"], F=mech.F(),
+                            quadrature_degree=g["quadrature_degree"])
+    p_micro = perf.p[1]
+    if p_micro_ref is not None:
+        ref = compat.cell_values_to_function(compat.function_space(mesh, "DG", 0), p_micro_ref, "p_micro_ref")
+        mech.set_pressure(p_micro - ref)
+    else:
+        mech.set_pressure(p_micro)
+    beta_s = perf.coefficients.beta_supply
+    q_current = beta_s * (perf.p[0] - perf.p[1]) / ufl.det(mech.F())
+    from ..fem import cellwise
+
+    theta = np.ones(fields.n_cells)
+    hist = GrowthHistory()
+    progress = Progress("growth", len(steps), log, interval=10.0, unit="step")
+    for n, t in enumerate(steps):
+        t0 = time.perf_counter()
+        pinfo = perf.solve()
+        mech.set_theta(theta)
+        ninfo = mech.solve(step=f"{n} (t = {t:g} h)")
+        q = compat.function_to_cell_values(cellwise.cell_means(mesh, q_current, g["quadrature_degree"]))
+        J = mech.J_cells()
+        q = comm.bcast(q, root=0)
+        J = comm.bcast(J, root=0)
+        vol = mech.current_volume()
+        hist.step_time_h.append(float(t))
+        hist.volume.append(vol)
+        hist.theta_stats.append(weighted_stats(theta, cell_volume))
+        hist.newton_iterations.append(ninfo.iterations)
+        hist.perfusion_iterations.append(pinfo.iterations)
+        hist.mass_balance.append(perf.mass_balance()["mass_balance_relative"])
+        if any(abs(t - ot) < 1e-9 for ot in out_times):
+            hist.snapshots[float(t)] = {"theta": theta.copy(), "q_supply": q, "J": J}
+            if on_output is not None:
+                on_output(float(t), mech, hist.snapshots[float(t)])
+        theta = law.euler_step(theta, law.gamma(q, q_equi), g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"])
+        hist.step_seconds.append(time.perf_counter() - t0)
+        progress.update()
+    perf.destroy()
+    return hist
