@@ -7,7 +7,6 @@ from pathlib import Path
 from snakemake.utils import min_version, validate
 
 from liverstudy import config as lsconfig
-from liverstudy.cli import implemented_steps
 from liverstudy.study.workflow import Study, WILDCARD_CONSTRAINTS, OUTPUT
 from liverstudy.study.sweep import HEALTHY
 
@@ -43,16 +42,6 @@ include: "workflow/rules/grow.smk"
 include: "workflow/rules/study.smk"
 
 
-def final_targets():
-    """Outputs of the deepest pipeline step that is implemented (nothing is faked)."""
-    done = implemented_steps()
-    if "report" in done:
-        return [STUDY.study_file("report.md")]
-    for step in ("grow", "perfuse", "homogenize", "resect", "trees", "mesh"):
-        if step in done:
-            return STUDY.targets(step)
-
-
 localrules:
     all,
     stage_mesh,
@@ -66,7 +55,8 @@ localrules:
 rule all:
     default_target: True
     input:
-        final_targets(),
+        STUDY.study_file("report.md"),
+        STUDY.targets("perfuse"),       # both branches, for the perfusion maps
 
 
 # One target rule per stage, e.g. `snakemake -n stage_grow` shows the whole DAG.

@@ -1,11 +1,11 @@
-"""The command line: help, validation errors, not-yet-implemented steps, mesh outputs."""
+"""The command line: help, validation errors, mesh outputs."""
 import json
 
 import numpy as np
 import pytest
 import yaml
 
-from liverstudy.cli import STEPS, implemented_steps
+from liverstudy.cli import STEPS
 from liverstudy.io.mesh_files import read_mesh
 
 
@@ -20,15 +20,15 @@ def test_step_inputs_are_required(cli, tmp_path):
     assert proc.returncode == 2 and "--mesh" in proc.stderr and "--trees" in proc.stderr
 
 
-@pytest.mark.parametrize("step", [s for s in STEPS if s not in implemented_steps()])
-def test_unimplemented_steps_fail_and_write_nothing(cli, tmp_path, step):
+@pytest.mark.parametrize("step", [s for s in STEPS if STEPS[s][0]])
+def test_unreadable_inputs_fail_naming_the_file_and_write_nothing(cli, tmp_path, step):
     dummy = tmp_path / "in.nc"
     dummy.write_text("x")
     args = [step, "--out", tmp_path / "out" / "result.nc"]
     for flag in STEPS[step][0]:
         args += [f"--{flag}", dummy]
     proc = cli(*args)
-    assert proc.returncode == 3 and "not implemented yet" in proc.stderr
+    assert proc.returncode == 1 and "in.nc" in proc.stderr, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.nc"]
 
 

@@ -5,7 +5,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import xarray as xr
 import yaml
 
 from conftest import ROOT
@@ -39,7 +41,10 @@ def _job_counts(output: str) -> dict:
 BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
         "trees": {"annealing": {"rounds": 1},
                   "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0, "root_pressure": 0.4},
-                               "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}}}
+                               "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}},
+        "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},   # 60 terminals: coarse trees, wide AVs
+        "growth": {"t_end_h": 4.0, "output_times_h": [0.0, 4.0]},
+        "perfusion": {"degree": 1}}
 
 
 def test_two_by_two_sweep_builds_mesh_and_trees_once(tmp_path):
@@ -73,19 +78,30 @@ def test_bad_config_stops_with_the_key(tmp_path):
     assert "'domain.kind' = \"cube\" is invalid" in proc.stderr + proc.stdout
 
 
-def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(tmp_path):
-    """`all` builds the deepest implemented stage; a config edit reruns exactly the affected jobs."""
+def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_path):
+    """`all` builds the report; a config edit reruns exactly the affected jobs."""
     wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}}))
-    _snakemake(wd)                                           # `all`: the implemented stages
+    _snakemake(wd)
     run = wd / "results/default/mesh-base"
+    grow = "trees-base/resect-base/homogenize-base/perfuse-base/grow-k_plus~0.01"
     for name in ("mesh.msh", "mesh.xdmf", "mesh.h5", "mesh.json",
                  "trees-base/trees.nc", "trees-base/trees.vtp", "trees-base/trees-statistics.md",
                  "trees-base/resect-base/trees.nc", "trees-base/resect-base/mesh.xdmf",
                  "trees-base/healthy/homogenize-base/homogenized.nc",
-                 "trees-base/resect-base/homogenize-base/homogenized.nc",
                  "trees-base/healthy/homogenize-base/perfuse-base/perfusion.nc",
-                 "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.xdmf"):
+                 "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.xdmf",
+                 f"{grow}/growth.nc", f"{grow}/growth.xdmf", f"{grow}/growth-q_supply.md",
+                 f"{grow}/trees-t4h.vtp"):
         assert (run / name).exists(), name
+    study = wd / "results/default/study/study.nc"
+    with xr.open_dataset(study) as ds:
+        assert ds["volume"].dims == ("growth.k_plus", "time_h")
+        assert list(ds["growth.k_plus"].values) == [0.01, 0.02]
+        assert ds["q_supply_histogram"].sizes["bin"] == 150
+        v = ds["volume"].values
+        assert np.all(v[:, -1] > v[:, 0]) and v[1, -1] > v[0, -1]     # faster growth, more volume
+    assert "| growth.k_plus |" in (wd / "results/default/study/report.md").read_text()
+    assert (wd / "results/default/study/report-volume.png").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
     assert "Nothing to be done" in _snakemake(wd, "-n").stdout
@@ -97,18 +113,42 @@ def test_default_target_runs_the_implemented_steps_and_reruns_only_what_changed(
         (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
         dry = _snakemake(wd, "-n")
         _snakemake(wd)
-        return dry
+        return _job_counts(dry.stdout)
 
-    # a growth parameter touches neither the mesh nor the trees ...
-    assert "Nothing to be done" in edit("growth", {"E": 6.0}).stdout
-    # ... the resection reruns only the resection, the tree seed the trees and what follows ...
-    assert _job_counts(edit("resection", {"inflow_factor": 3.0}).stdout) == {"resect": 1, "homogenize": 1, "perfuse": 1,
-                                                                                 "all": 1}
-    assert _job_counts(edit("homogenization", {"av_radius": 2.0}).stdout) == {"homogenize": 2, "perfuse": 2, "all": 1}
-    assert _job_counts(edit("perfusion", {"degree": 1}).stdout) == {"perfuse": 2, "all": 1}
-    assert _job_counts(edit("trees", {"seed": 2}).stdout) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2,
-                                                              "all": 1}
-    # ... and a mesh parameter reruns everything from the mesh on
-    out = edit("domain", {"mesh_size": 0.8}).stdout
-    assert _job_counts(out) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, "all": 1}
-    assert "params" in out.lower()
+    tail = {"grow": 2, "collect": 1, "report": 1, "all": 1}
+    assert edit("growth", {"E": 6.0}) == tail
+    assert edit("resection", {"inflow_factor": 3.0}) == {"resect": 1, "homogenize": 1, "perfuse": 1, **tail}
+    assert edit("homogenization", {"av_radius": 4.0}) == {"homogenize": 2, "perfuse": 2, **tail}
+    assert edit("perfusion", {"degree": 2}) == {"perfuse": 2, **tail}
+    assert edit("trees", {"seed": 2}) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, **tail}
+    assert edit("domain", {"mesh_size": 0.8}) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2,
+                                                  "perfuse": 2, **tail}
+
+
+def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
+    import os
+    import signal
+    import time
+
+    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
+                                 growth={"t_end_h": 100.0, "output_times_h": [0.0, 100.0]}))
+    proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "1"], cwd=wd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if list((wd / "results").glob("**/grow-*/growth.nc")):      # one growth run done ...
+            time.sleep(1.0)                                         # ... and booked by Snakemake
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.wait(timeout=120)
+    growth = sorted((wd / "results").glob("**/grow-*/growth.nc"))
+    assert len(growth) < 2, "interrupted too late"
+    perfusion = list((wd / "results").glob("**/perfusion.nc"))
+    dry = _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout)
+    expected = {"perfuse": 2 - len(perfusion), "grow": 2 - len(growth), "collect": 1, "report": 1, "all": 1}
+    assert dry == {k: v for k, v in expected.items() if v}      # nothing that finished is redone
+    _snakemake(wd, "--rerun-incomplete")
+    assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
+    assert (wd / "results/default/study/report.md").exists()
+    assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1

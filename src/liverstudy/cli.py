@@ -29,10 +29,6 @@ class StepError(RuntimeError):
     """A step failed for a reason the message states (bad input file, solver divergence...)."""
 
 
-class NotImplementedStep(StepError):
-    pass
-
-
 # --------------------------------------------------------------------------- steps
 
 def run_mesh(cfg: dict, args) -> None:
@@ -359,11 +355,58 @@ run_grow.__doc__ = ("poroelastic growth driven by hyperperfusion against the hea
                     "(+ .xdmf, PNGs, q_supply table, remodelled trees)")
 
 
-def _not_yet(issue: str):
-    def run(cfg, args):
-        raise NotImplementedStep(f"step '{args.step}' is not implemented yet ({issue}); nothing written")
-    run.implemented = False
-    return run
+def run_collect(cfg: dict, args) -> None:
+    from .analysis.study import collect, sweep_values
+    from .io.atomic import atomic_path
+    from .io.growth_files import read_growth
+    from .io.provenance import attributes
+
+    keys = list(cfg["study"]["sweep"])
+    runs = []
+    for path in args.inputs:
+        ds = read_growth(path)
+        runs.append((sweep_values(ds, keys, str(path)), ds))
+    study = collect(runs, keys)
+    study.attrs.update(attributes("collect", {"study": cfg["study"]}), n_runs=len(runs),
+                       swept_keys=",".join(keys))
+    with atomic_path(args.out) as tmp:
+        study.to_netcdf(tmp, engine="netcdf4")
+    log.info("collected %d runs over %s into %s (dims %s)", len(runs), keys or "no sweep", args.out,
+             dict(study.sizes))
+
+
+run_collect.__doc__ = "gather the growth runs into study.nc (one dimension per swept key, time_h, step, bin)"
+
+
+def run_report(cfg: dict, args) -> None:
+    import xarray as xr
+
+    from .analysis.study import comparison_rows, markdown, plot_comparison
+    from .io.atomic import atomic_outputs
+
+    keys = list(cfg["study"]["sweep"])
+    with xr.open_dataset(args.study, engine="netcdf4") as ds:
+        study = ds.load()
+    missing = [k for k in keys if k not in study.coords]
+    if missing:
+        raise StepError(f"--study {args.study}: no coordinate for swept key(s) {', '.join(missing)}")
+    out = Path(args.out)
+    vol_png, hist_png = out.with_name(f"{out.stem}-volume.png"), out.with_name(f"{out.stem}-histograms.png")
+    csv_path = out.with_suffix(".csv")
+    rows = comparison_rows(study, keys)
+    with atomic_outputs(out, vol_png, hist_png, csv_path) as (md, vp, hp, cp):
+        plot_comparison(study, keys, vp, hp)
+        text = [f"# Study {cfg['study']['name']}", "",
+                f"{len(rows)} runs; swept: {', '.join(keys) or 'nothing'}.", "",
+                "## Comparison", "", markdown(rows),
+                f"![volume]({vol_png.name})", "", f"![histograms]({hist_png.name})", ""]
+        md.write_text("\n".join(text))
+        cols = list(rows[0]) if rows else []
+        cp.write_text(",".join(cols) + "\n" + "".join(",".join(str(r[c]) for c in cols) + "\n" for r in rows))
+    log.info("report of %d runs: %s", len(rows), ", ".join(str(p) for p in (out, vol_png, hist_png, csv_path)))
+
+
+run_report.__doc__ = "Markdown/CSV comparison table and PNG plots of the study"
 
 
 #: step name -> (input flags, runner); the order is the pipeline's
@@ -374,8 +417,8 @@ STEPS = {
     "homogenize": (("mesh", "trees"), run_homogenize),
     "perfuse": (("mesh", "coefficients"), run_perfuse),
     "grow": (("mesh", "trees", "coefficients", "reference"), run_grow),
-    "collect": (("inputs",), _not_yet("growth issue: study collection")),
-    "report": (("study",), _not_yet("growth issue: study report")),
+    "collect": (("inputs",), run_collect),
+    "report": (("study",), run_report),
 }
 
 INPUT_HELP = {
@@ -386,10 +429,6 @@ INPUT_HELP = {
     "inputs": "growth files of all runs (growth.nc ...)",
     "study": "study file from `liverstudy collect` (study.nc)",
 }
-
-
-def implemented_steps() -> list[str]:
-    return [name for name, (_, fn) in STEPS.items() if getattr(fn, "implemented", True)]
 
 
 # --------------------------------------------------------------------------- parser
@@ -406,8 +445,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"liverstudy {__version__}")
     sub = ap.add_subparsers(dest="step", required=True, metavar="STEP")
     for name, (inputs, fn) in STEPS.items():
-        doc = "not implemented yet" if not getattr(fn, "implemented", True) else \
-            (fn.__doc__ or "").strip() or name
+        doc = (fn.__doc__ or "").strip() or name
         p = sub.add_parser(name, help=f"{name} step ({doc})", description=f"liverstudy {name}: {doc}")
         _common(p)
         for flag in inputs:
@@ -441,9 +479,6 @@ def main(argv: list[str] | None = None) -> int:
     except lsconfig.ConfigError as exc:
         log.error("%s", exc)
         return 2
-    except NotImplementedStep as exc:
-        log.error("%s", exc)
-        return 3
     except (StepError, ValueError, RuntimeError, OSError) as exc:
         log.error("%s failed: %s", args.step, exc)
         return 1

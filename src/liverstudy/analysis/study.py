@@ -1,0 +1,107 @@
+"""Gathering the growth runs of a study into one dataset, and comparing them.
+
+study.nc has one dimension per swept key (coordinates named by the dotted key) when the runs
+form a full grid, else a ``run`` dimension with the keys as coordinates; plus time_h, step
+and bin from the growth files (DESIGN.md, study file).
+"""
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+KEEP_TIME = ("volume", "q_supply_max", "q_supply_mean", "q_supply_std", "q_supply_histogram")
+KEEP_STEP = ("step_time_h", "step_volume", "step_theta_min", "step_theta_mean", "step_theta_max",
+             "step_theta_std", "step_seconds")
+
+
+def run_summary(ds: xr.Dataset) -> xr.Dataset:
+    """The per-run variables kept in the study (no per-cell fields: meshes may differ)."""
+    keep = {k: ds[k] for k in (*KEEP_TIME, *KEEP_STEP, "q_bin_centre") if k in ds}
+    w = ds["cell_volume"]
+    keep["theta_mean"] = (ds["theta"] * w).sum("cell") / w.sum()
+    keep["theta_mean"].attrs = {"units": "1", "long_name": "volume-weighted mean theta (reference volume)"}
+    keep["volume_ratio"] = ds["volume"] / float(ds.attrs.get("volume_initial", ds["volume"][0]))
+    keep["volume_ratio"].attrs = {"units": "1", "long_name": "volume / initial mesh volume"}
+    keep["total_time_s"] = xr.DataArray(float(ds.attrs.get("total_time_s", np.nan)),
+                                        attrs={"units": "s", "long_name": "wall time of the grow step"})
+    return xr.Dataset(keep)
+
+
+def sweep_values(ds: xr.Dataset, keys: list[str], source: str) -> dict:
+    missing = [k for k in keys if f"sweep_{k}" not in ds.attrs]
+    if missing:
+        raise ValueError(f"{source}: growth file lacks the swept values of {', '.join(missing)} "
+                         "(written by another study configuration?)")
+    return {k: ds.attrs[f"sweep_{k}"].item() if hasattr(ds.attrs[f"sweep_{k}"], "item") else ds.attrs[f"sweep_{k}"]
+            for k in keys}
+
+
+def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
+    """Combine (sweep values, growth dataset) pairs into the study dataset."""
+    parts = [run_summary(ds).expand_dims({k: [v[k]] for k in keys}) for v, ds in runs]
+    if not keys:
+        return parts[0]
+    combos = [tuple(v[k] for k in keys) for v, _ in runs]
+    if len(set(combos)) != len(combos):
+        raise ValueError("two growth files have the same swept values")
+    full = int(np.prod([len({c[i] for c in combos}) for i in range(len(keys))])) == len(combos)
+    if full:
+        return xr.combine_by_coords(parts, join="outer", compat="no_conflicts", combine_attrs="drop_conflicts")
+    flat = [p.stack(run=keys).reset_index("run") for p in parts]
+    return xr.concat(flat, dim="run", join="outer")
+
+
+def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
+    """One row per run: swept values, final volume ratio, mean theta and q_supply statistics."""
+    flat = study.stack(run=keys) if keys and "run" not in study.dims else study
+    rows = []
+    n = flat.sizes.get("run", 1)
+    for i in range(n):
+        r = flat.isel(run=i) if "run" in flat.dims else flat
+        row = {k: (r[k].item() if k in r.coords else None) for k in keys}
+        t = r.time_h.values
+        row.update({"t_end_h": float(t[-1]), "volume_0": float(r.volume[0]), "volume_end": float(r.volume[-1]),
+                    "volume_ratio_end": float(r.volume_ratio[-1]), "theta_mean_end": float(r.theta_mean[-1]),
+                    "q_supply_mean_0": float(r.q_supply_mean[0]), "q_supply_mean_end": float(r.q_supply_mean[-1]),
+                    "q_supply_std_end": float(r.q_supply_std[-1]), "grow_time_s": float(r.total_time_s)})
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    cols = list(rows[0])
+    fmt = lambda v: f"{v:.5g}" if isinstance(v, float) else str(v)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---:|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    flat = study.stack(run=keys) if keys and "run" not in study.dims else study.expand_dims(run=[0]) \
+        if "run" not in study.dims else study
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig2, ax2 = plt.subplots(figsize=(6.5, 4.2))
+    for i in range(flat.sizes["run"]):
+        r = flat.isel(run=i)
+        label = ", ".join(f"{k.split('.')[-1]}={r[k].item():g}" for k in keys if k in r.coords) or "run"
+        ax.plot(r.step_time_h.values, r.step_volume.values / r.step_volume.values[0], label=label)
+        ax2.step(r.q_bin_centre.values, r.q_supply_histogram.values[-1], where="mid", label=label)
+    ax.set_xlabel("t [h]")
+    ax.set_ylabel("volume / volume at t = 0")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(volume_png, dpi=110, format="png")
+    ax2.set_xlabel(r"$q_{supply}$ [1/s] at the last output time")
+    ax2.set_ylabel("relative frequency")
+    ax2.legend(fontsize=8)
+    fig2.tight_layout()
+    fig2.savefig(hist_png, dpi=110, format="png")
+    plt.close(fig)
+    plt.close(fig2)
