@@ -163,6 +163,7 @@ def main():
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--skip-liver", action="store_true")
+    ap.add_argument("--name", default="perfuse")
     args = ap.parse_args()
     results = {"targets": {"coupled_over_three_single": 1.5, "iterations": "flat in refinement"},
                "rtol": args.rtol}
@@ -170,7 +171,7 @@ def main():
         results["liver"] = liver(args.liver_mesh_size, args.liver_terminals, args.rtol, args.liver_av_radius)
     if not args.skip_disk:
         results["disk"] = disk(args.rtol)
-    write("perfuse", results)
+    write(args.name, results)
 
 
 if __name__ == "__main__":

@@ -409,6 +409,46 @@ def run_report(cfg: dict, args) -> None:
 run_report.__doc__ = "Markdown/CSV comparison table and PNG plots of the study"
 
 
+def run_calibrate(cfg: dict, args) -> None:
+    """Least-squares fit of k_plus and m_plus (theta_plus = growth.theta_plus, gamma = 1, forward Euler with
+    growth.dt_h) and, unless --f0 is given, the remnant fraction f0 to (time, relative mass) data:
+    calibration.json with the fit and its residual, calibration.png with model vs data."""
+    import json
+
+    from .grow.calibrate import fit, read_data
+    from .io.atomic import atomic_outputs
+    from .io.provenance import attributes
+
+    g = cfg["growth"]
+    data = read_data(args.data, args.group)
+    res = fit(data, g["theta_plus"], g["dt_h"], f0=args.f0)
+    out = Path(args.out)
+    with atomic_outputs(out, out.with_suffix(".png")) as (js, png):
+        js.write_text(json.dumps({**res.as_dict(), "provenance": attributes("calibrate", {"growth": g})}, indent=2))
+        _plot_calibration(res, png)
+    log.info("fit to %s (%s, %d points): k+ = %.5g /h, m+ = %.4g, f0 = %.4g%s; rms residual %.4g, max %.4g "
+             "(relative mass)", data.source, data.group, len(data.time_h), res.k_plus, res.m_plus, res.f0,
+             " (fitted)" if res.f0_fitted else "", res.rms_residual, res.max_residual)
+
+
+def _plot_calibration(res, path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.linspace(0, res.data.time_h.max() * 1.05, 400)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(res.data.time_h, res.data.relative_mass, "o", label=f"data ({res.data.group})")
+    ax.plot(t, res.model(t), label=f"model: k+ = {res.k_plus:.3g}/h, m+ = {res.m_plus:.3g}, f0 = {res.f0:.3g}")
+    ax.set_xlabel("t [h]")
+    ax.set_ylabel("mass / preoperative mass")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
 #: step name -> (input flags, runner); the order is the pipeline's
 STEPS = {
     "mesh": ((), run_mesh),
@@ -456,6 +496,14 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("config", help="print the resolved configuration (defaults filled, validated)",
                        description="Print the resolved configuration as YAML.")
     _common(p)
+    p = sub.add_parser("calibrate", help="fit k_plus, m_plus of the growth law to regeneration data",
+                       description=run_calibrate.__doc__)
+    _common(p)
+    p.add_argument("--data", metavar="CSV", help="time_h, percent_of_preoperative|relative_mass[, group] table "
+                   "(default: the shipped Aoki et al. 2011 donor data)")
+    p.add_argument("--group", help="rows of this group only (default: the first group)")
+    p.add_argument("--f0", type=float, help="remnant mass fraction at t = 0 (default: fitted)")
+    p.add_argument("--out", required=True, metavar="PATH", help="calibration.json (+ .png beside it)")
     return ap
 
 
@@ -469,6 +517,9 @@ def main(argv: list[str] | None = None) -> int:
         cfg = lsconfig.load(args.config, args.sets)
         if args.step == "config":
             sys.stdout.write(yaml.safe_dump(cfg, sort_keys=False))
+            return 0
+        if args.step == "calibrate":
+            run_calibrate(cfg, args)
             return 0
         for flag in STEPS[args.step][0]:
             for path in (getattr(args, flag) if flag == "inputs" else [getattr(args, flag)]):

@@ -333,7 +333,7 @@ properties:
       direct_max_dofs:
         type: integer
         minimum: 1
-        default: 300000
+        default: 100000
         description: auto uses the direct solver up to this many degrees of freedom.
       beta_floor:
         type: number

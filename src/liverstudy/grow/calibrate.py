@@ -68,7 +68,7 @@ def read_data(path: str | Path | None = None, group: str | None = None) -> Regen
         rows = list(csv.DictReader(line for line in fh if not line.lstrip().startswith("#")))
     if not rows or "time_h" not in rows[0]:
         raise ValueError(f"{path}: needs a header with time_h and percent_of_preoperative or relative_mass")
-    groups = sorted({r.get("group", "") for r in rows})
+    groups = list(dict.fromkeys(r.get("group", "") for r in rows))      # in file order
     if group is None:
         group = groups[0]
     if group not in groups:

@@ -68,7 +68,7 @@ def spring_force(u_N, alpha: float, u0: float):
 class Mechanics:
     def __init__(self, mesh, E: float, nu: float, alpha: float, u0: float, degree: int = 1,
                  quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None, max_it: int = 25,
-                 body_force=None, dirichlet=None, k_tangential: float = 1e-2):
+                 body_force=None, dirichlet=None, k_tangential: float = 1e-2, theta=None):
         self.mesh = mesh
         d = mesh.geometry.dim
         self.V = compat.function_space(mesh, "Lagrange", degree, (d,))
@@ -76,6 +76,7 @@ class Mechanics:
         V0 = compat.function_space(mesh, "DG", 0)
         self.theta = dolfinx.fem.Function(V0, name="theta")
         self.theta.x.array[:] = 1.0
+        self._theta_expr = self.theta if theta is None else theta    # a UFL expression in tests
         self.p = dolfinx.fem.Function(V0, name="p_drive")       # replaced by set_pressure
         self._p_expr = self.p
         self.E, self.nu, self.alpha, self.u0, self.k_tangential = E, nu, alpha, u0, k_tangential
@@ -110,7 +111,7 @@ class Mechanics:
         dx = ufl.Measure("dx", domain=self.mesh, metadata=md)
         ds = ufl.Measure("ds", domain=self.mesh, metadata=md)
         N = ufl.FacetNormal(self.mesh)
-        R = ufl.inner(self.first_piola(self.F(), self.theta, self._p_expr), ufl.grad(v)) * dx
+        R = ufl.inner(self.first_piola(self.F(), self._theta_expr, self._p_expr), ufl.grad(v)) * dx
         if self.alpha > 0 and self.dirichlet is None:
             R = R + spring_force(ufl.dot(self.u, N), self.alpha, self.u0) * ufl.dot(v, N) * ds
             if self.k_tangential > 0:

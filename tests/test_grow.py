@@ -1,0 +1,192 @@
+"""Growth: the evolution law (closed forms), calibration, mechanics (stress-free growth, springs,
+manufactured solution) and the coupled loop (linearity at t = 0, monotone relief of hyperperfusion)."""
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+
+import dolfinx
+import dolfinx.fem
+import dolfinx.mesh
+from liverstudy import config as lsconfig
+from liverstudy.fem import cellwise, compat
+from liverstudy.grow import law
+from liverstudy.grow.calibrate import RegenerationData, fit, read_data, shipped_data_path
+from liverstudy.grow.loop import run_growth
+from liverstudy.grow.mechanics import Mechanics, spring_force, zeta
+from liverstudy.io.mesh_files import write_mesh
+from liverstudy.mesh import generate
+from liverstudy.perfuse.fields import CoefficientFields
+
+
+# --------------------------------------------------------------------------- law
+
+def test_forward_euler_matches_its_closed_form_exactly():
+    """gamma = 1, m+ = 1, dt = 2 h: theta_n = theta+ - (theta+ - 1)(1 - k+ dt)^n."""
+    th = np.ones(3)
+    for n in range(1, 151):
+        th = law.euler_step(th, 1.0, 2.0, 0.01, 1.0, 2.0)
+        assert np.abs(th - law.euler_closed_form(n, 0.01, 2.0, 2.0)).max() < 1e-14
+
+
+def test_euler_converges_to_the_continuous_solution_at_first_order():
+    t = np.array([50.0, 150.0, 300.0])
+    errs = [np.abs(law.integrate(t, 1.0, 0.01, 1.0, 2.0, dt) - law.continuous_closed_form(t, 0.01, 2.0)).max()
+            for dt in (2.0, 1.0, 0.5)]
+    assert errs[0] < 0.01                        # the Euler error at dt = 2 h
+    assert errs[0] / errs[1] == pytest.approx(2.0, rel=0.05) and errs[1] / errs[2] == pytest.approx(2.0, rel=0.05)
+
+
+def test_no_growth_without_hyperperfusion_and_theta_bounded():
+    th = np.array([1.0, 1.5, 1.99])
+    assert np.array_equal(law.euler_step(th, np.array([-0.5, 0.0, -1.0]), 2.0, 0.01, 1.0, 2.0), th)
+    big = law.euler_step(th, 50.0, 10.0, 1.0, 0.5, 2.0)           # k dt gamma far too large
+    assert np.all(big <= 2.0) and np.all(big >= th)
+    assert law.k_theta(2.0, 0.01, 1.0, 2.0) == 0.0
+    assert law.gamma([2.0, 1.0, 0.5], [1.0, 1.0, 1.0]).tolist() == [1.0, 0.0, -0.5]
+
+
+# --------------------------------------------------------------------------- calibration
+
+def test_calibration_recovers_known_parameters():
+    t = np.array([24.0, 48, 96, 168, 240, 336])
+    truth = 0.3 * law.integrate(t, 1.0, 0.012, 1.6, 2.0, 2.0)
+    f = fit(RegenerationData(t, truth, "synthetic", "test"), theta_plus=2.0)
+    assert f.k_plus == pytest.approx(0.012, rel=1e-4) and f.m_plus == pytest.approx(1.6, rel=1e-4)
+    assert f.f0 == pytest.approx(0.3, rel=1e-5) and f.rms_residual < 1e-8
+    g = fit(RegenerationData(t, truth, "synthetic", "test"), theta_plus=2.0, f0=0.3)
+    assert g.k_plus == pytest.approx(0.012, rel=1e-4) and not g.f0_fitted
+
+
+def test_shipped_data_cites_its_source_and_fits():
+    text = shipped_data_path().read_text()
+    assert "Aoki" in text and "J Gastrointest Surg 2011" in text
+    d = read_data(group="right-lobe")
+    assert d.time_h.tolist() == [168, 336, 720, 2160, 4320, 8760]
+    assert d.relative_mass.tolist() == [0.51, 0.57, 0.64, 0.74, 0.77, 0.81]
+    f = fit(d, theta_plus=2.0)
+    assert f.rms_residual < 0.01 and 0.0 < f.k_plus and f.f0 * 2.0 >= 0.81 - 0.01
+    with pytest.raises(ValueError, match="no group 'mouse'"):
+        read_data(group="mouse")
+
+
+# --------------------------------------------------------------------------- mechanics
+
+@pytest.fixture(scope="module")
+def disk(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gdisk")
+    mesh = generate.disk(5.0, 0.7)
+    write_mesh(mesh, d / "mesh.msh", {})
+    return mesh, compat.read_mesh(d / "mesh.xdmf")
+
+
+@pytest.fixture(scope="module")
+def ball(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gball")
+    mesh = generate.ellipsoid((3.0, 2.5, 2.0), 0.8)
+    write_mesh(mesh, d / "mesh.msh", {})
+    return mesh, compat.read_mesh(d / "mesh.xdmf")
+
+
+@pytest.mark.parametrize("which", ["disk", "ball"])
+def test_uniform_growth_without_springs_is_stress_free_with_J_equal_theta(which, request):
+    mesh_np, mesh = request.getfixturevalue(which)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.0, u0=1.0)
+    mech.set_theta(np.full(len(mesh_np.cells), 1.6))
+    info = mech.solve(0)
+    assert info.null_modes == (3 if which == "disk" else 6)
+    J = mech.J_cells()
+    assert np.abs(J - 1.6).max() < 1e-10
+    assert mech.current_volume() == pytest.approx(1.6 * mesh_np.volume(), rel=1e-10)
+    # stress free: Fe is a rotation, so the first Piola stress vanishes
+    P = mech.first_piola(mech.F(), mech.theta, 0.0)
+    assert np.sqrt(cellwise.integral(mesh, ufl.inner(P, P), 4)) < 1e-9
+
+
+def test_spring_reaction_balances_the_interior_stress(disk):
+    """Discrete equilibrium tested with v = X (in the P1 space): int tr(P) dX = -int f(u_N) X.N dA."""
+    mesh_np, mesh = disk
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.5, u0=1.0, k_tangential=0.0)
+    mech.set_theta(np.full(len(mesh_np.cells), 1.5))
+    mech.solve(0)
+    X = ufl.SpatialCoordinate(mesh)
+    N = ufl.FacetNormal(mesh)
+    P = mech.first_piola(mech.F(), mech.theta, 0.0)
+    interior = cellwise.integral(mesh, ufl.tr(P), 4)
+    ds = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": 4})
+    reaction = mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+        spring_force(ufl.dot(mech.u, N), 0.5, 1.0) * ufl.dot(X, N) * ds)), op=MPI.SUM)
+    assert interior < -0.1                      # the springs hold the growth back (compression) ...
+    assert abs(interior + reaction) < 1e-8 * abs(interior)
+    assert mech.current_volume() < 1.5 * mesh_np.volume()      # ... so J < theta
+    # the spring law itself: zeta = alpha tanh(u/u0), f = d(zeta u)/du restores both ways
+    u = np.array([-2.0, -0.1, 0.0, 0.1, 2.0])
+    assert np.allclose(zeta(u, 0.5, 1.0), 0.5 * np.tanh(u))
+    f = spring_force(u, 0.5, 1.0)
+    assert np.allclose(f, -f[::-1]) and f[2] == 0 and f[3] == pytest.approx(2 * 0.5 * 0.1, rel=0.01)
+
+
+def test_hyperelastic_operator_converges_on_a_manufactured_solution():
+    """Dirichlet data and body force from u = 0.1 (sin(pi y), x y) with theta = 1 + x/2, p = x y / 10."""
+    errs = []
+    for n in (4, 8, 16):
+        mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n)
+        x = ufl.SpatialCoordinate(mesh)
+        u_ex = ufl.as_vector([0.1 * ufl.sin(ufl.pi * x[1]), 0.1 * x[0] * x[1]])
+        theta = 1 + 0.5 * x[0]
+        p = x[0] * x[1] / 10
+        probe = Mechanics(mesh, 5.0, 0.35, 0.0, 1.0)
+        P_ex = probe.first_piola(ufl.Identity(2) + ufl.grad(u_ex), theta, p)
+        mech = Mechanics(mesh, 5.0, 0.35, 0.0, 1.0, body_force=-ufl.div(P_ex), dirichlet=u_ex,
+                         quadrature_degree=6, theta=theta)
+        mech.set_pressure(p)
+        mech.solve(0)
+        e = mech.u - u_ex
+        errs.append((np.sqrt(cellwise.integral(mesh, ufl.inner(e, e), 6)),
+                     np.sqrt(cellwise.integral(mesh, ufl.inner(ufl.grad(e), ufl.grad(e)), 6))))
+    errs = np.array(errs)
+    rates = np.log2(errs[:-1] / errs[1:])
+    assert abs(rates[-1, 0] - 2) < 0.2 and abs(rates[-1, 1] - 1) < 0.2, rates
+
+
+# --------------------------------------------------------------------------- coupled loop
+
+def _fields(mesh_np, scale=1.0):
+    m, d = len(mesh_np.cells), mesh_np.dim
+    xc = mesh_np.centroids()
+    K = np.broadcast_to(0.5 * np.eye(d), (m, d, d)).copy()
+    ring = (np.linalg.norm(xc, axis=1) > 4.0).astype(float)
+    return CoefficientFields(K_supply=K, K_drain=K.copy(), beta_supply=np.full(m, 10.0), beta_drain=np.full(m, 10.0),
+                             beta_out=50.0 * ring, p_out=np.zeros(m),
+                             source_in=scale * (1 + 0.5 * np.cos(xc[:, 0])) * 0.1, K_micro=1 / 180)
+
+
+def test_doubled_inflow_doubles_q_at_t0_and_growth_relieves_it(disk):
+    mesh_np, mesh = disk
+    cfg = lsconfig.load(None, ["perfusion.degree=1", "growth.t_end_h=20", "growth.output_times_h=[0, 10, 20]"])
+    vol = mesh_np.cell_volumes()
+    from liverstudy.perfuse.problem import PerfusionProblem
+    healthy = PerfusionProblem(mesh, _fields(mesh_np), degree=1, solver="direct")
+    healthy.solve()
+    ref = healthy.cell_results()
+    hist = run_growth(mesh, _fields(mesh_np, 2.0), ref["q_supply"], ref["p_micro"], cfg["growth"],
+                      cfg["perfusion"], vol)
+    s0 = hist.snapshots[0.0]
+    assert np.abs(s0["q_supply"] * s0["J"] - 2 * ref["q_supply"]).max() < 1e-6 * ref["q_supply"].max()
+    means = [np.average(hist.snapshots[t]["q_supply"], weights=vol) for t in (0.0, 10.0, 20.0)]
+    assert means[0] > means[1] > means[2]
+    assert np.all(np.diff(hist.volume) > 0) and hist.theta_stats[-1][1] > 1.05
+    assert max(abs(m) for m in hist.mass_balance) < 1e-10
+
+
+# --------------------------------------------------------------------------- command line
+
+def test_calibrate_command_writes_the_fit_and_plot(cli, tmp_path):
+    import json
+    out = tmp_path / "calibration.json"
+    cli("calibrate", "--f0", "0.42", "--out", out, check=True)
+    fitres = json.loads(out.read_text())
+    assert fitres["group"] == "right-lobe" and fitres["f0"] == 0.42 and not fitres["f0_fitted"]
+    assert fitres["rms_residual"] < 0.02 and out.with_suffix(".png").exists()
+    proc = cli("calibrate", "--data", tmp_path / "missing.csv", "--out", tmp_path / "x.json")
+    assert proc.returncode == 1 and "missing.csv" in proc.stderr and not (tmp_path / "x.json").exists()
