@@ -37,7 +37,7 @@ perfusion:
 growth:
   E: 5.0              # kg mm^-1 s^-2
   nu: 0.35
-  alpha: 5.0e-3
+  alpha: 5.0e-3       # kg mm^-1 s^-2
   u0: 1.0             # mm
   k_plus: 0.01        # 1/h
   m_plus: 1.0
