@@ -33,7 +33,7 @@ __all__ = [
     "VERSION", "read_mesh", "function_space", "pressure_space", "dg0_tensor_space",
     "cell_values_to_function", "function_to_cell_values", "original_cell_index",
     "interpolate_expression", "XDMFWriter", "newton_solver", "petsc_vec", "eval_at_points",
-    "num_local_cells",
+    "num_local_cells", "apply_lifting",
 ]
 
 
@@ -199,6 +199,12 @@ def newton_solver(F, u, bcs=(), J=None, rtol: float = 1e-9, atol: float = 1e-10,
         opts[f"{prefix}{k}"] = v
     ksp.setFromOptions()
     return solver
+
+
+def apply_lifting(b, forms, bcs, x0, coefficient: float) -> None:
+    """b -= coefficient * A (g - x0) for Dirichlet data (``scale`` became ``alpha`` in 0.8)."""
+    key = "alpha" if VERSION >= (0, 8) else "scale"
+    dolfinx.fem.petsc.apply_lifting(b, forms, bcs, x0=x0, **{key: coefficient})
 
 
 def eval_at_points(f, points: np.ndarray) -> np.ndarray:

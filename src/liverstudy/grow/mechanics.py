@@ -153,7 +153,7 @@ class Mechanics:
             loc.set(0.0)
         dolfinx.fem.petsc.assemble_vector(self.b, self.R)
         if self.bcs:
-            dolfinx.fem.petsc.apply_lifting(self.b, [self.J], [self.bcs], x0=[compat.petsc_vec(self.u)], scale=-1.0)
+            compat.apply_lifting(self.b, [self.J], [self.bcs], [compat.petsc_vec(self.u)], -1.0)
         self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.bcs:
             dolfinx.fem.petsc.set_bc(self.b, self.bcs, compat.petsc_vec(self.u), -1.0)
