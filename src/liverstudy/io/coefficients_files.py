@@ -10,6 +10,7 @@ import xarray as xr
 from ..homogenize.coefficients import Coefficients
 from ..mesh.domain import Mesh
 from .atomic import atomic_outputs
+from .netcdf import read_dataset
 
 FIELDS = {
     "beta_supply": ("mm s kg-1", "perfusion coefficient supply-micro"),
@@ -84,8 +85,4 @@ def plot_2d(mesh: Mesh, c: Coefficients, path: Path) -> None:
 
 
 def read_coefficients(path: str | Path) -> xr.Dataset:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"coefficients file not found: {path}")
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+    return read_dataset(path, "coefficients file")

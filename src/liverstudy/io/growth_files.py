@@ -8,6 +8,7 @@ import xarray as xr
 
 from ..analysis.histograms import interior_stats, relative_frequency
 from ..grow.loop import GrowthHistory
+from .netcdf import read_dataset
 
 
 def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarray, q_equi: np.ndarray,
@@ -99,8 +100,4 @@ def plot_growth(ds: xr.Dataset, volume_png: Path, theta_png: Path, hist_png: Pat
 
 
 def read_growth(path: str | Path) -> xr.Dataset:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"growth file not found: {path}")
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+    return read_dataset(path, "growth file")

@@ -9,6 +9,7 @@ import xarray as xr
 from ..analysis.maps import plot_cell_fields
 from ..mesh.domain import Mesh
 from .atomic import atomic_outputs
+from .netcdf import read_dataset
 
 COMPARTMENTS = ("supply", "micro", "drain")
 P_UNITS = "kg mm-1 s-2"
@@ -65,8 +66,4 @@ def write_perfusion(path: str | Path, mesh: Mesh, functions: list, cells: dict |
 
 
 def read_perfusion(path: str | Path) -> xr.Dataset:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"perfusion file not found: {path}")
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+    return read_dataset(path, "perfusion file")
