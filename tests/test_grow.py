@@ -190,3 +190,9 @@ def test_calibrate_command_writes_the_fit_and_plot(cli, tmp_path):
     assert fitres["rms_residual"] < 0.02 and out.with_suffix(".png").exists()
     proc = cli("calibrate", "--data", tmp_path / "missing.csv", "--out", tmp_path / "x.json")
     assert proc.returncode == 1 and "missing.csv" in proc.stderr and not (tmp_path / "x.json").exists()
+
+
+def test_output_times_move_to_the_nearest_step():
+    from liverstudy.grow.loop import output_times
+    assert output_times([0, 45, 150, 300, 400], 2.0, 300.0) == [0.0, 46.0, 150.0, 300.0]
+    assert output_times([0.9, 1.1], 1.0, 5.0) == [1.0]

@@ -269,7 +269,7 @@ def run_grow(cfg: dict, args) -> None:
     from mpi4py import MPI
 
     from .fem import compat
-    from .grow.loop import run_growth
+    from .grow.loop import output_times, run_growth
     from .io.atomic import atomic_outputs
     from .io.coefficients_files import read_coefficients
     from .io.forest_files import read_forest, vtp_path, write_forest
@@ -308,7 +308,9 @@ def run_grow(cfg: dict, args) -> None:
     q_max = g["histogram_max_factor"] * float(np.average(np.abs(q_equi), weights=cell_volume))
     out = Path(args.out)
     stem = out.stem
-    t_out = sorted({float(t) for t in g["output_times_h"] if t <= g["t_end_h"] + 1e-9})
+    t_out = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
+    if set(t_out) != {float(t) for t in g["output_times_h"] if t <= g["t_end_h"]}:
+        log.warning("growth.output_times_h %s moved to the nearest time steps: %s h", g["output_times_h"], t_out)
     tree_names = {t: out.with_name(f"trees-t{t:g}h.nc") for t in t_out}
     targets = [out, out.with_suffix(".xdmf"), out.with_suffix(".h5"), out.with_name(f"{stem}-volume.png"),
                out.with_name(f"{stem}-theta.png"), out.with_name(f"{stem}-histograms.png"),

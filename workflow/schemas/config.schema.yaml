@@ -441,7 +441,7 @@ properties:
         items: {type: number, minimum: 0}
         default: [0.0, 45.0, 150.0, 300.0]
         units: h
-        description: Times at which fields, histograms and remodelled trees are written.
+        description: Times at which fields, histograms and remodelled trees are written (each moved to the nearest time step).
       degree:
         enum: [1, 2]
         default: 1

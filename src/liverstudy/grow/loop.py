@@ -59,6 +59,12 @@ def times(dt_h: float, t_end_h: float) -> np.ndarray:
     return np.arange(n + 1) * dt_h
 
 
+def output_times(requested, dt_h: float, t_end_h: float) -> list[float]:
+    """Requested output times moved to the nearest time step (45 h with dt 2 h -> 46 h), within [0, t_end]."""
+    out = {min(float(np.floor(t / dt_h + 0.5)) * dt_h, t_end_h) for t in requested if t <= t_end_h + 1e-9}
+    return sorted(out)
+
+
 def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref: np.ndarray | None,
                growth: dict, perfusion: dict, cell_volume: np.ndarray,
                on_output: Callable | None = None) -> GrowthHistory:
@@ -69,7 +75,7 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
     comm = mesh.comm
     g = growth
     steps = times(g["dt_h"], g["t_end_h"])
-    out_times = {float(t) for t in g["output_times_h"] if t <= g["t_end_h"] + 1e-9}
+    out_times = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
     mech = Mechanics(mesh, g["E"], g["nu"], g["alpha"], g["u0"], degree=g["degree"],
                      quadrature_degree=g["quadrature_degree"], k_tangential=g["tangential_stiffness"])
     perf = PerfusionProblem(mesh, fields, degree=perfusion["degree"], solver=perfusion["solver"],
