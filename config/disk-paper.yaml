@@ -5,7 +5,9 @@
 #   .venv/bin/snakemake --cores 2 --configfile config/disk-paper.yaml     (or benchmarks/disk.py)
 study:
   name: disk-paper
-  sweep: {}
+  sweep:              # one value each: --configfile merges into config/config.yaml's sweep
+    homogenization.av_radius: [1.0]
+    growth.k_plus: [0.01]
 
 domain:
   kind: disk

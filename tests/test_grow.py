@@ -196,3 +196,23 @@ def test_output_times_move_to_the_nearest_step():
     from liverstudy.grow.loop import output_times
     assert output_times([0, 45, 150, 300, 400], 2.0, 300.0) == [0.0, 46.0, 150.0, 300.0]
     assert output_times([0.9, 1.1], 1.0, 5.0) == [1.0]
+
+
+def test_the_explicit_staggering_converges_at_first_order_in_dt(disk):
+    """One pass (perfusion, mechanics, theta) per step, not iterated: the end volume's error halves with dt."""
+    mesh_np, mesh = disk
+    vol = mesh_np.cell_volumes()
+    from liverstudy.perfuse.problem import PerfusionProblem
+    healthy = PerfusionProblem(mesh, _fields(mesh_np), degree=1, solver="direct")
+    healthy.solve()
+    ref = healthy.cell_results()
+    end = {}
+    for dt in (4.0, 2.0, 1.0, 0.5):
+        cfg = lsconfig.load(None, ["perfusion.degree=1", "growth.t_end_h=40", f"growth.dt_h={dt}",
+                                   "growth.output_times_h=[40]", "growth.k_plus=0.02"])
+        end[dt] = run_growth(mesh, _fields(mesh_np, 2.0), ref["q_supply"], ref["p_micro"], cfg["growth"],
+                             cfg["perfusion"], vol).volume[-1]
+    d1, d2 = end[4.0] - end[2.0], end[2.0] - end[1.0]
+    d3 = end[1.0] - end[0.5]
+    assert d2 / d3 == pytest.approx(2.0, rel=0.15) and d1 / d2 == pytest.approx(2.0, rel=0.25)
+    assert abs(d3) < 1e-3 * end[0.5]
