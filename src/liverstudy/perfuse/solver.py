@@ -68,6 +68,7 @@ class LinearSolver:
         db = PETSc.Options()
         for k, v in opts.items():
             db[f"{self.prefix}{k}"] = v if not isinstance(v, bool) else str(v).lower()
+        self.ksp.setFromOptions()
         self._nullspace = None
 
     def set_near_nullspace(self, A: PETSc.Mat) -> None:
