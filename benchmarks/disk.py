@@ -34,14 +34,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default=str(ROOT / "config" / "disk-paper.yaml"))
     ap.add_argument("--name", default="disk")
+    ap.add_argument("--no-run", action="store_true", help="only analyse the results already there")
     args = ap.parse_args()
     cfg = yaml.safe_load(Path(args.config).read_text())
     t0 = time.perf_counter()
-    subprocess.run([str(Path(sys.executable).parent / "snakemake"), "--cores", "2", "--configfile", args.config,
-                    "--rerun-incomplete", "-q", "progress"], cwd=ROOT, check=True)
-    wall = time.perf_counter() - t0
+    if not args.no_run:
+        subprocess.run([str(Path(sys.executable).parent / "snakemake"), "--cores", "2", "--configfile", args.config,
+                        "--rerun-incomplete", "-q", "progress"], cwd=ROOT, check=True)
+    wall = time.perf_counter() - t0 if not args.no_run else None
     name = cfg["study"]["name"]
-    growth_file = sorted((ROOT / "results" / name).glob("**/grow-*/growth.nc"))[0]
+    growth_file = sorted((ROOT / "results" / name).glob("**/grow-k_plus~0.01/growth.nc"))[0]
     ds = xr.open_dataset(growth_file)
     g = cfg["growth"]
     pred = law_alone(g["k_plus"], g["m_plus"], g["theta_plus"], g["dt_h"], g["t_end_h"],
@@ -71,7 +73,7 @@ def main():
         "newton_iterations_mean": float(ds.step_newton_iterations.mean()),
         "perfusion_iterations_mean": float(ds.step_perfusion_iterations.mean()),
         "mass_balance_max": float(np.abs(ds.step_mass_balance).max()),
-        "workflow_wall_s": wall, "rules": rules,
+        "workflow_wall_s": wall, "rules": rules, "growth_file_commit": ds.attrs.get("liverstudy_git_commit"),
     }
     print({k: v for k, v in res.items() if k != "rules"})
     write(args.name, res)
