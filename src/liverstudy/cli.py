@@ -417,6 +417,7 @@ def run_calibrate(cfg: dict, args) -> None:
     calibration.json with the fit and its residual, calibration.png with model vs data."""
     import json
 
+    from .analysis.figures import calibration_plot
     from .grow.calibrate import fit, read_data
     from .io.atomic import atomic_outputs
     from .io.provenance import attributes
@@ -427,28 +428,10 @@ def run_calibrate(cfg: dict, args) -> None:
     out = Path(args.out)
     with atomic_outputs(out, out.with_suffix(".png")) as (js, png):
         js.write_text(json.dumps({**res.as_dict(), "provenance": attributes("calibrate", {"growth": g})}, indent=2))
-        _plot_calibration(res, png)
+        calibration_plot(res, png)
     log.info("fit to %s (%s, %d points): k+ = %.5g /h, m+ = %.4g, f0 = %.4g%s; rms residual %.4g, max %.4g "
              "(relative mass)", data.source, data.group, len(data.time_h), res.k_plus, res.m_plus, res.f0,
              " (fitted)" if res.f0_fitted else "", res.rms_residual, res.max_residual)
-
-
-def _plot_calibration(res, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = np.linspace(0, res.data.time_h.max() * 1.05, 400)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(res.data.time_h, res.data.relative_mass, "o", label=f"data ({res.data.group})")
-    ax.plot(t, res.model(t), label=f"model: k+ = {res.k_plus:.3g}/h, m+ = {res.m_plus:.3g}, f0 = {res.f0:.3g}")
-    ax.set_xlabel("t [h]")
-    ax.set_ylabel("mass / preoperative mass")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
 
 
 #: step name -> (input flags, runner); the order is the pipeline's

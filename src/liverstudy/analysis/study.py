@@ -79,10 +79,8 @@ def markdown(rows: list[dict]) -> str:
 
 
 def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from .figures import finish, pyplot
+    plt = pyplot()
     flat = study.stack(run=keys) if keys and "run" not in study.dims else study.expand_dims(run=[0]) \
         if "run" not in study.dims else study
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
@@ -92,16 +90,5 @@ def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) ->
         label = ", ".join(f"{k.split('.')[-1]}={r[k].item():g}" for k in keys if k in r.coords) or "run"
         ax.plot(r.step_time_h.values, r.step_volume.values / r.step_volume.values[0], label=label)
         ax2.step(r.q_bin_centre.values, r.q_supply_histogram.values[-1], where="mid", label=label)
-    ax.set_xlabel("t [h]")
-    ax.set_ylabel("volume / volume at t = 0")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(volume_png, dpi=110, format="png")
-    ax2.set_xlabel(r"$q_{supply}$ [1/s] at the last output time")
-    ax2.set_ylabel("relative frequency")
-    ax2.legend(fontsize=8)
-    fig2.tight_layout()
-    fig2.savefig(hist_png, dpi=110, format="png")
-    plt.close(fig)
-    plt.close(fig2)
+    finish(fig, ax, volume_png, "t [h]", "volume / volume at t = 0")
+    finish(fig2, ax2, hist_png, r"$q_{supply}$ [1/s] at the last output time", "relative frequency")
