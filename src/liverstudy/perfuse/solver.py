@@ -2,8 +2,10 @@
 
 The iterative default is CG preconditioned by GAMG on the whole blocked system (block
 size 3: the three pressures of a node are aggregated together and the near-null space
-is one constant per compartment; SOR smoothing, as Chebyshev's eigenvalue estimate made
-the preconditioner indefinite on liver coefficients), which handles the strong pointwise
+is one constant per compartment; unsmoothed aggregation, whose setup is 10x cheaper than
+smoothed aggregation on the blocked P2 matrix for one more iteration; SOR smoothing, as
+Chebyshev's eigenvalue estimate made the preconditioner indefinite on liver coefficients),
+which handles the strong pointwise
 beta coupling; ``fieldsplit`` is CG with a symmetric block Gauss-Seidel preconditioner,
 one GAMG per compartment (cheaper per iteration, about twice the iterations). Every solve checks the true
 residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
@@ -17,7 +19,7 @@ import numpy as np
 from petsc4py import PETSc
 
 DIRECT = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
-GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 1,
+GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 0,
         "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor"}
 FIELDSPLIT = {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "symmetric_multiplicative",
               "pc_fieldsplit_block_size": 3,
