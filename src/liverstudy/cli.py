@@ -335,7 +335,7 @@ def run_grow(cfg: dict, args) -> None:
                 if comm.rank == 0:
                     write_forest(moved, tmp[tree_names[t]], dict(prov, time_h=t))
                     log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
-                             mech.current_volume() if comm.size == 1 else float("nan"), float(snap["theta"].mean()))
+                             snap["volume"], float(snap["theta"].mean()))
 
             hist = run_growth(mesh, fields, q_equi, p_ref, g, pc, cell_volume, on_output)
         if comm.rank == 0:

@@ -14,9 +14,16 @@ def relative_frequency(values: np.ndarray, cell_volume: np.ndarray, on_boundary:
     return 0.5 * (edges[1:] + edges[:-1]), hist / w.sum()
 
 
+def weighted_stats(values: np.ndarray, weights: np.ndarray) -> tuple[float, float, float, float]:
+    """(min, weighted mean, max, weighted std)."""
+    values = np.asarray(values, float)
+    mean = float(np.average(values, weights=weights))
+    std = float(np.sqrt(np.average((values - mean) ** 2, weights=weights)))
+    return float(values.min()), mean, float(values.max()), std
+
+
 def interior_stats(values: np.ndarray, cell_volume: np.ndarray, on_boundary: np.ndarray) -> dict:
     """max, volume-weighted mean and std over the interior cells."""
     keep = ~np.asarray(on_boundary, bool)
-    v, w = np.asarray(values, float)[keep], np.asarray(cell_volume, float)[keep]
-    mean = float(np.average(v, weights=w))
-    return {"max": float(v.max()), "mean": mean, "std": float(np.sqrt(np.average((v - mean) ** 2, weights=w)))}
+    _, mean, vmax, std = weighted_stats(np.asarray(values, float)[keep], np.asarray(cell_volume, float)[keep])
+    return {"max": vmax, "mean": mean, "std": std}

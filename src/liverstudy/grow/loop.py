@@ -22,9 +22,11 @@ from typing import Callable
 import numpy as np
 import ufl
 
-from ..fem import compat
+from ..analysis.histograms import weighted_stats
+from ..fem import cellwise, compat
 from ..io.logs import Progress, get_logger
 from ..perfuse.fields import CoefficientFields
+from ..perfuse.postprocess import flow_densities
 from ..perfuse.problem import PerfusionProblem
 from . import law
 from .mechanics import Mechanics
@@ -44,12 +46,6 @@ class GrowthHistory:
     step_seconds: list = field(default_factory=list)
     mass_balance: list = field(default_factory=list)
     snapshots: dict = field(default_factory=dict)       # t_h -> {"theta", "q_supply", "J"}
-
-
-def weighted_stats(values: np.ndarray, weights: np.ndarray) -> tuple[float, float, float, float]:
-    mean = float(np.average(values, weights=weights))
-    std = float(np.sqrt(np.average((values - mean) ** 2, weights=weights)))
-    return float(values.min()), mean, float(values.max()), std
 
 
 def times(dt_h: float, t_end_h: float) -> np.ndarray:
@@ -89,9 +85,7 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
         mech.set_pressure(p_micro - ref)
     else:
         mech.set_pressure(p_micro)
-    beta_s = perf.coefficients.beta_supply
-    q_current = beta_s * (perf.p[0] - perf.p[1]) / ufl.det(mech.F())
-    from ..fem import cellwise
+    q_current = flow_densities(perf.p, perf.coefficients)["q_supply"] / ufl.det(mech.F())
 
     theta = np.ones(fields.n_cells)
     hist = GrowthHistory()
@@ -101,10 +95,8 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
         pinfo = perf.solve()
         mech.set_theta(theta)
         ninfo = mech.solve(step=f"{n} (t = {t:g} h)")
-        q = compat.function_to_cell_values(cellwise.cell_means(mesh, q_current, g["quadrature_degree"]))
-        J = mech.J_cells()
-        q = comm.bcast(q, root=0)
-        J = comm.bcast(J, root=0)
+        q = comm.bcast(compat.function_to_cell_values(cellwise.cell_means(mesh, q_current, g["quadrature_degree"])),
+                       root=0)
         vol = mech.current_volume()
         hist.step_time_h.append(float(t))
         hist.volume.append(vol)
@@ -113,7 +105,8 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
         hist.perfusion_iterations.append(pinfo.iterations)
         hist.mass_balance.append(perf.mass_balance()["mass_balance_relative"])
         if any(abs(t - ot) < 1e-9 for ot in out_times):
-            hist.snapshots[float(t)] = {"theta": theta.copy(), "q_supply": q, "J": J}
+            hist.snapshots[float(t)] = {"theta": theta.copy(), "q_supply": q, "J": comm.bcast(mech.J_cells(), root=0),
+                                        "volume": vol}
             if on_output is not None:
                 on_output(float(t), mech, hist.snapshots[float(t)])
         theta = law.euler_step(theta, law.gamma(q, q_equi), g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"])

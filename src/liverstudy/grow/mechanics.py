@@ -30,7 +30,7 @@ import dolfinx.fem
 import dolfinx.fem.petsc
 import dolfinx.mesh
 
-from ..fem import compat
+from ..fem import cellwise, compat
 
 
 class MechanicsError(RuntimeError):
@@ -82,7 +82,6 @@ class Mechanics:
         self.E, self.nu, self.alpha, self.u0, self.k_tangential = E, nu, alpha, u0, k_tangential
         self.qd = quadrature_degree
         self.rtol, self.max_it = rtol, max_it
-        from ..fem import cellwise
         size = cellwise.integral(mesh, 1.0 + 0 * ufl.SpatialCoordinate(mesh)[0], 1) ** ((d - 1) / d)
         self.atol = atol if atol is not None else 1e-11 * E * size     # force scale E L^(d-1)
         self.body_force, self.dirichlet = body_force, dirichlet
@@ -167,7 +166,12 @@ class Mechanics:
         return self.b.norm()
 
     def rigid_modes(self) -> list:
-        """Orthonormal translations and rotations as PETSc vectors."""
+        """Orthonormal translations and rotations (of the reference dof positions) as PETSc vectors."""
+        if getattr(self, "_modes", None) is None:
+            self._modes = self._build_rigid_modes()
+        return self._modes
+
+    def _build_rigid_modes(self) -> list:
         d = self.mesh.geometry.dim
         x = self.V.tabulate_dof_coordinates()
         n = self.V.dofmap.index_map.size_local
@@ -264,9 +268,7 @@ class Mechanics:
     # ---------------------------------------------------------------- post-processing
     def J_cells(self) -> np.ndarray | None:
         """Cell means of J = det F in mesh-file order (rank 0)."""
-        from ..fem import cellwise
         return compat.function_to_cell_values(cellwise.cell_means(self.mesh, ufl.det(self.F()), self.qd))
 
     def current_volume(self) -> float:
-        from ..fem import cellwise
         return cellwise.integral(self.mesh, ufl.det(self.F()), self.qd)

@@ -10,6 +10,8 @@ configuration with K_micro pulled back and is reassembled at every solve.
 """
 from __future__ import annotations
 
+import time
+
 import dolfinx.fem
 import dolfinx.fem.petsc
 from petsc4py import PETSc
@@ -42,7 +44,6 @@ class PerfusionProblem:
         self.assembly_seconds = 0.0
 
     def assemble(self) -> None:
-        import time
         t0 = time.perf_counter()
         self.A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(self.A, self.a)

@@ -91,7 +91,8 @@ class LinearSolver:
     def solve(self, A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec) -> SolveInfo:
         t0 = time.perf_counter()
         check_diagonal(A, self.block_size)
-        A.setBlockSize(self.block_size) if A.getBlockSize() != self.block_size else None
+        if A.getBlockSize() != self.block_size:
+            A.setBlockSize(self.block_size)
         if self.method == "iterative":
             self.set_near_nullspace(A)
         self.ksp.setOperators(A)
