@@ -49,7 +49,7 @@ def run_case(label, sets):
     for t in res["trees"]:
         t["quality_ratio"] = t["f_annealed"] / t["f_initial_topology_optimal_geometry"]
     print(f"{label}: {res['wall_s']:.1f} s, peak {res['peak_rss_mib']:.0f} MiB, "
-          f"repairs {res['attrs']['intersections_repaired']}, "
+          f"repairs {res['attrs']['intersections_repaired']} in {res['attrs']['time_repair_s']:.1f} s, "
           f"quality {[round(t['quality_ratio'], 4) for t in res['trees']]}", flush=True)
     return res
 
@@ -59,6 +59,7 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 64000])
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--liver-mesh-size", type=float, default=5.0)
+    ap.add_argument("--name", default="trees", help="results/benchmarks/<name>.json")
     args = ap.parse_args()
     results = {"targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3}}
     if not args.skip_disk:
@@ -73,14 +74,15 @@ def main():
             "domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
             f"trees.networks.supply.terminals={n}", "trees.networks.supply.flow=1000",
             f"trees.networks.drain.terminals={n}", "trees.networks.drain.flow=1000"]))
-    results["liver_scaling"] = scaling
-    if len(scaling) >= 2:
-        N = np.array(args.sizes, float)
-        T = np.array([c["wall_s"] for c in scaling])
-        results["liver_time_exponent"] = float(np.polyfit(np.log(N), np.log(T), 1)[0])
-        print("fitted exponent of time vs N:", round(results["liver_time_exponent"], 3))
-    results["driver_peak_rss_mib"] = peak_rss_mib()
-    write("trees", results)
+        results["liver_scaling"] = scaling
+        if len(scaling) >= 2:
+            N = np.array(args.sizes[:len(scaling)], float)
+            T = np.array([c["wall_s"] for c in scaling])
+            results["liver_time_exponent"] = float(np.polyfit(np.log(N), np.log(T), 1)[0])
+            results["liver_time_exponent_pairwise"] = (np.diff(np.log(T)) / np.diff(np.log(N))).tolist()
+            print("fitted exponent of time vs N:", round(results["liver_time_exponent"], 3))
+        results["driver_peak_rss_mib"] = peak_rss_mib()
+        write(args.name, results)          # after every case: a long run keeps what it measured
 
 
 if __name__ == "__main__":

@@ -258,31 +258,41 @@ def _split_many(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
-def _relocate_terminal(x, parent, tree, radius, t, required, epsilon, planar, locator, rng, index,
-                       n_candidates: int = 48) -> bool:
-    """Move terminal t (in place) to the nearby spot where its whole segment is clearest of other trees.
+def _relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, locator, rng,
+                   index, reach: float = 4.0, n_candidates: int = 48, improve_only: bool = False) -> bool:
+    """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
 
-    ``index(tree)`` gives a SegmentIndex of the segments of all other trees.
+    The node's segments are its own (from its parent) and those to its children ``kids[node]``;
+    each is sampled at 8 points and scored by the clearance (distance to the other trees'
+    vessel walls, ``index(tree)``: a SegmentIndex) minus its own radius and epsilon.
+    Candidates lie within ``reach`` x ``required`` of the node. Without ``improve_only`` the
+    move needs a positive margin; with it, any gain over the current spot is taken (a node
+    that can only get out step by step, e.g. a vessel threaded between two thicker ones).
     """
-    rho = required * rng.uniform(1.0, 4.0, n_candidates)
+    rho = required * rng.uniform(0.5 if improve_only else 1.0, reach, n_candidates)
     if planar:
         ang = rng.uniform(0, 2 * np.pi, n_candidates)
         step = np.stack([np.cos(ang), np.sin(ang), np.zeros(n_candidates)], axis=1)
     else:
         step = rng.normal(size=(n_candidates, 3))
         step /= np.linalg.norm(step, axis=1, keepdims=True)
-    cand = x[t] + rho[:, None] * step
-    cand = cand[locator.contains(cand)]
-    if len(cand) == 0:
+    cand = x[node] + rho[:, None] * step
+    cand = np.vstack([x[node], cand[locator.contains(cand)]])
+    if len(cand) == 1:
         return False
-    along = np.array([0.25, 0.5, 0.75, 1.0])
-    samples = x[parent[t]] + along[None, :, None] * (cand - x[parent[t]])[:, None, :]
-    clear = index(tree[t]).clearance(samples.reshape(-1, 3), search=4 * required)
-    margin = clear.reshape(len(cand), len(along)).min(axis=1) - radius[t] - epsilon
-    best = int(np.argmax(margin))
-    if margin[best] <= 0:
+    far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
+    along = np.linspace(0.125, 1.0, 8)
+    margin = np.full(len(cand), np.inf)
+    others = index(tree[node])
+    search = max(r for _, r in far) + epsilon + others.r_max    # finds every wall that is too close
+    for end, r in far:
+        samples = end + along[None, :, None] * (cand - end)[:, None, :]
+        clear = others.clearance(samples.reshape(-1, 3), search=search)
+        margin = np.minimum(margin, clear.reshape(len(cand), len(along)).min(axis=1) - r - epsilon)
+    best = 1 + int(np.argmax(margin[1:]))
+    if margin[best] <= (margin[0] if improve_only else 0.0):
         return False
-    x[t] = cand[best]
+    x[node] = cand[best]
     return True
 
 
@@ -293,11 +303,29 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
     history = []
     seen: dict[tuple[int, int], int] = {}
     relocated: dict[int, int] = {}          # a terminal is relocated at most 3 times
+    stuck: dict[int, int] = {}              # rounds a segment has been in a violation
+    dirty = None                            # nodes whose segment moved in the last round
     rng = np.random.default_rng(12345)
     margin = 0.25 if planar else 0.5      # extra clearance of a repair, as a fraction of r_a + r_b + eps
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
-        viol = find_violations(x, parent, radius, tree, epsilon)
+        if dirty is None:
+            viol = find_violations(x, parent, radius, tree, epsilon)
+        else:
+            # only what a repair touched can have a new violation; the radii change a
+            # little with every repair, so an empty result is confirmed by a full check
+            keep = ~dirty[viol.a] & ~dirty[viol.b]
+            viol = find_violations(x, parent, radius, tree, epsilon, changed=dirty,
+                                   also=(viol.a[keep], viol.b[keep]))
+            if len(viol) == 0:
+                viol = find_violations(x, parent, radius, tree, epsilon)
+        dirty = np.zeros(len(parent), bool)
+
+        def touch(node):
+            """Mark the segments that end or start at ``node`` as changed."""
+            dirty[node] = True
+            dirty[kids[node][kids[node] >= 0]] = True
+
         history.append(len(viol))
         if len(viol) == 0:
             log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
@@ -314,6 +342,8 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             return indices[i]
 
         # one repair per segment and round: the segment with the worse deficit moves
+        for seg in np.unique(np.concatenate([viol.a, viol.b])).tolist():
+            stuck[seg] = stuck.get(seg, 0) + 1
         deficit = viol.required - viol.distance
         order = np.argsort(-deficit)
         moved = set()
@@ -336,14 +366,31 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             seen[key] = seen.get(key, 0) + 1
             # (3D only: in a crowded plane a moved terminal's own segment finds new neighbours)
             thick = not planar and max(radius[a], radius[b]) > 3.0 * min(radius[a], radius[b])
+            if not planar and max(stuck[a], stuck[b]) > 4:
+                # a thin vessel that pushing does not free (typically threaded between two
+                # vessels of the other tree): move its node nearest the contact to the
+                # clearest spot around, step by step
+                m, sm = (a, s) if radius[a] <= radius[b] else (b, t)
+                ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
+                ends = [e for e in ends if not fixed[e] and parent[e] >= 0]
+                if ends and _relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i],
+                                           epsilon, planar, locator, rng, other_trees,
+                                           reach=4.0 * (1 + max(stuck[a], stuck[b]) // 10),
+                                           improve_only=True):
+                    touch(ends[0])
+                    moved.update((a, b, ends[0]))
+                    moved.update(int(k) for k in kids[ends[0]] if k >= 0)
+                    n_repaired += 1
+                    continue
             if seen[key] > 2 or thick:
                 # a terminal by a much thicker vessel, or moving the vessels did not help
                 # twice: relocate the terminal to a clear spot nearby
                 terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
-                if terms and relocated.get(terms[0][4], 0) < 3 and _relocate_terminal(
-                        x, parent, tree, radius, terms[0][4], viol.required[i], epsilon, planar,
-                        locator, rng, other_trees):
+                if terms and relocated.get(terms[0][4], 0) < 3 and _relocate_node(
+                        x, parent, kids, tree, radius, terms[0][4], viol.required[i], epsilon,
+                        planar, locator, rng, other_trees):
                     relocated[terms[0][4]] = relocated.get(terms[0][4], 0) + 1
+                    touch(terms[0][4])
                     moved.update((a, b))
                     n_repaired += 1
                     n_terminals_moved += 1
@@ -356,6 +403,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     target = x[at_node] + (deficit[i] + extra * viol.required[i]) * lateral / np.linalg.norm(lateral)
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
+                        touch(at_node)
                         moved.update(int(k) for k in (a, b, at_node))
                         n_repaired += 1
                         n_terminals_moved += 1
@@ -383,6 +431,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     continue
                 if at_node >= 0:
                     x[at_node] = base + amount
+                    touch(at_node)
                     moved.update(int(k) for k in kids[at_node] if k >= 0)
                     moved.add(int(at_node))
                 else:
@@ -394,6 +443,8 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 break
         x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
                                              np.reshape(split_off, (-1, 3)))
+        dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])
+        dirty[np.asarray(split_seg, dtype=np.int64)] = True
         if rnd % 5 == 0 or len(viol) < 20:
             log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
     raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
@@ -458,6 +509,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
     if planar and len(infos) > 1:
         _, radius, _ = forest_hydraulics(x, parent, tree, infos, eta)
         x = separate_planar(x, parent, tree, fixed, radius, infos, eps)
+    t_repair = time.perf_counter()
     x, parent, tree, fixed, flow, radius, pressure, repaired, moved_terminals, history = \
         repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator,
                              cfg["repair_rounds"])
@@ -478,6 +530,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                         terminals_moved=int(moved_terminals),
                         repair_rounds=len(history) - 1, violation_history=history,
                         clearance=eps, planar=int(planar),
+                        time_repair_s=time.perf_counter() - t_repair,
                         time_total_s=time.perf_counter() - t_start)
     return Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow,
                   pressure=pressure, active=np.ones(len(parent), bool), trees=tuple(new_infos),

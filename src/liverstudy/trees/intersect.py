@@ -72,13 +72,14 @@ def _radius_bins(r: np.ndarray) -> np.ndarray:
     return np.minimum(np.floor(np.log2(r_max / np.maximum(r, 1e-300 * r_max))), 12).astype(np.int64)
 
 
-def candidate_pairs(x0, x1, radius, tree, epsilon) -> tuple[np.ndarray, np.ndarray]:
+def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i, j), i < j, of segments of different trees that may be closer than r_i + r_j + eps.
 
     Segments are cut into pieces no longer than h; two pieces can only hold points closer
     than r_i + r_j + eps if their midpoints are within h + r_i + r_j + eps. Pieces are
     grouped by tree and radius octave so that the few thick vessels do not widen the
-    search for the many thin ones.
+    search for the many thin ones. With a boolean mask ``changed`` only pairs with at
+    least one changed segment are returned.
     """
     ell = np.linalg.norm(x1 - x0, axis=1)
     h = max(float(np.median(ell)), 1e-9)
@@ -86,18 +87,31 @@ def candidate_pairs(x0, x1, radius, tree, epsilon) -> tuple[np.ndarray, np.ndarr
     piece_r = radius[piece_seg]
     piece_tree = tree[piece_seg]
     bins = _radius_bins(piece_r)
-    groups = {}
-    for key in set(zip(piece_tree.tolist(), bins.tolist())):
-        idx = np.flatnonzero((piece_tree == key[0]) & (bins == key[1]))
-        groups[key] = (idx, cKDTree(mid[idx]), float(piece_r[idx].max()))
+
+    def grouped(mask):
+        idx = np.flatnonzero(mask)
+        code = piece_tree[idx] * 64 + bins[idx]
+        order = np.argsort(code, kind="stable")
+        idx, code = idx[order], code[order]
+        starts = np.flatnonzero(np.r_[True, code[1:] != code[:-1]])
+        groups = {}
+        for part in np.split(idx, starts[1:]) if len(idx) else []:
+            key = (int(piece_tree[part[0]]), int(bins[part[0]]))
+            groups[key] = (part, cKDTree(mid[part]), float(piece_r[part].max()))
+        return groups
+
+    everything = grouped(np.ones(len(piece_seg), bool))
+    if changed is None:
+        left, wanted = everything, lambda ka, kb: kb[0] > ka[0]
+    else:
+        left, wanted = grouped(changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
     out_i, out_j = [], []
-    keys = sorted(groups)
-    for ka in keys:
-        for kb in keys:
-            if kb[0] <= ka[0]:
+    for ka in sorted(left):
+        for kb in sorted(everything):
+            if not wanted(ka, kb):
                 continue
-            ia, kda, ra = groups[ka]
-            ib, kdb, rb = groups[kb]
+            ia, kda, ra = left[ka]
+            ib, kdb, rb = everything[kb]
             pairs = kda.sparse_distance_matrix(kdb, h + ra + rb + epsilon, output_type="ndarray")
             if len(pairs):
                 out_i.append(piece_seg[ia[pairs["i"]]])
@@ -112,14 +126,31 @@ def candidate_pairs(x0, x1, radius, tree, epsilon) -> tuple[np.ndarray, np.ndarr
 
 
 def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray,
-                    epsilon: float, active: np.ndarray | None = None) -> Violations:
-    """All pairs of segments of *different* trees with distance <= r_a + r_b + epsilon."""
+                    epsilon: float, active: np.ndarray | None = None,
+                    changed: np.ndarray | None = None,
+                    also: tuple[np.ndarray, np.ndarray] | None = None) -> Violations:
+    """Pairs of segments of *different* trees with distance <= r_a + r_b + epsilon.
+
+    All such pairs; or, given a node mask ``changed``, those with a changed segment
+    plus the pairs ``also`` (distal node ids a, b), all re-evaluated with the current
+    positions and radii.
+    """
     seg = np.flatnonzero((parent >= 0) & (True if active is None else active))
     empty = Violations(*(np.zeros(0, dtype=np.int64),) * 2, *(np.zeros(0),) * 4)
     if len(seg) == 0:
         return empty
     x0, x1 = x[parent[seg]], x[seg]
-    sa, sb = candidate_pairs(x0, x1, radius[seg], tree[seg], epsilon)
+    sa, sb = candidate_pairs(x0, x1, radius[seg], tree[seg], epsilon,
+                             None if changed is None else changed[seg])
+    if also is not None and len(also[0]):
+        where = np.full(len(parent), -1, dtype=np.int64)
+        where[seg] = np.arange(len(seg))
+        ea, eb = where[also[0]], where[also[1]]
+        keep = (ea >= 0) & (eb >= 0)
+        lo, hi = np.minimum(ea[keep], eb[keep]), np.maximum(ea[keep], eb[keep])
+        n = len(seg)
+        uniq = np.unique(np.concatenate([sa * n + sb, lo * n + hi]))
+        sa, sb = uniq // n, uniq % n
     if len(sa) == 0:
         return empty
     d, s, t = segment_distance(x0[sa], x1[sa], x0[sb], x1[sb])
@@ -133,6 +164,7 @@ class SegmentIndex:
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray):
         self.x0, self.x1, self.radius = x0, x1, radius
+        self.r_max = float(radius.max()) if len(radius) else 0.0
         ell = np.linalg.norm(x1 - x0, axis=1)
         self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
         self.piece_seg, mid = _pieces(x0, x1, self.h)
