@@ -189,6 +189,53 @@ def test_tree_invariants(case, request):
     assert forest.attrs["kirchhoff_max_rel"] < 1e-12 and forest.attrs["murray_max_rel"] < 1e-12
 
 
+def _pairs(v):
+    return set(zip(v.a.tolist(), v.b.tolist()))
+
+
+def test_incremental_violation_check_equals_the_full_check(ellipsoid_case):
+    _, cfg, forest = ellipsoid_case
+    x, parent, radius, tree = forest.position.copy(), forest.parent, forest.radius, forest.tree
+    eps = cfg["trees"]["clearance"]
+    rng = np.random.default_rng(4)
+    x[rng.choice(len(x), 200, replace=False)] += rng.normal(scale=0.5, size=(200, 3))
+    before = find_violations(x, parent, radius, tree, eps)
+    assert len(before) > 10
+    moved = rng.choice(len(x), 100, replace=False)
+    x[moved] += rng.normal(scale=0.5, size=(100, 3))
+    changed = np.zeros(len(x), bool)
+    changed[moved] = True
+    changed[np.isin(parent, moved)] = True          # the segments starting at a moved node
+    keep = ~changed[before.a] & ~changed[before.b]
+    incremental = find_violations(x, parent, radius, tree, eps, changed=changed,
+                                  also=(before.a[keep], before.b[keep]))
+    assert _pairs(incremental) == _pairs(find_violations(x, parent, radius, tree, eps))
+
+
+def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
+    from liverstudy.trees.forest import TreeInfo
+    from liverstudy.trees.generate import repair_intersections
+    from liverstudy.trees.hydraulics import forest_hydraulics
+
+    # two parallel supply vessels 1 mm apart; a thin draining vessel through the gap
+    x = np.array([[0, 0, -10], [0, 0, -5], [-0.5, 0, -1.5], [-0.5, 0, 1.5], [0.5, 0, -1.5],
+                  [0.5, 0, 1.5], [0, -10, 0], [0, 0, 0], [-1, 10, 0], [1, 10, 0]], float)
+    parent = np.array([-1, 0, 1, 2, 1, 4, -1, 6, 7, 7])
+    tree = np.array([0, 0, 0, 0, 0, 0, 1, 1, 1, 1])
+    fixed = np.array([1, 0, 0, 1, 0, 1, 1, 0, 1, 1], bool)
+    infos = [TreeInfo("supply", "supply", 1.0, 0.5, 1000.0, 2),
+             TreeInfo("drain", "drain", 0.0, 0.5, 1.0, 2)]
+    _, radius, _ = forest_hydraulics(x, parent, tree, infos, ETA)
+    assert len(find_violations(x, parent, radius, tree, 0.01)) >= 4
+    locator = MeshLocator(meshgen.ellipsoid((30.0, 30.0, 30.0), 6.0))
+    x, parent, tree, fixed, flow, radius, pressure, repaired, _, history = repair_intersections(
+        x, parent, tree, fixed, infos, ETA, 0.01, False, locator, 60)
+    assert history[-1] == 0 and repaired >= 1
+    assert len(find_violations(x, parent, radius, tree, 0.01)) == 0
+    assert np.allclose(pressure[[3, 5]], 0.5) and np.allclose(pressure[[8, 9]], 0.5)
+    assert np.allclose(flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
+
+
 def test_annealing_and_geometry_improve_the_power(disk_case):
     _, _, forest = disk_case
     for t in forest.trees:

@@ -284,16 +284,19 @@ def _relocate_node(x, parent, kids, tree, radius, node, required, epsilon, plana
     along = np.linspace(0.125, 1.0, 8)
     margin = np.full(len(cand), np.inf)
     others = index(tree[node])
-    search = max(r for _, r in far) + epsilon + others.r_max    # finds every wall that is too close
+    wall_reach = max(r for _, r in far) + epsilon + 3 * required   # ranks up to 3 more r_a + r_b + eps
     for end, r in far:
         samples = end + along[None, :, None] * (cand - end)[:, None, :]
-        clear = others.clearance(samples.reshape(-1, 3), search=search)
+        clear = others.clearance(samples.reshape(-1, 3), wall_reach)
         margin = np.minimum(margin, clear.reshape(len(cand), len(along)).min(axis=1) - r - epsilon)
     best = 1 + int(np.argmax(margin[1:]))
     if margin[best] <= (margin[0] if improve_only else 0.0):
         return False
     x[node] = cand[best]
     return True
+
+
+NEAR_SLACK = 0.05        # radius padding of the incremental intersection check
 
 
 def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bool,
@@ -304,21 +307,26 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
     seen: dict[tuple[int, int], int] = {}
     relocated: dict[int, int] = {}          # a terminal is relocated at most 3 times
     stuck: dict[int, int] = {}              # rounds a segment has been in a violation
-    dirty = None                            # nodes whose segment moved in the last round
+    dirty = pad = None                      # nodes whose segment moved in the last round; padded radii
     rng = np.random.default_rng(12345)
     margin = 0.25 if planar else 0.5      # extra clearance of a repair, as a fraction of r_a + r_b + eps
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
-        if dirty is None:
-            viol = find_violations(x, parent, radius, tree, epsilon)
-        else:
-            # only what a repair touched can have a new violation; the radii change a
-            # little with every repair, so an empty result is confirmed by a full check
-            keep = ~dirty[viol.a] & ~dirty[viol.b]
-            viol = find_violations(x, parent, radius, tree, epsilon, changed=dirty,
-                                   also=(viol.a[keep], viol.b[keep]))
-            if len(viol) == 0:
-                viol = find_violations(x, parent, radius, tree, epsilon)
+        # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
+        # pad_a + pad_b + eps when last checked stays clear while neither segment moves or
+        # outgrows its pad; every other pair is checked again (radii follow every repair,
+        # the equal pressure drop spreads a change to the siblings).
+        if pad is not None:
+            pad = np.concatenate([pad, np.full(len(parent) - len(pad), np.nan)])
+            changed = dirty | ~(radius <= pad)
+            pad[changed] = (1 + NEAR_SLACK) * radius[changed]
+            keep = ~changed[near.a] & ~changed[near.b]
+            near = find_violations(x, parent, radius, tree, epsilon, changed=changed,
+                                   also=(near.a[keep], near.b[keep]), pad=pad)
+        if pad is None or len(near.violated()) == 0:     # first round, or confirm the last
+            pad = (1 + NEAR_SLACK) * radius
+            near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
+        viol = near.violated()
         dirty = np.zeros(len(parent), bool)
 
         def touch(node):

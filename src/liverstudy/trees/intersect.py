@@ -55,6 +55,11 @@ class Violations:
     def __len__(self) -> int:
         return len(self.a)
 
+    def violated(self) -> "Violations":
+        """The pairs closer than required (from a check with padded radii)."""
+        k = self.distance <= self.required
+        return Violations(self.a[k], self.b[k], self.distance[k], self.required[k], self.s[k], self.t[k])
+
 
 def _pieces(x0, x1, h):
     """Split each segment into pieces no longer than h: (segment index, piece midpoints)."""
@@ -128,19 +133,22 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
 def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray,
                     epsilon: float, active: np.ndarray | None = None,
                     changed: np.ndarray | None = None,
-                    also: tuple[np.ndarray, np.ndarray] | None = None) -> Violations:
+                    also: tuple[np.ndarray, np.ndarray] | None = None,
+                    pad: np.ndarray | None = None) -> Violations:
     """Pairs of segments of *different* trees with distance <= r_a + r_b + epsilon.
 
     All such pairs; or, given a node mask ``changed``, those with a changed segment
     plus the pairs ``also`` (distal node ids a, b), all re-evaluated with the current
-    positions and radii.
+    positions and radii. With radii ``pad`` >= radius the pairs closer than
+    pad_a + pad_b + epsilon are returned (``required`` is still r_a + r_b + epsilon).
     """
     seg = np.flatnonzero((parent >= 0) & (True if active is None else active))
     empty = Violations(*(np.zeros(0, dtype=np.int64),) * 2, *(np.zeros(0),) * 4)
     if len(seg) == 0:
         return empty
     x0, x1 = x[parent[seg]], x[seg]
-    sa, sb = candidate_pairs(x0, x1, radius[seg], tree[seg], epsilon,
+    reach = radius if pad is None else pad
+    sa, sb = candidate_pairs(x0, x1, reach[seg], tree[seg], epsilon,
                              None if changed is None else changed[seg])
     if also is not None and len(also[0]):
         where = np.full(len(parent), -1, dtype=np.int64)
@@ -155,33 +163,44 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
         return empty
     d, s, t = segment_distance(x0[sa], x1[sa], x0[sb], x1[sb])
     req = radius[seg[sa]] + radius[seg[sb]] + epsilon
-    bad = d <= req
+    bad = d <= reach[seg[sa]] + reach[seg[sb]] + epsilon
     return Violations(seg[sa][bad], seg[sb][bad], d[bad], req[bad], s[bad], t[bad])
 
 
 class SegmentIndex:
-    """KD-tree over the pieces of a set of segments, for clearance queries of points."""
+    """KD-trees over the pieces of a set of segments, per radius octave, for clearance queries."""
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray):
         self.x0, self.x1, self.radius = x0, x1, radius
-        self.r_max = float(radius.max()) if len(radius) else 0.0
         ell = np.linalg.norm(x1 - x0, axis=1)
         self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
-        self.piece_seg, mid = _pieces(x0, x1, self.h)
-        self.kd = cKDTree(mid) if len(mid) else None
+        piece_seg, mid = _pieces(x0, x1, self.h)
+        # octaves below 1/16 of the largest radius share one KD-tree (one query each)
+        bins = np.minimum(_radius_bins(radius[piece_seg]), 4) if len(piece_seg) else piece_seg
+        self.groups = []
+        for b in np.unique(bins):
+            idx = np.flatnonzero(bins == b)
+            self.groups.append((piece_seg[idx], cKDTree(mid[idx]), float(radius[piece_seg[idx]].max())))
 
-    def clearance(self, points: np.ndarray, search: float) -> np.ndarray:
-        """Per point: min over segments within ``search`` of (axis distance - radius); +inf if none."""
+    def clearance(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """Per point: min of (axis distance - radius) over the segments; exact where below ``reach``.
+
+        Larger values are +inf or the clearance of some segment within reach + radius.
+        """
         out = np.full(len(points), np.inf)
-        if self.kd is None or len(points) == 0:
+        if len(points) == 0:
             return out
-        hits = self.kd.query_ball_point(points, search + self.h)
-        rows = np.repeat(np.arange(len(points)), [len(hh) for hh in hits])
-        if len(rows) == 0:
+        rows, segs = [], []
+        for piece_seg, kd, r_max in self.groups:
+            hits = kd.query_ball_point(points, reach + r_max + self.h)
+            counts = [len(hh) for hh in hits]
+            if sum(counts):
+                rows.append(np.repeat(np.arange(len(points)), counts))
+                segs.append(piece_seg[np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits])])
+        if not rows:
             return out
-        segs = self.piece_seg[np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits])]
         n = len(self.x0)
-        key = np.unique(rows * n + segs)
+        key = np.unique(np.concatenate(rows) * n + np.concatenate(segs))
         rows, segs = key // n, key % n
         p = points[rows]
         d, _, _ = segment_distance(p, p, self.x0[segs], self.x1[segs])
