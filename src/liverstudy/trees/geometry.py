@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .forest import levels
 
@@ -34,6 +35,57 @@ def weighted_length(x: np.ndarray, parent: np.ndarray, w: np.ndarray, delta: flo
     return float(np.sum(w[seg] * np.sqrt(ell**2 + delta**2)))
 
 
+@njit(cache=True)
+def _mm_iteration(x, parent, w, fixed, order, delta):
+    """One majorisation-minimisation step in place; returns the smoothed f after it.
+
+    ``order``: the non-root nodes, deepest level first. Upward elimination writes
+    x_v = a_v x_parent(v) + b_v for free v; the downward sweep then sets the positions.
+    """
+    n = len(parent)
+    k = np.zeros(n)
+    D = np.zeros(n)
+    N = np.zeros((n, 3))
+    a = np.zeros(n)
+    b = np.zeros((n, 3))
+    for v in range(n):
+        if parent[v] >= 0:
+            ell2 = 0.0
+            for c in range(3):
+                d = x[v, c] - x[parent[v], c]
+                ell2 += d * d
+            k[v] = w[v] / np.sqrt(ell2 + delta * delta)
+        if fixed[v]:
+            D[v] = 1.0
+            for c in range(3):
+                b[v, c] = x[v, c]
+        else:
+            D[v] = k[v]
+    for v in order:
+        if not fixed[v]:
+            a[v] = k[v] / D[v]
+            for c in range(3):
+                b[v, c] = N[v, c] / D[v]
+        p = parent[v]
+        D[p] += k[v] * (1.0 - a[v])
+        for c in range(3):
+            N[p, c] += k[v] * b[v, c]
+    for i in range(len(order) - 1, -1, -1):
+        v = order[i]
+        if not fixed[v]:
+            for c in range(3):
+                x[v, c] = a[v] * x[parent[v], c] + b[v, c]
+    f = 0.0
+    for v in range(n):
+        if parent[v] >= 0:
+            ell2 = 0.0
+            for c in range(3):
+                d = x[v, c] - x[parent[v], c]
+                ell2 += d * d
+            f += w[v] * np.sqrt(ell2 + delta * delta)
+    return f
+
+
 def optimize_geometry(x: np.ndarray, parent: np.ndarray, w: np.ndarray, fixed: np.ndarray,
                       tol: float = 1e-6, max_iter: int = 300, min_length: float = 1e-3,
                       lv: list[np.ndarray] | None = None) -> GeometryResult:
@@ -46,29 +98,14 @@ def optimize_geometry(x: np.ndarray, parent: np.ndarray, w: np.ndarray, fixed: n
     x = np.array(x, dtype=float, copy=True)
     lv = levels(parent) if lv is None else lv
     fixed = np.asarray(fixed, bool) | (parent < 0)
-    seg = np.flatnonzero(parent >= 0)
-    n = len(parent)
+    order = np.concatenate([np.asarray(nodes, dtype=np.int64) for nodes in lv[:0:-1]] or
+                           [np.zeros(0, np.int64)])
+    parent = np.asarray(parent, dtype=np.int64)
+    w = np.asarray(w, dtype=float)
     f0 = f_prev = weighted_length(x, parent, w, min_length)
     rel, it, converged = np.inf, 0, False
-    free_levels = [nodes[~fixed[nodes]] for nodes in lv]
     for it in range(1, max_iter + 1):
-        ell = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
-        k = np.zeros(n)
-        k[seg] = w[seg] / np.sqrt(ell**2 + min_length**2)
-        # upward elimination: x_v = a_v x_parent(v) + b_v for free v, a = 0, b = x for fixed
-        a = np.zeros(n)
-        b = np.where(fixed[:, None], x, 0.0)
-        D = np.where(fixed, 1.0, k)
-        N = np.zeros((n, 3))
-        for nodes, free in zip(lv[:0:-1], free_levels[:0:-1]):
-            a[free] = k[free] / D[free]
-            b[free] = N[free] / D[free][:, None]
-            p = parent[nodes]
-            np.add.at(D, p, k[nodes] * (1.0 - a[nodes]))
-            np.add.at(N, p, k[nodes][:, None] * b[nodes])
-        for nodes, free in zip(lv[1:], free_levels[1:]):
-            x[free] = a[free][:, None] * x[parent[free]] + b[free]
-        f = weighted_length(x, parent, w, min_length)
+        f = _mm_iteration(x, parent, w, fixed, order, float(min_length))
         rel = (f_prev - f) / max(abs(f_prev), 1e-300)
         f_prev = f
         if rel < tol:
