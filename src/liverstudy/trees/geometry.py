@@ -36,6 +36,16 @@ def weighted_length(x: np.ndarray, parent: np.ndarray, w: np.ndarray, delta: flo
 
 
 @njit(cache=True)
+def _smoothed_length(x, u, v, delta):
+    """sqrt(|x_u - x_v|^2 + delta^2)."""
+    ell2 = 0.0
+    for c in range(3):
+        d = x[u, c] - x[v, c]
+        ell2 += d * d
+    return np.sqrt(ell2 + delta * delta)
+
+
+@njit(cache=True)
 def _mm_iteration(x, parent, w, fixed, order, delta):
     """One majorisation-minimisation step in place; returns the smoothed f after it.
 
@@ -50,11 +60,7 @@ def _mm_iteration(x, parent, w, fixed, order, delta):
     b = np.zeros((n, 3))
     for v in range(n):
         if parent[v] >= 0:
-            ell2 = 0.0
-            for c in range(3):
-                d = x[v, c] - x[parent[v], c]
-                ell2 += d * d
-            k[v] = w[v] / np.sqrt(ell2 + delta * delta)
+            k[v] = w[v] / _smoothed_length(x, v, parent[v], delta)
         if fixed[v]:
             D[v] = 1.0
             for c in range(3):
@@ -78,11 +84,7 @@ def _mm_iteration(x, parent, w, fixed, order, delta):
     f = 0.0
     for v in range(n):
         if parent[v] >= 0:
-            ell2 = 0.0
-            for c in range(3):
-                d = x[v, c] - x[parent[v], c]
-                ell2 += d * d
-            f += w[v] * np.sqrt(ell2 + delta * delta)
+            f += w[v] * _smoothed_length(x, v, parent[v], delta)
     return f
 
 
