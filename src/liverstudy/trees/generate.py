@@ -264,7 +264,8 @@ def _relocate_node(x, parent, kids, tree, radius, node, required, epsilon, plana
 
     The node's segments are its own (from its parent) and those to its children ``kids[node]``;
     each is sampled at 8 points and scored by the clearance (distance to the other trees'
-    vessel walls, ``index(tree)``: a SegmentIndex) minus its own radius and epsilon.
+    vessel walls, ``index(tree)``: a SegmentIndex) minus its own radius and epsilon, for
+    the 8 candidate spots that are clearest themselves.
     Candidates lie within ``reach`` x ``required`` of the node. Without ``improve_only`` the
     move needs a positive margin; with it, any gain over the current spot is taken (a node
     that can only get out step by step, e.g. a vessel threaded between two thicker ones).
@@ -282,9 +283,13 @@ def _relocate_node(x, parent, kids, tree, radius, node, required, epsilon, plana
         return False
     far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
     along = np.linspace(0.125, 1.0, 8)
-    margin = np.full(len(cand), np.inf)
     others = index(tree[node])
-    wall_reach = max(r for _, r in far) + epsilon + 3 * required   # ranks up to 3 more r_a + r_b + eps
+    r_own = max(r for _, r in far)
+    wall_reach = r_own + epsilon + 3 * required        # ranks up to 3 more r_a + r_b + eps
+    # the spot's own clearance bounds its segments' margin: score the segments of the 8 best
+    spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
+    cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:8]]])
+    margin = np.full(len(cand), np.inf)
     for end, r in far:
         samples = end + along[None, :, None] * (cand - end)[:, None, :]
         clear = others.clearance(samples.reshape(-1, 3), wall_reach)
@@ -354,14 +359,13 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             stuck[seg] = stuck.get(seg, 0) + 1
         deficit = viol.required - viol.distance
         order = np.argsort(-deficit)
-        moved = set()
         pa, pb = x[parent[viol.a]], x[parent[viol.b]]
         ca = pa + viol.s[:, None] * (x[viol.a] - pa)
         cb = pb + viol.t[:, None] * (x[viol.b] - pb)
         split_seg, split_s, split_off = [], [], []
         for i in order:
             a, b, s, t = int(viol.a[i]), int(viol.b[i]), viol.s[i], viol.t[i]
-            if a in moved or b in moved:
+            if dirty[a] or dirty[b]:          # moved already in this round
                 continue
             # move the thinner vessel, but never at a fixed node (terminal or root) if avoidable
             cand = []
@@ -386,8 +390,6 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                                            reach=4.0 * (1 + max(stuck[a], stuck[b]) // 10),
                                            improve_only=True):
                     touch(ends[0])
-                    moved.update((a, b, ends[0]))
-                    moved.update(int(k) for k in kids[ends[0]] if k >= 0)
                     n_repaired += 1
                     continue
             if seen[key] > 2 or thick:
@@ -399,7 +401,6 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                         planar, locator, rng, other_trees):
                     relocated[terms[0][4]] = relocated.get(terms[0][4], 0) + 1
                     touch(terms[0][4])
-                    moved.update((a, b))
                     n_repaired += 1
                     n_terminals_moved += 1
                     continue
@@ -412,7 +413,6 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         touch(at_node)
-                        moved.update(int(k) for k in (a, b, at_node))
                         n_repaired += 1
                         n_terminals_moved += 1
                         break
@@ -440,13 +440,11 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 if at_node >= 0:
                     x[at_node] = base + amount
                     touch(at_node)
-                    moved.update(int(k) for k in kids[at_node] if k >= 0)
-                    moved.add(int(at_node))
                 else:
                     split_seg.append(m)
                     split_s.append(sm)
                     split_off.append(amount)
-                moved.update((a, b))
+                    dirty[m] = True
                 n_repaired += 1
                 break
         x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
