@@ -209,7 +209,14 @@ def test_incremental_violation_check_equals_the_full_check(ellipsoid_case):
     keep = ~changed[before.a] & ~changed[before.b]
     incremental = find_violations(x, parent, radius, tree, eps, changed=changed,
                                   also=(before.a[keep], before.b[keep]))
-    assert _pairs(incremental) == _pairs(find_violations(x, parent, radius, tree, eps))
+    full = find_violations(x, parent, radius, tree, eps)
+    assert _pairs(incremental) == _pairs(full)
+    # padded radii: every pair closer than pad_a + pad_b + eps, the violations among them
+    pad = 1.5 * radius
+    near = find_violations(x, parent, radius, tree, eps, pad=pad)
+    assert _pairs(near.violated()) == _pairs(full) and len(near) > len(full)
+    assert np.all(near.distance <= pad[near.a] + pad[near.b] + eps)
+    assert np.allclose(near.required, radius[near.a] + radius[near.b] + eps)
 
 
 def test_repair_frees_a_thin_vessel_between_two_thicker_ones():

@@ -234,37 +234,6 @@ def _source_cells(mesh_arg, n_cells: int) -> np.ndarray:
     return cells
 
 
-def _dotted(cfg: dict, key: str):
-    node = cfg
-    for part in key.split("."):
-        node = node[part]
-    return node
-
-
-def _displacement_at(mech):
-    """Callable x (n, 3) -> u(x) (n, 3) for remodelling; points outside the mesh take the nearest dof's u."""
-    from scipy.spatial import cKDTree
-
-    from .fem import compat
-    d = mech.mesh.geometry.dim
-    xdofs = mech.V.tabulate_dof_coordinates()[:, :d]
-    udofs = mech.u.x.array.reshape(-1, d)
-    tree = cKDTree(xdofs)
-
-    def u(x):
-        x = np.asarray(x, float)
-        pts = np.zeros((len(x), 3))
-        pts[:, :d] = x[:, :d]
-        vals = compat.eval_at_points(mech.u, pts).reshape(len(x), d)
-        miss = ~np.isfinite(vals).all(axis=1)
-        if miss.any():
-            vals[miss] = udofs[tree.query(pts[miss, :d])[1]]
-        out = np.zeros((len(x), 3))
-        out[:, :d] = vals
-        return out
-    return u
-
-
 def run_grow(cfg: dict, args) -> None:
     from mpi4py import MPI
 
@@ -319,19 +288,18 @@ def run_grow(cfg: dict, args) -> None:
         targets += [tree_names[t], vtp_path(tree_names[t])]
     mesh = compat.read_mesh(_dolfinx_mesh_path(args.mesh), comm)
     prov = attributes("grow", {"growth": g, "perfusion": pc})
-    sweep = {f"sweep_{k}": _dotted(cfg, k) for k in cfg["study"]["sweep"]}
+    sweep = {f"sweep_{k}": lsconfig.get(cfg, k) for k in cfg["study"]["sweep"]}
     log.info("growth: %d cells, %g h in steps of %g h, k+ %g /h, m+ %g, theta+ %g, outputs at %s h", n,
              g["t_end_h"], g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"], t_out)
     t0 = time.perf_counter()
     with atomic_outputs(*targets, comm=comm) as tmps:
         tmp = dict(zip(targets, tmps))
         V0 = compat.function_space(mesh, "DG", 0)
-        from .fem.compat import XDMFWriter
-        with XDMFWriter(mesh, tmp[targets[1]], comm) as xdmf:
+        with compat.XDMFWriter(mesh, tmp[targets[1]], comm) as xdmf:
             def on_output(t, mech, snap):
                 q = compat.cell_values_to_function(V0, snap["q_supply"], "q_supply")
                 xdmf.write([mech.u, mech.theta, q], t)
-                moved = remodel_forest(forest, _displacement_at(mech), eta)
+                moved = remodel_forest(forest, mech.displacement_at(), eta)
                 if comm.rank == 0:
                     write_forest(moved, tmp[tree_names[t]], dict(prov, time_h=t))
                     log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
@@ -381,14 +349,12 @@ run_collect.__doc__ = "gather the growth runs into study.nc (one dimension per s
 
 
 def run_report(cfg: dict, args) -> None:
-    import xarray as xr
-
     from .analysis.study import comparison_rows, markdown, plot_comparison
     from .io.atomic import atomic_outputs
+    from .io.netcdf import read_dataset
 
     keys = list(cfg["study"]["sweep"])
-    with xr.open_dataset(args.study, engine="netcdf4") as ds:
-        study = ds.load()
+    study = read_dataset(args.study, "study file")
     missing = [k for k in keys if k not in study.coords]
     if missing:
         raise StepError(f"--study {args.study}: no coordinate for swept key(s) {', '.join(missing)}")

@@ -51,13 +51,19 @@ def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
     return xr.concat(flat, dim="run", join="outer")
 
 
+def _by_run(study: xr.Dataset, keys: list[str]) -> xr.Dataset:
+    """The study with one ``run`` dimension (grid dimensions stacked; a single run gets one)."""
+    if "run" in study.dims:
+        return study
+    return study.stack(run=keys) if keys else study.expand_dims(run=[0])
+
+
 def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
     """One row per run: swept values, final volume ratio, mean theta and q_supply statistics."""
-    flat = study.stack(run=keys) if keys and "run" not in study.dims else study
+    flat = _by_run(study, keys)
     rows = []
-    n = flat.sizes.get("run", 1)
-    for i in range(n):
-        r = flat.isel(run=i) if "run" in flat.dims else flat
+    for i in range(flat.sizes["run"]):
+        r = flat.isel(run=i)
         row = {k: (r[k].item() if k in r.coords else None) for k in keys}
         t = r.time_h.values
         row.update({"t_end_h": float(t[-1]), "volume_0": float(r.volume[0]), "volume_end": float(r.volume[-1]),
@@ -81,8 +87,7 @@ def markdown(rows: list[dict]) -> str:
 def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
     from .figures import finish, pyplot
     plt = pyplot()
-    flat = study.stack(run=keys) if keys and "run" not in study.dims else study.expand_dims(run=[0]) \
-        if "run" not in study.dims else study
+    flat = _by_run(study, keys)
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     fig2, ax2 = plt.subplots(figsize=(6.5, 4.2))
     for i in range(flat.sizes["run"]):

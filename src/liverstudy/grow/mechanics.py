@@ -272,3 +272,24 @@ class Mechanics:
 
     def current_volume(self) -> float:
         return cellwise.integral(self.mesh, ufl.det(self.F()), self.qd)
+
+    def displacement_at(self):
+        """Callable x (n, 3) -> u(x) (n, 3), e.g. for remodelling the trees; points outside the
+        mesh (vessels on the boundary) take the displacement of the nearest dof."""
+        from scipy.spatial import cKDTree
+
+        d = self.mesh.geometry.dim
+        udofs = self.u.x.array.reshape(-1, d)
+        nearest = cKDTree(self.V.tabulate_dof_coordinates()[:, :d])
+
+        def u(x):
+            pts = np.zeros((len(x), 3))
+            pts[:, :d] = np.asarray(x, float)[:, :d]
+            vals = compat.eval_at_points(self.u, pts).reshape(len(x), d)
+            miss = ~np.isfinite(vals).all(axis=1)
+            if miss.any():
+                vals[miss] = udofs[nearest.query(pts[miss, :d])[1]]
+            out = np.zeros((len(x), 3))
+            out[:, :d] = vals
+            return out
+        return u

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from ..analysis.figures import finish, pyplot
 from ..analysis.histograms import interior_stats, relative_frequency
 from ..grow.loop import GrowthHistory
 from .netcdf import read_dataset
@@ -61,42 +62,23 @@ def q_table(ds: xr.Dataset) -> str:
 
 
 def plot_growth(ds: xr.Dataset, volume_png: Path, theta_png: Path, hist_png: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     t = ds.step_time_h.values
+    units = ds.step_volume.attrs["units"]
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.plot(t, ds.step_volume.values)
-    ax.set_xlabel("t [h]")
-    ax.set_ylabel(f"{'area' if ds.step_volume.attrs['units'] == 'mm2' else 'volume'} [{ds.step_volume.attrs['units']}]")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(volume_png, dpi=110, format="png")
-    plt.close(fig)
+    finish(fig, ax, volume_png, "t [h]", f"{'area' if units == 'mm2' else 'volume'} [{units}]", legend=False)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for name in ("min", "mean", "max"):
         ax.plot(t, ds[f"step_theta_{name}"].values, label=name)
     m, s = ds.step_theta_mean.values, ds.step_theta_std.values
     ax.fill_between(t, m - s, m + s, alpha=0.25, label="mean ± std")
-    ax.set_xlabel("t [h]")
-    ax.set_ylabel(r"$\theta$")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(theta_png, dpi=110, format="png")
-    plt.close(fig)
+    finish(fig, ax, theta_png, "t [h]", r"$\theta$")
     fig, ax = plt.subplots(figsize=(6.5, 4))
     c = ds.q_bin_centre.values
-    width = c[1] - c[0]
     for i, tt in enumerate(ds.time_h.values):
         ax.step(c, ds.q_supply_histogram.values[i], where="mid", label=f"t = {tt:g} h")
-    ax.set_xlabel(r"$q_{supply}$ [1/s]")
-    ax.set_ylabel(f"relative frequency (bin {width:.3g} 1/s)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(hist_png, dpi=110, format="png")
-    plt.close(fig)
+    finish(fig, ax, hist_png, r"$q_{supply}$ [1/s]", f"relative frequency (bin {c[1] - c[0]:.3g} 1/s)")
 
 
 def read_growth(path: str | Path) -> xr.Dataset:

@@ -5,10 +5,10 @@ size 3: the three pressures of a node are aggregated together and the near-null 
 is one constant per compartment; unsmoothed aggregation, whose setup is 10x cheaper than
 smoothed aggregation on the blocked P2 matrix for one more iteration; SOR smoothing, as
 Chebyshev's eigenvalue estimate made the preconditioner indefinite on liver coefficients),
-which handles the strong pointwise
-beta coupling; ``fieldsplit`` is CG with a symmetric block Gauss-Seidel preconditioner,
-one GAMG per compartment (cheaper per iteration, about twice the iterations). Every solve checks the true
-residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
+which handles the strong pointwise beta coupling; ``fieldsplit`` is CG with a symmetric
+block Gauss-Seidel preconditioner, one GAMG per compartment (cheaper per iteration, about
+twice the iterations). Every solve checks the true residual; failure raises
+:class:`SolverError` naming the solver, residual and iterations.
 """
 from __future__ import annotations
 

@@ -332,13 +332,6 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             pad = (1 + NEAR_SLACK) * radius
             near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
         viol = near.violated()
-        dirty = np.zeros(len(parent), bool)
-
-        def touch(node):
-            """Mark the segments that end or start at ``node`` as changed."""
-            dirty[node] = True
-            dirty[kids[node][kids[node] >= 0]] = True
-
         history.append(len(viol))
         if len(viol) == 0:
             log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
@@ -346,6 +339,12 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
             return x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved, history
         indices: dict[int, SegmentIndex] = {}
         kids = children_table(parent)          # the topology is fixed within a round
+        dirty = np.zeros(len(parent), bool)
+
+        def touch(node):
+            """Mark the segments that end or start at ``node`` as moved."""
+            dirty[node] = True
+            dirty[kids[node][kids[node] >= 0]] = True
 
         def other_trees(i, x=x, parent=parent, radius=radius):
             """Segments of all trees but i at the start of this round (built once per round)."""
@@ -449,8 +448,7 @@ def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bo
                 break
         x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
                                              np.reshape(split_off, (-1, 3)))
-        dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])
-        dirty[np.asarray(split_seg, dtype=np.int64)] = True
+        dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
         if rnd % 5 == 0 or len(viol) < 20:
             log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
     raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "

@@ -123,11 +123,13 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
                 out_j.append(piece_seg[ib[pairs["j"]]])
     if not out_i:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    si, sj = np.concatenate(out_i), np.concatenate(out_j)
-    lo, hi = np.minimum(si, sj), np.maximum(si, sj)
-    n = len(x0)
-    uniq = np.unique(lo * n + hi)
-    return uniq // n, uniq % n
+    return _unique_pairs(np.concatenate(out_i), np.concatenate(out_j), len(x0))
+
+
+def _unique_pairs(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct unordered pairs among (i, j), indices < n, as (lo, hi) sorted by lo * n + hi."""
+    key = np.unique(np.minimum(i, j) * n + np.maximum(i, j))
+    return key // n, key % n
 
 
 def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray,
@@ -155,10 +157,7 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
         where[seg] = np.arange(len(seg))
         ea, eb = where[also[0]], where[also[1]]
         keep = (ea >= 0) & (eb >= 0)
-        lo, hi = np.minimum(ea[keep], eb[keep]), np.maximum(ea[keep], eb[keep])
-        n = len(seg)
-        uniq = np.unique(np.concatenate([sa * n + sb, lo * n + hi]))
-        sa, sb = uniq // n, uniq % n
+        sa, sb = _unique_pairs(np.concatenate([sa, ea[keep]]), np.concatenate([sb, eb[keep]]), len(seg))
     if len(sa) == 0:
         return empty
     d, s, t = segment_distance(x0[sa], x1[sa], x0[sb], x1[sb])
