@@ -4,10 +4,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from snakemake.utils import min_version, validate
+from snakemake.utils import min_version
 
 from liverstudy import config as lsconfig
-from liverstudy.study.workflow import Study, WILDCARD_CONSTRAINTS, OUTPUT
+from liverstudy.study.workflow import Study, WILDCARD_CONSTRAINTS
 from liverstudy.study.sweep import HEALTHY
 
 min_version("8.0")
@@ -21,8 +21,7 @@ try:
 except lsconfig.ConfigError as exc:
     raise WorkflowError(str(exc)) from None
 config.clear()
-config.update(_resolved)
-validate(config, "workflow/schemas/config.schema.yaml")
+config.update(_resolved)     # validated once, against the schema, by liverstudy.config
 
 STUDY = Study(config)
 # the CLI installed beside the Python that runs Snakemake (make setup: .venv/bin/liverstudy)
@@ -33,6 +32,7 @@ wildcard_constraints:
     **WILDCARD_CONSTRAINTS,
 
 
+include: "workflow/rules/common.smk"
 include: "workflow/rules/mesh.smk"
 include: "workflow/rules/trees.smk"
 include: "workflow/rules/resect.smk"

@@ -23,8 +23,8 @@ from _common import OUT_DIR, peak_rss_mib, timer, write
 
 from liverstudy import config as lsconfig
 from liverstudy.homogenize.averaging import clip_interval, segment_sums
-from liverstudy.homogenize.coefficients import homogenize
-from liverstudy.io.coefficients_files import plot_2d
+from liverstudy.homogenize.compute import homogenize
+from liverstudy.analysis.maps import plot_coefficients
 from liverstudy.mesh.build import build_mesh
 from liverstudy.trees.generate import build_forest
 
@@ -44,7 +44,7 @@ def run(mesh, forest, R, label, png=None):
     rec.update(peak_rss_mib=round(peak_rss_mib(), 1), mass_balance_in_relative=c.attrs["mass_balance_in_relative"],
                n_lower_supply=c.attrs["n_lower_supply"], beta_supply_median=float(np.median(c.beta_supply)))
     if png:
-        plot_2d(mesh, c, png)
+        plot_coefficients(mesh, c, png)
         rec["png"] = str(png)
     print(rec, flush=True)
     return rec

@@ -24,20 +24,21 @@ import dolfinx.fem.petsc
 from liverstudy import config as lsconfig
 from liverstudy.analysis.maps import plot_cell_fields
 from liverstudy.fem import compat
-from liverstudy.homogenize.coefficients import homogenize
+from liverstudy.homogenize.compute import homogenize
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh.build import build_mesh
-from liverstudy.perfuse.fields import CoefficientFields, with_beta_floor
+from liverstudy.homogenize.coefficients import with_beta_floor
 from liverstudy.perfuse.problem import PerfusionProblem
 from liverstudy.perfuse.solver import GAMG, LinearSolver
 from liverstudy.trees.generate import build_forest
 
 
-def fields_of(c, K_micro=1 / 180):
+PERFUSION = lsconfig.load(None)["perfusion"]     # schema defaults: K_micro, beta_floor, solver options
+
+
+def fields_of(c):
     """The pipeline's perfusion inputs: homogenized coefficients with the default beta floor."""
-    return with_beta_floor(CoefficientFields(K_supply=c.K_supply, K_drain=c.K_drain, beta_supply=c.beta_supply,
-                             beta_drain=c.beta_drain, beta_out=c.beta_out, p_out=c.p_out,
-                             source_in=c.source_in, K_micro=K_micro), 1e-6)[0]
+    return with_beta_floor(c, PERFUSION["beta_floor"])[0]
 
 
 def dolfinx_mesh(mesh, tmp):
@@ -91,7 +92,8 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
         rec["homogenize_s"] = round(time.perf_counter() - t0, 2)
         with tempfile.TemporaryDirectory() as tmp:
             dm = dolfinx_mesh(mesh, tmp)
-            prob = PerfusionProblem(dm, fields_of(c), degree=2, solver="iterative", rtol=rtol)
+            prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
+                                                                       rtol=rtol))
             info = prob.solve()
             mb = prob.mass_balance()
             rec.update(dofs=prob.n_dofs, assembly_s=round(prob.assembly_seconds, 3), coupled_solve_s=round(info.seconds, 3),
@@ -101,8 +103,8 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
             rec["single_compartment"] = single
             rec["three_single_s"] = round(sum(s["seconds"] for s in single), 3)
             rec["coupled_over_three_single"] = round(info.seconds / rec["three_single_s"], 3)
-            fs = PerfusionProblem(dm, fields_of(c), degree=2, solver="iterative", rtol=rtol,
-                                  preconditioner="fieldsplit", max_it=5000)
+            fs = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative", rtol=rtol,
+                                                                     preconditioner="fieldsplit", max_it=5000))
             try:
                 fi = fs.solve()
                 rec.update(fieldsplit_iterations=fi.iterations, fieldsplit_solve_s=round(fi.seconds, 3))
@@ -123,13 +125,13 @@ def disk(rtol):
     t0 = time.perf_counter()
     forest = build_forest(mesh, cfg["domain"], cfg["trees"])
     rec = {"cells": len(mesh.cells), "trees_s": round(time.perf_counter() - t0, 1), "av_radius": 1.0,
-           "r_thresh": 0.1, "K_micro": 1 / 180}
+           "r_thresh": 0.1, "K_micro": PERFUSION["K_micro"]}
     c = homogenize(mesh, forest, 1.0, 0.1, None, cfg["trees"]["eta"])
     with tempfile.TemporaryDirectory() as tmp:
         dm = dolfinx_mesh(mesh, tmp)
         for solver in ("direct", "iterative"):
             t0 = time.perf_counter()
-            prob = PerfusionProblem(dm, fields_of(c), degree=2, solver=solver, rtol=rtol)
+            prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver=solver, rtol=rtol))
             setup = time.perf_counter() - t0
             info = prob.solve()
             cells = prob.cell_results()

@@ -17,7 +17,7 @@ from _common import peak_rss_mib, write
 CASE = r"""
 import json, sys, time
 from liverstudy import config as lsconfig
-from liverstudy.io.logs import setup_logging
+from liverstudy.logs import setup_logging
 from liverstudy.mesh.build import build_mesh
 from liverstudy.trees.generate import build_forest
 from liverstudy.trees.stats import statistics_table

@@ -28,9 +28,9 @@ resection:
 homogenization:
   av_radius: 1.0      # mm
   r_thresh: 0.1       # mm
-  K_micro: 0.005555555555555556   # mm^3 s kg^-1 (1/180)
 
 perfusion:
+  K_micro: 0.005555555555555556   # mm^3 s kg^-1 (1/180)
   degree: 2
   solver: auto
 

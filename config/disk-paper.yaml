@@ -29,9 +29,9 @@ resection:
 homogenization:
   av_radius: 1.0
   r_thresh: 0.1
-  K_micro: 0.005555555555555556
 
 perfusion:
+  K_micro: 0.005555555555555556
   degree: 2
   solver: auto
 

@@ -20,12 +20,12 @@ def test_step_inputs_are_required(cli, tmp_path):
     assert proc.returncode == 2 and "--mesh" in proc.stderr and "--trees" in proc.stderr
 
 
-@pytest.mark.parametrize("step", [s for s in STEPS if STEPS[s][0]])
+@pytest.mark.parametrize("step", [s for s in STEPS if STEPS[s].inputs])
 def test_unreadable_inputs_fail_naming_the_file_and_write_nothing(cli, tmp_path, step):
     dummy = tmp_path / "in.nc"
     dummy.write_text("x")
     args = [step, "--out", tmp_path / "out" / "result.nc"]
-    for flag in STEPS[step][0]:
+    for flag in STEPS[step].inputs:
         args += [f"--{flag}", dummy]
     proc = cli(*args)
     assert proc.returncode == 1 and "in.nc" in proc.stderr, proc.stderr
@@ -130,7 +130,7 @@ def test_homogenize_step_and_bad_input(cli, tmp_path, disk_mesh):
     with xr.open_dataset(out) as ds:
         assert ds["K_supply"].dims == ("cell", "i", "j") and ds["K_supply"].attrs["units"] == "mm3 s kg-1"
         assert float((ds["source_in"] * ds["cell_volume"]).sum()) == pytest.approx(80.0, rel=1e-12)
-        assert ds.attrs["av_radius"] == 2.0 and ds.attrs["K_micro"] == pytest.approx(1 / 180)
+        assert ds.attrs["av_radius"] == 2.0 and "K_micro" not in ds.attrs    # a perfusion parameter
     assert sorted(p.name for p in out.parent.iterdir()) == [
         "homogenized.h5", "homogenized.nc", "homogenized.png", "homogenized.xdmf"]
     bad = tmp_path / "bad"

@@ -110,28 +110,6 @@ def test_xdmf_writer_accepts_p2_dg0_and_tensors(disk_files, tmp_path):
     assert (tmp_path / "fields.h5").stat().st_size > 0
 
 
-def test_newton_solver_solves_a_nonlinear_poisson_problem(disk_files):
-    """-div((1 + u^2) grad u) + u = f, u = 1 + x^2/10 manufactured: quadratic convergence, P2-exact."""
-    _, xdmf = disk_files
-    mesh = compat.read_mesh(xdmf)
-    V = compat.function_space(mesh, "Lagrange", 2)
-    x = ufl.SpatialCoordinate(mesh)
-    u_ex = 1 + 0.1 * x[0] ** 2
-    f = -ufl.div((1 + u_ex**2) * ufl.grad(u_ex))
-    u = dolfinx.fem.Function(V)
-    u.x.array[:] = 1.0
-    v = ufl.TestFunction(V)
-    dx = compat.ufl_mesh_measure(mesh, quadrature_degree=8)
-    n_hat = ufl.FacetNormal(mesh)
-    F = ((1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) - f * v) * dx \
-        - ufl.inner((1 + u_ex**2) * ufl.grad(u_ex), n_hat) * v * ufl.ds + (u - u_ex) * v * dx
-    solver = compat.newton_solver(F, u, rtol=1e-12, atol=1e-12)
-    iterations, converged = solver.solve(u)
-    assert converged and iterations <= 10
-    err = dolfinx.fem.assemble_scalar(dolfinx.fem.form((u - u_ex) ** 2 * dx))
-    assert np.sqrt(err) < 1e-8      # u_ex is in the P2 space
-
-
 MPI_SCRIPT = textwrap.dedent("""
     import sys
     import numpy as np

@@ -9,7 +9,7 @@ from liverstudy.config import ConfigError
 def test_defaults_fill_every_section():
     cfg = lsconfig.load(None)
     assert set(cfg) == {"study", "domain", "trees", "resection", "homogenization", "perfusion", "growth"}
-    assert cfg["homogenization"]["K_micro"] == pytest.approx(1 / 180)
+    assert cfg["perfusion"]["K_micro"] == pytest.approx(1 / 180)
     assert cfg["trees"]["eta"] == 3.6e-6 and cfg["trees"]["m_b"] == 0.6
     assert cfg["growth"]["theta_plus"] == 2.0 and cfg["growth"]["dt_h"] == 2.0
     assert cfg["trees"]["networks"]["supply"]["root_pressure"] == 0.4

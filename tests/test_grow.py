@@ -16,22 +16,34 @@ from liverstudy.grow.loop import run_growth
 from liverstudy.grow.mechanics import Mechanics, spring_force, zeta
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate
-from liverstudy.perfuse.fields import CoefficientFields
+from liverstudy.homogenize.coefficients import Coefficients
 
 
 # --------------------------------------------------------------------------- law
 
-def test_forward_euler_matches_its_closed_form_exactly():
-    """gamma = 1, m+ = 1, dt = 2 h: theta_n = theta+ - (theta+ - 1)(1 - k+ dt)^n."""
+def euler_closed_form(n, k_plus, dt_h, theta_plus):
+    """gamma = 1, m+ = 1: theta+ - theta_n shrinks by (1 - k+ dt / (theta+ - 1)) per step, from theta+ - 1."""
+    return theta_plus - (theta_plus - 1.0) * (1.0 - k_plus * dt_h / (theta_plus - 1.0)) ** np.asarray(n, float)
+
+
+def continuous_closed_form(t_h, k_plus, theta_plus):
+    """gamma = 1, m+ = 1: theta(t) = theta+ - (theta+ - 1) exp(-k+ t / (theta+ - 1))."""
+    return theta_plus - (theta_plus - 1.0) * np.exp(-k_plus * np.asarray(t_h, float) / (theta_plus - 1.0))
+
+
+@pytest.mark.parametrize("theta_plus", [1.5, 2.0, 3.0])
+def test_forward_euler_matches_its_closed_form_exactly(theta_plus):
+    """gamma = 1, m+ = 1, dt = 2 h: theta_n = theta+ - (theta+ - 1)(1 - k+ dt / (theta+ - 1))^n."""
     th = np.ones(3)
     for n in range(1, 151):
-        th = law.euler_step(th, 1.0, 2.0, 0.01, 1.0, 2.0)
-        assert np.abs(th - law.euler_closed_form(n, 0.01, 2.0, 2.0)).max() < 1e-14
+        th = law.euler_step(th, 1.0, 2.0, 0.01, 1.0, theta_plus)
+        assert np.abs(th - euler_closed_form(n, 0.01, 2.0, theta_plus)).max() < 1e-14
 
 
-def test_euler_converges_to_the_continuous_solution_at_first_order():
+@pytest.mark.parametrize("theta_plus", [1.5, 2.0, 3.0])
+def test_euler_converges_to_the_continuous_solution_at_first_order(theta_plus):
     t = np.array([50.0, 150.0, 300.0])
-    errs = [np.abs(law.integrate(t, 1.0, 0.01, 1.0, 2.0, dt) - law.continuous_closed_form(t, 0.01, 2.0)).max()
+    errs = [np.abs(law.integrate(t, 1.0, 0.01, 1.0, theta_plus, dt) - continuous_closed_form(t, 0.01, theta_plus)).max()
             for dt in (2.0, 1.0, 0.5)]
     assert errs[0] < 0.01                        # the Euler error at dt = 2 h
     assert errs[0] / errs[1] == pytest.approx(2.0, rel=0.05) and errs[1] / errs[2] == pytest.approx(2.0, rel=0.05)
@@ -156,9 +168,8 @@ def _fields(mesh_np, scale=1.0):
     xc = mesh_np.centroids()
     K = np.broadcast_to(0.5 * np.eye(d), (m, d, d)).copy()
     ring = (np.linalg.norm(xc, axis=1) > 4.0).astype(float)
-    return CoefficientFields(K_supply=K, K_drain=K.copy(), beta_supply=np.full(m, 10.0), beta_drain=np.full(m, 10.0),
-                             beta_out=50.0 * ring, p_out=np.zeros(m),
-                             source_in=scale * (1 + 0.5 * np.cos(xc[:, 0])) * 0.1, K_micro=1 / 180)
+    return Coefficients(K_supply=K, K_drain=K.copy(), beta_supply=np.full(m, 10.0), beta_drain=np.full(m, 10.0),
+                        beta_out=50.0 * ring, p_out=np.zeros(m), source_in=scale * (1 + 0.5 * np.cos(xc[:, 0])) * 0.1)
 
 
 def test_doubled_inflow_doubles_q_at_t0_and_growth_relieves_it(disk):
@@ -166,7 +177,7 @@ def test_doubled_inflow_doubles_q_at_t0_and_growth_relieves_it(disk):
     cfg = lsconfig.load(None, ["perfusion.degree=1", "growth.t_end_h=20", "growth.output_times_h=[0, 10, 20]"])
     vol = mesh_np.cell_volumes()
     from liverstudy.perfuse.problem import PerfusionProblem
-    healthy = PerfusionProblem(mesh, _fields(mesh_np), degree=1, solver="direct")
+    healthy = PerfusionProblem(mesh, _fields(mesh_np), 1 / 180, degree=1, solver="direct")
     healthy.solve()
     ref = healthy.cell_results()
     hist = run_growth(mesh, _fields(mesh_np, 2.0), ref["q_supply"], ref["p_micro"], cfg["growth"],
@@ -203,7 +214,7 @@ def test_the_explicit_staggering_converges_at_first_order_in_dt(disk):
     mesh_np, mesh = disk
     vol = mesh_np.cell_volumes()
     from liverstudy.perfuse.problem import PerfusionProblem
-    healthy = PerfusionProblem(mesh, _fields(mesh_np), degree=1, solver="direct")
+    healthy = PerfusionProblem(mesh, _fields(mesh_np), 1 / 180, degree=1, solver="direct")
     healthy.solve()
     ref = healthy.cell_results()
     end = {}

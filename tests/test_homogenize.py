@@ -95,12 +95,12 @@ def test_point_sums():
 
 import math  # noqa: E402
 
-from liverstudy.homogenize.coefficients import av_volume, homogenize  # noqa: E402
+from liverstudy.homogenize.compute import av_volume, homogenize  # noqa: E402
 from liverstudy.homogenize.compartments import compartmentalize  # noqa: E402
 from liverstudy.homogenize.sources import spread  # noqa: E402
 from liverstudy.mesh import generate as meshgen  # noqa: E402
 from liverstudy.trees.forest import Forest, TreeInfo  # noqa: E402
-from liverstudy.trees.generate import forest_hydraulics  # noqa: E402
+from liverstudy.trees.hydraulics import forest_hydraulics  # noqa: E402
 
 ETA = 3.6e-6
 

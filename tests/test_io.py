@@ -7,7 +7,7 @@ import pytest
 
 from liverstudy import config as lsconfig
 from liverstudy.io.atomic import atomic_outputs, atomic_path
-from liverstudy.io.logs import Progress, get_logger
+from liverstudy.logs import Progress, get_logger
 from liverstudy.io.provenance import attributes
 from liverstudy.seeding import rng
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from liverstudy.io.mesh_files import read_mesh, write_mesh
-from liverstudy.io.surface_files import read_surface
+from liverstudy.mesh.surface_files import read_surface
 from liverstudy.mesh import generate
 from liverstudy.mesh.build import build_mesh
 from liverstudy.mesh.liver import HEPATIC_VEIN_OUTLET, HILUM, liver_sdf, liver_surface

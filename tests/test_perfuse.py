@@ -1,5 +1,6 @@
 """The perfusion step: manufactured solutions, exact uniform states, mass balance, solvers, files."""
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from liverstudy.fem import cellwise, compat
 from liverstudy.io.coefficients_files import FIELDS as COEFF_FIELDS
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate
-from liverstudy.perfuse.fields import CoefficientFields, validate
+from liverstudy.homogenize.coefficients import Coefficients, validate, with_beta_floor
 from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
 from liverstudy.perfuse.postprocess import boundary_cells
 from liverstudy.perfuse.problem import PerfusionProblem
@@ -93,11 +94,14 @@ def disk(tmp_path_factory):
     return mesh, d / "mesh.xdmf", d
 
 
+K_MICRO = 1 / 180      # mm^3 s kg^-1
+
+
 def _uniform(m, dim, theta=0.3, bs=2.0, bd=3.0, bo=4.0, p_out=0.1, K=0.7):
     I = np.broadcast_to(K * np.eye(dim), (m, dim, dim)).copy()
     full = lambda v: np.full(m, float(v))
-    return CoefficientFields(K_supply=I, K_drain=I.copy(), beta_supply=full(bs), beta_drain=full(bd),
-                             beta_out=full(bo), p_out=full(p_out), source_in=full(theta), K_micro=0.01)
+    return Coefficients(K_supply=I, K_drain=I.copy(), beta_supply=full(bs), beta_drain=full(bd),
+                        beta_out=full(bo), p_out=full(p_out), source_in=full(theta))
 
 
 def _random(mesh, seed=1):
@@ -107,10 +111,9 @@ def _random(mesh, seed=1):
     K = np.einsum("mij,mkj->mik", A, A) + 0.05 * np.eye(d)
     xc = mesh.centroids()
     out_region = (xc[:, 1] < -2.0).astype(float)
-    return CoefficientFields(K_supply=K, K_drain=0.5 * K, beta_supply=rng.uniform(1, 20, m),
-                             beta_drain=rng.uniform(1, 20, m), beta_out=50.0 * out_region,
-                             p_out=0.05 * out_region, source_in=np.exp(-(xc ** 2).sum(1)),
-                             K_micro=1 / 180)
+    return Coefficients(K_supply=K, K_drain=0.5 * K, beta_supply=rng.uniform(1, 20, m),
+                        beta_drain=rng.uniform(1, 20, m), beta_out=50.0 * out_region,
+                        p_out=0.05 * out_region, source_in=np.exp(-(xc ** 2).sum(1)))
 
 
 def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk):
@@ -118,7 +121,7 @@ def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk):
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
     c = _uniform(len(mesh_np.cells), 2)
-    prob = PerfusionProblem(mesh, c, degree=2, solver="direct")
+    prob = PerfusionProblem(mesh, c, 0.01, degree=2, solver="direct")
     prob.solve()
     p_d = 0.1 + 0.3 / 4.0
     p_m = p_d + 0.3 / 3.0
@@ -137,7 +140,7 @@ def test_mass_balance_holds_to_solver_tolerance_on_a_nonuniform_case(disk, solve
     """int theta_in = int beta_out (p_drain - p_out), outflow only in part of the domain."""
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
-    prob = PerfusionProblem(mesh, _random(mesh_np), degree=2, solver=solver, rtol=1e-11)
+    prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=2, solver=solver, rtol=1e-11)
     info = prob.solve()
     mb = prob.mass_balance()
     assert info.method == solver
@@ -155,7 +158,7 @@ def test_iterative_and_direct_solutions_agree(disk):
     c = _random(mesh_np, seed=3)
     res = {}
     for solver, pre in (("direct", "gamg"), ("iterative", "gamg"), ("iterative", "fieldsplit")):
-        prob = PerfusionProblem(mesh, c, degree=1, solver=solver, preconditioner=pre, rtol=1e-12,
+        prob = PerfusionProblem(mesh, c, K_MICRO, degree=1, solver=solver, preconditioner=pre, rtol=1e-12,
                                 max_it=5000)
         prob.solve()
         res[(solver, pre)] = prob.p.x.array.copy()
@@ -167,7 +170,7 @@ def test_iterative_and_direct_solutions_agree(disk):
 def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk):
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
-    prob = PerfusionProblem(mesh, _random(mesh_np), degree=1, solver="iterative", max_it=2)
+    prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="iterative", max_it=2)
     with pytest.raises(SolverError, match=r"cg/gamg.*after 2 iterations: relative residual"):
         prob.solve()
 
@@ -177,17 +180,17 @@ def test_reference_configuration_pulls_back_K_micro():
     mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 4, 4)
     m = mesh.topology.index_map(3).size_global
     c = _uniform(m, 3, K=0.2)
-    c = CoefficientFields(**{**c.__dict__, "source_in": np.linspace(0.1, 1.0, m), "K_micro": 0.3})
+    c = replace(c, source_in=np.linspace(0.1, 1.0, m))
     s = 1.3
-    a = PerfusionProblem(mesh, c, degree=1, solver="direct", F=s * ufl.Identity(3))
+    a = PerfusionProblem(mesh, c, 0.3, degree=1, solver="direct", F=s * ufl.Identity(3))
     a.solve()
-    b = PerfusionProblem(mesh, c.scaled(K_micro=s), degree=1, solver="direct")
+    b = PerfusionProblem(mesh, c, 0.3 * s, degree=1, solver="direct")
     b.solve()
     assert np.abs(a.p.x.array - b.p.x.array).max() < 1e-12
     # identity F reproduces the current-configuration problem
-    e = PerfusionProblem(mesh, c, degree=1, solver="direct", F=ufl.Identity(3))
+    e = PerfusionProblem(mesh, c, 0.3, degree=1, solver="direct", F=ufl.Identity(3))
     e.solve()
-    f = PerfusionProblem(mesh, c, degree=1, solver="direct")
+    f = PerfusionProblem(mesh, c, 0.3, degree=1, solver="direct")
     f.solve()
     assert np.abs(e.p.x.array - f.p.x.array).max() < 1e-13
 
@@ -197,8 +200,8 @@ def test_doubling_the_inflow_doubles_q_supply(disk):
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
     c = _random(mesh_np)
-    c = CoefficientFields(**{**c.__dict__, "p_out": np.zeros_like(c.p_out)})
-    one, two = (PerfusionProblem(mesh, cc, degree=1, solver="direct") for cc in (c, c.scaled(source_in=2.0)))
+    c = replace(c, p_out=np.zeros_like(c.p_out))
+    one, two = (PerfusionProblem(mesh, cc, K_MICRO, degree=1, solver="direct") for cc in (c, c.scaled(source_in=2.0)))
     one.solve()
     two.solve()
     q1, q2 = one.cell_results()["q_supply"], two.cell_results()["q_supply"]
@@ -224,22 +227,22 @@ def test_validation_names_the_variable():
     K = c.K_supply.copy()
     K[3] = [[1.0, 0.0], [0.0, -0.5]]
     with pytest.raises(ValueError, match="K_supply has a negative eigenvalue .* at cell 3"):
-        validate(CoefficientFields(**{**c.__dict__, "K_supply": K}), 10, 2)
+        validate(replace(c, K_supply=K), 10, 2)
     b = c.beta_drain.copy()
     b[4] = np.nan
     with pytest.raises(ValueError, match="beta_drain is not finite .* first cell 4"):
-        validate(CoefficientFields(**{**c.__dict__, "beta_drain": b}), 10, 2)
+        validate(replace(c, beta_drain=b), 10, 2)
     with pytest.raises(ValueError, match="beta_out is zero everywhere"):
         validate(c.scaled(beta_out=0.0), 10, 2)
 
 
-def _coefficients_file(path, mesh, c: CoefficientFields):
+def _coefficients_file(path, mesh, c: Coefficients):
     d = mesh.dim
     data = {k: ("cell", getattr(c, k)) for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
     data.update(K_supply=(("cell", "i", "j"), c.K_supply), K_drain=(("cell", "i", "j"), c.K_drain),
                 cell_volume=("cell", mesh.cell_volumes()),
                 centroid=(("cell", "xyz"), np.pad(mesh.centroids(), ((0, 0), (0, 3 - d)))))
-    xr.Dataset(data, attrs={"K_micro": c.K_micro, "av_radius": 1.0, "r_thresh": 0.1}).to_netcdf(path)
+    xr.Dataset(data, attrs={"av_radius": 1.0, "r_thresh": 0.1}).to_netcdf(path)
     assert set(COEFF_FIELDS) - {"sink_rate", "p_supply_bar", "p_drain_bar"} <= set(data)
 
 
@@ -285,11 +288,11 @@ def test_cli_bad_coefficients_fail_clearly_and_write_nothing(disk, cli, tmp_path
     elif break_it == "negative_K":
         K = c.K_drain.copy()
         K[7] = -K[7]
-        c = CoefficientFields(**{**c.__dict__, "K_drain": K})
+        c = replace(c, K_drain=K)
     else:
         s = c.source_in.copy()
         s[2] = np.nan
-        c = CoefficientFields(**{**c.__dict__, "source_in": s})
+        c = replace(c, source_in=s)
     coeff = tmp_path / "homogenized.nc"
     _coefficients_file(coeff, mesh_for_file, c)
     out = tmp_path / "out" / "perfusion.nc"
@@ -300,20 +303,19 @@ def test_cli_bad_coefficients_fail_clearly_and_write_nothing(disk, cli, tmp_path
 
 
 def test_cells_without_lower_vessels_fail_without_and_follow_p_micro_with_the_beta_floor(disk):
-    from liverstudy.perfuse.fields import with_beta_floor
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
     c = _random(mesh_np)
     empty = mesh_np.centroids()[:, 0] > 2.0          # no supplying vessels there
     K = c.K_supply.copy()
     K[empty] = 0.0
-    c = CoefficientFields(**{**c.__dict__, "K_supply": K, "beta_supply": np.where(empty, 0.0, c.beta_supply),
+    c = replace(c, **{"K_supply": K, "beta_supply": np.where(empty, 0.0, c.beta_supply),
                              "source_in": np.where(empty, 0.0, c.source_in)})
     with pytest.raises(SolverError, match="zero diagonal entries .*compartment supply.*av_radius"):
-        PerfusionProblem(mesh, c, degree=1, solver="direct").solve()
+        PerfusionProblem(mesh, c, K_MICRO, degree=1, solver="direct").solve()
     floored, counts = with_beta_floor(c, 1e-6)
     assert counts["beta_supply_floored_cells"] == int(empty.sum()) and counts["beta_drain_floored_cells"] == 0
-    prob = PerfusionProblem(mesh, floored, degree=1, solver="direct")
+    prob = PerfusionProblem(mesh, floored, K_MICRO, degree=1, solver="direct")
     prob.solve()
     assert abs(prob.mass_balance()["mass_balance_relative"]) < 1e-12
     cells = prob.cell_results()

@@ -7,7 +7,7 @@ import pytest
 from liverstudy.mesh import generate as meshgen
 from liverstudy.resect.cut import ResectionError, cut_mesh, plane_indicator, resect_forest
 from liverstudy.trees.forest import Forest, TreeInfo
-from liverstudy.trees.generate import forest_hydraulics
+from liverstudy.trees.hydraulics import forest_hydraulics
 from liverstudy.trees.remodel import remodel_forest
 
 ETA = 3.6e-6

@@ -12,7 +12,8 @@ from liverstudy.mesh import generate as meshgen
 from liverstudy.mesh.locate import MeshLocator
 from liverstudy.trees.annealing import anneal
 from liverstudy.trees.forest import levels, subtree_terminal_counts
-from liverstudy.trees.generate import TreeError, build_forest
+from liverstudy.trees.forest import TreeError
+from liverstudy.trees.generate import build_forest
 from liverstudy.trees.geometry import optimize_geometry, weighted_length
 from liverstudy.trees.intersect import find_violations, segment_distance
 from liverstudy.trees.power import murray_radius, segment_power, weight_coefficient
@@ -221,7 +222,7 @@ def test_incremental_violation_check_equals_the_full_check(ellipsoid_case):
 
 def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
     from liverstudy.trees.forest import TreeInfo
-    from liverstudy.trees.generate import repair_intersections
+    from liverstudy.trees.repair import repair_intersections
     from liverstudy.trees.hydraulics import forest_hydraulics
 
     # two parallel supply vessels 1 mm apart; a thin draining vessel through the gap
@@ -235,12 +236,12 @@ def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
     _, radius, _ = forest_hydraulics(x, parent, tree, infos, ETA)
     assert len(find_violations(x, parent, radius, tree, 0.01)) >= 4
     locator = MeshLocator(meshgen.ellipsoid((30.0, 30.0, 30.0), 6.0))
-    x, parent, tree, fixed, flow, radius, pressure, repaired, _, history = repair_intersections(
-        x, parent, tree, fixed, infos, ETA, 0.01, False, locator, 60)
-    assert history[-1] == 0 and repaired >= 1
-    assert len(find_violations(x, parent, radius, tree, 0.01)) == 0
-    assert np.allclose(pressure[[3, 5]], 0.5) and np.allclose(pressure[[8, 9]], 0.5)
-    assert np.allclose(flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
+    r = repair_intersections(x, parent, tree, fixed, infos, ETA, 0.01, False, locator, 60,
+                             np.random.default_rng(12345))
+    assert r.history[-1] == 0 and r.n_repaired >= 1
+    assert len(find_violations(r.x, r.parent, r.radius, r.tree, 0.01)) == 0
+    assert np.allclose(r.pressure[[3, 5]], 0.5) and np.allclose(r.pressure[[8, 9]], 0.5)
+    assert np.allclose(r.flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
 
 
 def test_annealing_and_geometry_improve_the_power(disk_case):

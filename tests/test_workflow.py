@@ -91,7 +91,7 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
                  "trees-base/healthy/homogenize-base/perfuse-base/perfusion.nc",
                  "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.xdmf",
                  f"{grow}/growth.nc", f"{grow}/growth.xdmf", f"{grow}/growth-q_supply.md",
-                 f"{grow}/trees-t4h.vtp"):
+                 f"{grow}/remodelled-trees/trees-t4h.vtp"):
         assert (run / name).exists(), name
     study = wd / "results/default/study/study.nc"
     with xr.open_dataset(study) as ds:

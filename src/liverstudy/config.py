@@ -27,6 +27,14 @@ class ConfigError(ValueError):
     """A configuration problem a user can fix; the message names the key or file."""
 
 
+#: keys that moved to another section (old dotted key -> new one), named in the error
+MOVED = {"homogenization.K_micro": "perfusion.K_micro"}
+
+
+def _moved(dotted: str) -> str:
+    return f" (moved to '{MOVED[dotted]}')" if dotted in MOVED else ""
+
+
 @functools.lru_cache(maxsize=1)
 def schema() -> dict:
     """The configuration schema as a dict."""
@@ -73,7 +81,7 @@ def _message(err: jsonschema.ValidationError) -> str:
         known = sorted(s["properties"])
         extra = sorted(set(err.instance) - set(known))
         return "; ".join(
-            f"unknown key '{_dotted(path + [k])}'; allowed keys under "
+            f"unknown key '{_dotted(path + [k])}'{_moved(_dotted(path + [k]))}; allowed keys under "
             f"'{_dotted(path)}': {', '.join(known)}" for k in extra)
     if err.validator == "propertyNames":
         return (f"invalid key '{_dotted(path + [err.instance])}' "
@@ -124,7 +132,7 @@ def key_schema(dotted: str) -> dict:
             node = node["additionalProperties"]
         else:
             allowed = ", ".join(sorted(props)) or "none"
-            raise ConfigError(f"unknown key '{dotted}' (at '{part}'; allowed: {allowed})")
+            raise ConfigError(f"unknown key '{dotted}'{_moved(dotted)} (at '{part}'; allowed: {allowed})")
     return node
 
 

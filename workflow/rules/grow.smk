@@ -2,11 +2,11 @@
 rule grow:
     input:
         mesh=STUDY.pattern("resect", "mesh.msh"),
-        trees=STUDY.pattern("resect", "trees.nc"),
-        coefficients=STUDY.pattern("homogenize", "homogenized.nc"),
-        reference=STUDY.pattern("perfuse", "perfusion.nc", resect=HEALTHY),
+        trees=STUDY.pattern("resect"),
+        coefficients=STUDY.pattern("homogenize"),
+        reference=STUDY.pattern("perfuse", resect=HEALTHY),
     output:
-        growth=STUDY.pattern("grow", "growth.nc"),
+        **outputs("grow"),
     log:
         STUDY.log("grow"),
     benchmark:

@@ -1,17 +1,8 @@
-def branch_inputs(w):
-    """Mesh and trees of a branch: the originals for 'healthy', the resected ones otherwise."""
-    if w.resect == HEALTHY:
-        return {"mesh": STUDY.pattern("mesh", "mesh.msh").format(**w),
-                "trees": STUDY.pattern("trees", "trees.nc").format(**w)}
-    return {"mesh": STUDY.pattern("resect", "mesh.msh").format(**w),
-            "trees": STUDY.pattern("resect", "trees.nc").format(**w)}
-
-
 rule homogenize:
     input:
-        unpack(branch_inputs),
+        unpack(STUDY.branch_inputs),
     output:
-        coefficients=STUDY.pattern("homogenize", "homogenized.nc"),
+        **outputs("homogenize"),
     log:
         STUDY.log("homogenize"),
     benchmark:

@@ -1,9 +1,6 @@
 rule mesh:
     output:
-        msh=STUDY.pattern("mesh", "mesh.msh"),
-        xdmf=STUDY.pattern("mesh", "mesh.xdmf"),
-        h5=STUDY.pattern("mesh", "mesh.h5"),
-        summary=STUDY.pattern("mesh", "mesh.json"),
+        **outputs("mesh"),
     log:
         STUDY.log("mesh"),
     benchmark:

@@ -1,9 +1,9 @@
 rule perfuse:
     input:
-        mesh=lambda w: branch_inputs(w)["mesh"],
-        coefficients=STUDY.pattern("homogenize", "homogenized.nc"),
+        mesh=lambda w: STUDY.branch_inputs(w)["mesh"],
+        coefficients=STUDY.pattern("homogenize"),
     output:
-        perfusion=STUDY.pattern("perfuse", "perfusion.nc"),
+        **outputs("perfuse"),
     log:
         STUDY.log("perfuse"),
     benchmark:

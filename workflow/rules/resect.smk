@@ -2,16 +2,10 @@
 # resect folder "healthy", which reads the mesh and trees directly (no rule).
 rule resect:
     input:
-        mesh=STUDY.pattern("mesh", "mesh.msh"),
-        trees=STUDY.pattern("trees", "trees.nc"),
+        mesh=STUDY.pattern("mesh"),
+        trees=STUDY.pattern("trees"),
     output:
-        mesh=STUDY.pattern("resect", "mesh.msh"),
-        xdmf=STUDY.pattern("resect", "mesh.xdmf"),
-        h5=STUDY.pattern("resect", "mesh.h5"),
-        summary=STUDY.pattern("resect", "mesh.json"),
-        trees=STUDY.pattern("resect", "trees.nc"),
-        vtp=STUDY.pattern("resect", "trees.vtp"),
-        table=STUDY.pattern("resect", "trees-resection.md"),
+        **outputs("resect"),
     log:
         STUDY.log("resect"),
     benchmark:

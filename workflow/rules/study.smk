@@ -2,7 +2,7 @@ rule collect:
     input:
         STUDY.targets("grow"),
     output:
-        study=STUDY.study_file("study.nc"),
+        **outputs("collect"),
     log:
         STUDY.study_file("logs/collect.log"),
     benchmark:
@@ -18,7 +18,7 @@ rule report:
     input:
         study=STUDY.study_file("study.nc"),
     output:
-        report=STUDY.study_file("report.md"),
+        **outputs("report"),
     log:
         STUDY.study_file("logs/report.log"),
     benchmark:

@@ -1,11 +1,8 @@
 rule trees:
     input:
-        mesh=STUDY.pattern("mesh", "mesh.msh"),
+        mesh=STUDY.pattern("mesh"),
     output:
-        trees=STUDY.pattern("trees", "trees.nc"),
-        vtp=STUDY.pattern("trees", "trees.vtp"),
-        table=STUDY.pattern("trees", "trees-statistics.md"),
-        csv=STUDY.pattern("trees", "trees-statistics.csv"),
+        **outputs("trees"),
     log:
         STUDY.log("trees"),
     benchmark:

@@ -309,12 +309,6 @@ properties:
         description: >-
           Standard deviation of the Gaussian that spreads each resolved outlet's flow; null
           means av_radius / 3 (3 sigma = the AV radius, so the inflow stays within the AV).
-      K_micro:
-        type: number
-        exclusiveMinimum: 0
-        default: 0.005555555555555556
-        units: mm^3 s kg^-1
-        description: Isotropic permeability of the microcirculation (1/180).
 
   perfusion:
     type: object
@@ -322,6 +316,12 @@ properties:
     default: {}
     description: Three-compartment Darcy finite elements.
     properties:
+      K_micro:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.005555555555555556
+        units: mm^3 s kg^-1
+        description: Isotropic permeability of the microcirculation (1/180); pulled back by F during growth.
       degree:
         enum: [1, 2]
         default: 2

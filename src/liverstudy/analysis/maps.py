@@ -55,3 +55,12 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
+
+
+def plot_coefficients(mesh: Mesh, c, path: str | Path) -> None:
+    """beta_supply, beta_drain, tr K_supply and theta_in of homogenized coefficients (homogenize.Coefficients)."""
+    panels = [(r"$\beta_{supply}$ [mm s kg$^{-1}$]", c.beta_supply), (r"$\beta_{drain}$", c.beta_drain),
+              (r"tr $K_{supply}$ [mm$^3$ s kg$^{-1}$]", np.trace(c.K_supply, axis1=1, axis2=2)),
+              (r"$\theta_{in}$ [s$^{-1}$]", c.source_in)]
+    plot_cell_fields(mesh, panels, path, ncols=4,
+                     title=f"AV radius {c.attrs['av_radius']:g} mm, r_thresh {c.attrs['r_thresh']:g} mm")

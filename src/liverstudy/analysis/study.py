@@ -27,15 +27,6 @@ def run_summary(ds: xr.Dataset) -> xr.Dataset:
     return xr.Dataset(keep)
 
 
-def sweep_values(ds: xr.Dataset, keys: list[str], source: str) -> dict:
-    missing = [k for k in keys if f"sweep_{k}" not in ds.attrs]
-    if missing:
-        raise ValueError(f"{source}: growth file lacks the swept values of {', '.join(missing)} "
-                         "(written by another study configuration?)")
-    return {k: ds.attrs[f"sweep_{k}"].item() if hasattr(ds.attrs[f"sweep_{k}"], "item") else ds.attrs[f"sweep_{k}"]
-            for k in keys}
-
-
 def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
     """Combine (sweep values, growth dataset) pairs into the study dataset."""
     parts = [run_summary(ds).expand_dims({k: [v[k]] for k in keys}) for v, ds in runs]
@@ -74,11 +65,19 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
     return rows
 
 
+def to_csv(rows: list[dict]) -> str:
+    cols = list(rows[0]) if rows else []
+    return ",".join(cols) + "\n" + "".join(",".join(str(r[c]) for c in cols) + "\n" for r in rows)
+
+
 def markdown(rows: list[dict]) -> str:
     if not rows:
         return ""
     cols = list(rows[0])
-    fmt = lambda v: f"{v:.5g}" if isinstance(v, float) else str(v)
+
+    def fmt(v):
+        return f"{v:.5g}" if isinstance(v, float) else str(v)
+
     lines = ["| " + " | ".join(cols) + " |", "|" + "---:|" * len(cols)]
     lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
     return "\n".join(lines) + "\n"

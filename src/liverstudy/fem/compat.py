@@ -3,7 +3,7 @@
 Everything else in liverstudy calls these functions instead of version-specific APIs:
 function spaces (scalar, vector, DG0 tensor, blocked "mixed" pressures), reading the
 mesh, moving per-cell arrays between mesh-file order and DOLFINx order (also under
-MPI), Expression interpolation, XDMF output, the Newton solver, PETSc vector access
+MPI), Expression interpolation, XDMF output, PETSc vector access
 and point evaluation.
 """
 from __future__ import annotations
@@ -21,18 +21,14 @@ import dolfinx.fem.petsc
 import dolfinx.geometry
 import dolfinx.io
 import dolfinx.mesh
-import dolfinx.nls.petsc
 
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
-NEW_API = VERSION >= (0, 7)     # basix.ufl elements, fem.functionspace, bb_tree
-
-if NEW_API:
-    import basix.ufl
+NEW_API = VERSION >= (0, 7)     # fem.functionspace, bb_tree
 
 __all__ = [
     "VERSION", "read_mesh", "function_space", "pressure_space", "dg0_tensor_space",
     "cell_values_to_function", "function_to_cell_values", "original_cell_index",
-    "interpolate_expression", "XDMFWriter", "newton_solver", "petsc_vec", "eval_at_points",
+    "interpolate_expression", "XDMFWriter", "petsc_vec", "eval_at_points",
     "num_local_cells", "apply_lifting",
 ]
 
@@ -182,23 +178,6 @@ class XDMFWriter:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def newton_solver(F, u, bcs=(), J=None, rtol: float = 1e-9, atol: float = 1e-10,
-                  max_it: int = 30, petsc_options: dict | None = None):
-    """A configured Newton solver for F(u; v) = 0 (fem.petsc.NonlinearProblem + nls.petsc.NewtonSolver)."""
-    problem = dolfinx.fem.petsc.NonlinearProblem(F, u, bcs=list(bcs), J=J)
-    solver = dolfinx.nls.petsc.NewtonSolver(u.function_space.mesh.comm, problem)
-    solver.rtol, solver.atol, solver.max_it = rtol, atol, max_it
-    solver.convergence_criterion = "incremental"
-    solver.report = False
-    ksp = solver.krylov_solver
-    opts = PETSc.Options()
-    prefix = ksp.getOptionsPrefix() or ""
-    for k, v in (petsc_options or {"ksp_type": "preonly", "pc_type": "lu"}).items():
-        opts[f"{prefix}{k}"] = v
-    ksp.setFromOptions()
-    return solver
 
 
 def apply_lifting(b, forms, bcs, x0, coefficient: float) -> None:

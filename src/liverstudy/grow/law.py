@@ -44,13 +44,3 @@ def integrate(times_h, g, k_plus: float, m_plus: float, theta_plus: float, dt_h:
         th[n + 1] = euler_step(th[n], g, dt_h, k_plus, m_plus, theta_plus)
     t = np.arange(n_end + 1) * dt_h
     return np.interp(times_h, t, th)
-
-
-def euler_closed_form(n, k_plus: float, dt_h: float, theta_plus: float):
-    """gamma = 1, m+ = 1: theta_n = theta+ - (theta+ - 1)(1 - k+ dt)^n exactly."""
-    return theta_plus - (theta_plus - 1.0) * (1.0 - k_plus * dt_h) ** np.asarray(n, float)
-
-
-def continuous_closed_form(t_h, k_plus: float, theta_plus: float):
-    """gamma = 1, m+ = 1: theta(t) = theta+ - (theta+ - 1) exp(-k+ t)."""
-    return theta_plus - (theta_plus - 1.0) * np.exp(-k_plus * np.asarray(t_h, float))

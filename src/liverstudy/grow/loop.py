@@ -16,7 +16,6 @@ The coupling is explicit in theta; the step-size error is measured in benchmarks
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -24,28 +23,15 @@ import ufl
 
 from ..analysis.histograms import weighted_stats
 from ..fem import cellwise, compat
-from ..io.logs import Progress, get_logger
-from ..perfuse.fields import CoefficientFields
+from ..logs import Progress, get_logger
+from ..homogenize.coefficients import Coefficients
 from ..perfuse.postprocess import flow_densities
 from ..perfuse.problem import PerfusionProblem
 from . import law
+from .history import GrowthHistory
 from .mechanics import Mechanics
 
 log = get_logger("grow")
-
-
-@dataclass
-class GrowthHistory:
-    """Per step (``step_*``) and per output time (``snapshots``) results, arrays in mesh-file order."""
-
-    step_time_h: list = field(default_factory=list)
-    volume: list = field(default_factory=list)
-    theta_stats: list = field(default_factory=list)     # (min, mean, max, std), volume weighted
-    newton_iterations: list = field(default_factory=list)
-    perfusion_iterations: list = field(default_factory=list)
-    step_seconds: list = field(default_factory=list)
-    mass_balance: list = field(default_factory=list)
-    snapshots: dict = field(default_factory=dict)       # t_h -> {"theta", "q_supply", "J"}
 
 
 def times(dt_h: float, t_end_h: float) -> np.ndarray:
@@ -61,7 +47,7 @@ def output_times(requested, dt_h: float, t_end_h: float) -> list[float]:
     return sorted(out)
 
 
-def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref: np.ndarray | None,
+def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref: np.ndarray | None,
                growth: dict, perfusion: dict, cell_volume: np.ndarray,
                on_output: Callable | None = None) -> GrowthHistory:
     """The staggered loop on a DOLFINx mesh; q_equi, p_micro_ref, cell_volume per cell (mesh-file order).
@@ -74,11 +60,8 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
     out_times = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
     mech = Mechanics(mesh, g["E"], g["nu"], g["alpha"], g["u0"], degree=g["degree"],
                      quadrature_degree=g["quadrature_degree"], k_tangential=g["tangential_stiffness"])
-    perf = PerfusionProblem(mesh, fields, degree=perfusion["degree"], solver=perfusion["solver"],
-                            direct_max_dofs=perfusion["direct_max_dofs"], rtol=perfusion["rtol"],
-                            max_it=perfusion["max_it"], preconditioner=perfusion["preconditioner"],
-                            petsc_options=perfusion["petsc_options"], F=mech.F(),
-                            quadrature_degree=g["quadrature_degree"])
+    perf = PerfusionProblem.from_config(mesh, coefficients, perfusion, F=mech.F(),
+                                        quadrature_degree=g["quadrature_degree"])
     p_micro = perf.p[1]
     if p_micro_ref is not None:
         ref = compat.cell_values_to_function(compat.function_space(mesh, "DG", 0), p_micro_ref, "p_micro_ref")
@@ -87,7 +70,7 @@ def run_growth(mesh, fields: CoefficientFields, q_equi: np.ndarray, p_micro_ref:
         mech.set_pressure(p_micro)
     q_current = flow_densities(perf.p, perf.coefficients)["q_supply"] / ufl.det(mech.F())
 
-    theta = np.ones(fields.n_cells)
+    theta = np.ones(coefficients.n_cells)
     hist = GrowthHistory()
     progress = Progress("growth", len(steps), log, interval=10.0, unit="step")
     for n, t in enumerate(steps):

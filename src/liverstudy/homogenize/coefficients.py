@@ -1,124 +1,122 @@
-"""The homogenize step: per-cell permeabilities, perfusion coefficients, sources and sinks.
+"""The per-cell coefficients of the perfusion problem: the one contract of ``homogenized.nc``.
 
-For the averaging volume (AV) of radius R at every cell centroid (a ball in 3D; in 2D a
-disk times 1 mm, V_AV = pi R^2 * 1 mm, in-plane components) and each compartment
-(supply, drain) of lower-hierarchy segments (paper, Estimation of permeability tensors):
-
-    K = pi / (8 eta V_AV) sum_a r_a^4 dx_a (x) dx_a / l_a     (segments clipped to the AV)
-    p_bar = sum_a p_a V_a / sum_a V_a,  p_a = (p_u + p_v) / 2, V_a = pi r_a^2 l_a (clipped)
-    q_bar = (1 / V_AV) sum of the flows of the terminal segments whose terminal lies in the AV
-    beta = q_bar / |p_bar - p_micro|   (0 where the AV holds no lower segment)
-
-with p_micro the flow-weighted terminal pressure of the compartment's trees: p_root - dp
-for supplying trees (paper), p_root + dp for draining trees (the same rule on the
-draining side). theta_in spreads the resolved supplying outlets' flows, normalised
-exactly (sources.py); the sink theta_out = -beta_out (p_drain - p_out) spreads the
-resolved draining outlets' flows the same way, with p_out their flow-weighted pressure
-and beta_out = theta_out_bar / |p_bar_drain - p_out| (p_micro of the drain compartment
-where the AV holds no lower draining segment).
+The homogenize step computes them (compute.py), the perfuse and grow steps read them
+(io.coefficients_files.load_coefficients), checked against the mesh they are used on
+(:func:`validate`) and with the beta floor applied (:func:`with_beta_floor`).
+See docs/design.md, "Coefficients file".
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ..mesh.domain import Mesh
-from ..trees.forest import Forest
-from .averaging import point_sums, segment_sums
-from .compartments import Compartment, compartmentalize
-from .sources import spread
+#: per-cell scalars and tensors the perfusion forms use
+SCALARS = ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")
+TENSORS = ("K_supply", "K_drain")
+#: per-cell bookkeeping the homogenize step records beside them (None in hand-made coefficients)
+BOOKKEEPING = ("sink_rate", "p_supply_bar", "p_drain_bar", "cell_volume", "centroid")
 
 
 @dataclass(frozen=True)
 class Coefficients:
-    """Per-cell coefficients in mesh-file cell order (DESIGN.md, coefficients file)."""
+    """Per-cell coefficients in mesh-file cell order.
 
-    K_supply: np.ndarray      # (m, d, d) mm^3 s kg^-1
+    K_supply, K_drain: (m, d, d) mm^3 s kg^-1; beta_supply, beta_drain, beta_out: (m,) mm s kg^-1;
+    p_out: (m,) kg mm^-1 s^-2; source_in: (m,) s^-1, the cell mean of theta_in.
+    Bookkeeping: sink_rate (m,) s^-1, the cell mean of the distributed outflow; p_supply_bar,
+    p_drain_bar (m,) AV mean pressures (NaN where the AV holds no lower segment);
+    cell_volume (m,) mm^3 (area x 1 mm in 2D); centroid (m, 3) mm.
+    """
+
+    K_supply: np.ndarray
     K_drain: np.ndarray
-    beta_supply: np.ndarray   # (m,) mm s kg^-1
+    beta_supply: np.ndarray
     beta_drain: np.ndarray
     beta_out: np.ndarray
-    p_out: np.ndarray         # kg mm^-1 s^-2
-    source_in: np.ndarray     # s^-1, cell mean of theta_in
-    sink_rate: np.ndarray     # s^-1, cell mean of the distributed outflow (bookkeeping)
-    p_supply_bar: np.ndarray  # AV mean pressures (NaN where no lower segment)
-    p_drain_bar: np.ndarray
-    cell_volume: np.ndarray
-    centroid: np.ndarray      # (m, 3)
+    p_out: np.ndarray
+    source_in: np.ndarray
+    sink_rate: np.ndarray | None = None
+    p_supply_bar: np.ndarray | None = None
+    p_drain_bar: np.ndarray | None = None
+    cell_volume: np.ndarray | None = None
+    centroid: np.ndarray | None = None
     attrs: dict = field(default_factory=dict)
 
+    @property
+    def n_cells(self) -> int:
+        return len(self.beta_supply)
 
-def av_volume(R: float, dim: int) -> float:
-    """V_AV: 4/3 pi R^3 (3D) or pi R^2 x 1 mm (2D)."""
-    return 4.0 / 3.0 * math.pi * R**3 if dim == 3 else math.pi * R**2 * 1.0
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every per-cell array that is set, by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name != "attrs" and getattr(self, f.name) is not None}
 
-
-def _compartment_fields(mesh: Mesh, forest: Forest, comp: Compartment, R: float, eta: float):
-    f = forest
-    centroids = mesh.centroids()
-    d = mesh.dim
-    V = av_volume(R, d)
-    s = comp.lower
-    p0, p1 = f.position[f.parent[s]], f.position[s]
-    r = f.radius[s]
-    ell = np.linalg.norm(p1 - p0, axis=1)
-    vol = math.pi * r**2 * ell
-    p_mean = 0.5 * (f.pressure[f.parent[s]] + f.pressure[s])
-    T, S = segment_sums(centroids, p0, p1, r**4, np.stack([vol * p_mean, vol], axis=1), R, d)
-    K = math.pi / (8.0 * eta * V) * T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p_bar = np.where(S[:, 1] > 0, S[:, 0] / S[:, 1], np.nan)
-    t = comp.terminals
-    q_bar = point_sums(centroids, f.position[t], f.flow[t], R, d)[:, 0] / V
-    dp = np.abs(p_bar - comp.micro_pressure)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        beta = np.where(np.isfinite(dp) & (dp > 0), q_bar / dp, 0.0)
-    return K, beta, p_bar
+    def scaled(self, **factors: float) -> "Coefficients":
+        """A copy with some fields multiplied by constants (e.g. source_in=2 doubles the inflow)."""
+        return replace(self, **{k: getattr(self, k) * s for k, s in factors.items()}, attrs=dict(self.attrs))
 
 
-def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
-               source_sigma: float | None, eta: float) -> Coefficients:
-    """All per-cell coefficients of the three-compartment model for one AV radius."""
-    if not av_radius > 0:
-        raise ValueError(f"homogenization.av_radius must be > 0, got {av_radius}")
-    sigma = av_radius / 3.0 if source_sigma is None else float(source_sigma)
-    comps = compartmentalize(forest, r_thresh)
-    vol = mesh.cell_volumes()
-    K_s, beta_s, p_s = _compartment_fields(mesh, forest, comps["supply"], av_radius, eta)
-    K_d, beta_d, p_d = _compartment_fields(mesh, forest, comps["drain"], av_radius, eta)
-    sup, drn = comps["supply"], comps["drain"]
-    source_in = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma)[:, 0] / vol
-    # outflow: distributed drain outlet flows, their pressures, and the coefficient that passes them
-    q_out = drn.outlet_flow
-    sums = spread(mesh, forest.position[drn.outlets], np.stack([q_out, q_out * forest.pressure[drn.outlets]], 1),
-                  sigma)
-    sink_rate = sums[:, 0] / vol
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p_out = np.where(sums[:, 0] > 0, sums[:, 1] / sums[:, 0], 0.0)
-    p_ref = np.where(np.isfinite(p_d), p_d, drn.micro_pressure)
-    dp = np.abs(p_ref - p_out)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        beta_out = np.where((sink_rate > 0) & (dp > 0), sink_rate / dp, 0.0)
-    inflow = float(np.sum(source_in * vol))
-    outflow = float(np.sum(sink_rate * vol))
-    attrs = {
-        "av_radius": float(av_radius), "r_thresh": float(r_thresh), "sigma": sigma,
-        "av_volume": av_volume(av_radius, mesh.dim),
-        "av_shape": "ball" if mesh.dim == 3 else "disk of radius av_radius times 1 mm thickness, in-plane components",
-        "eta": float(eta),
-        "p_micro_ref_supply": sup.micro_pressure, "p_micro_ref_drain": drn.micro_pressure,
-        "Q_perf_supply": sup.flow, "Q_perf_drain": drn.flow,
-        "n_outlets_supply": int(len(sup.outlets)), "n_outlets_drain": int(len(drn.outlets)),
-        "n_lower_supply": int(len(sup.lower)), "n_lower_drain": int(len(drn.lower)),
-        "n_upper_supply": int(len(sup.upper)), "n_upper_drain": int(len(drn.upper)),
-        "inflow": inflow, "outflow_distributed": outflow,
-        "mass_balance_in": inflow - float(sup.outlet_flow.sum()),
-        "mass_balance_in_relative": (inflow - sup.flow) / sup.flow if sup.flow else 0.0,
-        "mass_balance_out_relative": (outflow - drn.flow) / drn.flow if drn.flow else 0.0,
-    }
-    return Coefficients(K_supply=K_s, K_drain=K_d, beta_supply=beta_s, beta_drain=beta_d,
-                        beta_out=beta_out, p_out=p_out, source_in=source_in, sink_rate=sink_rate,
-                        p_supply_bar=p_s, p_drain_bar=p_d, cell_volume=vol,
-                        centroid=np.pad(mesh.centroids(), ((0, 0), (0, 3 - mesh.dim))), attrs=attrs)
+def validate(c: Coefficients, n_cells: int, dim: int, centroids: np.ndarray | None = None,
+             source: str = "coefficients") -> None:
+    """Raise ValueError naming the variable if the coefficients cannot belong to this mesh or are unphysical."""
+    if c.n_cells != n_cells:
+        raise ValueError(f"{source} has {c.n_cells} cells but the mesh has {n_cells}: "
+                         "coefficients for another mesh")
+    if centroids is not None and c.centroid is not None:
+        ext = float(np.ptp(centroids, axis=0).max()) or 1.0
+        err = float(np.abs(centroids[:, :dim] - c.centroid[:, :dim]).max())
+        if err > 1e-6 * ext:
+            raise ValueError(f"{source}: cell centroids differ from the mesh's by up to {err:.3g} mm: "
+                             "coefficients for another mesh")
+    for name in (*SCALARS, *TENSORS):
+        a = getattr(c, name)
+        want = (n_cells, dim, dim) if name in TENSORS else (n_cells,)
+        if a.shape != want:
+            raise ValueError(f"{source}: {name} has shape {a.shape}, expected {want}")
+        bad = ~np.isfinite(a)
+        if bad.any():
+            cell = int(np.argwhere(bad)[0][0])
+            n_bad = int(bad.any(axis=tuple(range(1, a.ndim))).sum())
+            raise ValueError(f"{source}: {name} is not finite (NaN/inf) in {n_bad} cells, first cell {cell}")
+    for name in ("beta_supply", "beta_drain", "beta_out", "source_in"):
+        a = getattr(c, name)
+        if (a < 0).any():
+            raise ValueError(f"{source}: {name} is negative in {int((a < 0).sum())} cells "
+                             f"(min {a.min():.3g} at cell {int(a.argmin())})")
+    for name in TENSORS:
+        K = getattr(c, name)
+        asym = np.abs(K - K.transpose(0, 2, 1)).max()
+        scale = np.abs(K).max() or 1.0
+        if asym > 1e-10 * scale:
+            raise ValueError(f"{source}: {name} is not symmetric (max |K - K^T| = {asym:.3g})")
+        lam = np.linalg.eigvalsh(K).min(axis=1)
+        neg = lam < -1e-12 * scale
+        if neg.any():
+            cell = int(np.argmin(lam))
+            raise ValueError(f"{source}: {name} has a negative eigenvalue in {int(neg.sum())} cells "
+                             f"(min {lam[cell]:.3g} at cell {cell})")
+    if not (c.beta_out > 0).any():
+        raise ValueError(f"{source}: beta_out is zero everywhere: no outflow, the problem is singular")
+
+
+def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dict]:
+    """beta_supply, beta_drain raised to ``relative`` x their median positive value where smaller.
+
+    Where an averaging volume holds no lower-hierarchy vessel a compartment has K = 0 and
+    beta = 0, and its pressure is undefined (a zero row). The floor couples it weakly to the
+    microcirculation instead, so p_supply (p_drain) follows p_micro there; the exchange stays
+    symmetric, so mass is still conserved exactly. Returns the new coefficients and the number
+    of floored cells per coefficient. relative = 0 leaves the coefficients unchanged.
+    """
+    counts = {}
+    vals = {}
+    for name in ("beta_supply", "beta_drain"):
+        b = getattr(c, name)
+        pos = b[b > 0]
+        floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
+        low = b < floor
+        counts[f"{name}_floored_cells"] = int(low.sum())
+        counts[f"{name}_floor"] = floor
+        vals[name] = np.where(low, floor, b)
+    return replace(c, **vals), counts

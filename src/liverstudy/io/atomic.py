@@ -17,6 +17,9 @@ def atomic_outputs(*targets: str | Path, comm=None):
     sibling file by name (XDMF and its .h5), work unchanged. If the block raises, or a
     target was not written, nothing is left behind. With an MPI ``comm`` every rank gets
     the same temporary folder (for collective writers) and rank 0 does the renaming.
+    A target may be a folder (the block creates it at its temporary path): it replaces the
+    old folder as a whole. Temporary folders that a killed earlier run of the same outputs
+    left behind are removed first.
     """
     targets = [Path(t) for t in targets]
     if len({t.name for t in targets}) != len(targets):
@@ -26,6 +29,8 @@ def atomic_outputs(*targets: str | Path, comm=None):
     if rank == 0:
         for t in targets:
             t.parent.mkdir(parents=True, exist_ok=True)
+        for stale in targets[0].parent.glob(f".{targets[0].name}.partial-*"):
+            shutil.rmtree(stale, ignore_errors=True)
         tmpdir = tempfile.mkdtemp(prefix=f".{targets[0].name}.partial-", dir=targets[0].parent)
     if comm is not None and comm.size > 1:
         tmpdir = comm.bcast(tmpdir, root=0)
@@ -44,6 +49,8 @@ def atomic_outputs(*targets: str | Path, comm=None):
                 if missing:
                     raise FileNotFoundError(f"outputs not written: {', '.join(missing)}")
                 for tmp, t in zip(tmps, targets):
+                    if tmp.is_dir() and t.is_dir():
+                        shutil.rmtree(t)
                     os.replace(tmp, t)
         finally:
             if rank == 0:

@@ -9,17 +9,11 @@ import numpy as np
 
 from ..mesh.domain import Mesh
 from .atomic import atomic_outputs
+from .layout import MeshOutputs
 
 
 class MeshFileError(ValueError):
     """A mesh file that is missing or unusable."""
-
-
-def mesh_outputs(msh_path: str | Path) -> dict[str, Path]:
-    """The files written beside ``mesh.msh``: .xdmf, .h5 and .json with the same stem."""
-    msh_path = Path(msh_path)
-    return {"msh": msh_path, "xdmf": msh_path.with_suffix(".xdmf"),
-            "h5": msh_path.with_suffix(".h5"), "json": msh_path.with_suffix(".json")}
 
 
 def _meshio(mesh: Mesh) -> meshio.Mesh:
@@ -34,12 +28,12 @@ def _meshio(mesh: Mesh) -> meshio.Mesh:
     )
 
 
-def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict | None = None) -> dict[str, Path]:
+def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict | None = None) -> MeshOutputs:
     """Write mesh.msh, mesh.xdmf/.h5 (cells only, same order) and mesh.json (summary, provenance, extra)."""
-    out = mesh_outputs(msh_path)
-    if out["msh"].suffix != ".msh":
-        raise MeshFileError(f"mesh output must end in .msh: {out['msh']}")
-    with atomic_outputs(out["msh"], out["xdmf"], out["h5"], out["json"]) as (msh, xdmf, _h5, js):
+    out = MeshOutputs.at(msh_path)
+    if out.msh.suffix != ".msh":
+        raise MeshFileError(f"mesh output must end in .msh: {out.msh}")
+    with atomic_outputs(*out.paths()) as (msh, xdmf, _h5, js):
         meshio.write(msh, _meshio(mesh), file_format="gmsh22", binary=False)
         meshio.write(xdmf, meshio.Mesh(mesh.points, [(mesh.cell_type, mesh.cells)]))
         js.write_text(json.dumps({"summary": mesh.summary(), "provenance": attributes, **(extra or {})}))
@@ -64,3 +58,14 @@ def read_mesh(path: str | Path) -> Mesh:
             return Mesh(points=np.ascontiguousarray(m.points[:, :dim], dtype=float),
                         cells=cells, facets=facets)
     raise MeshFileError(f"{path}: no triangle or tetrahedron cells (found {sorted(blocks)})")
+
+
+def read_summary(msh_path: str | Path) -> dict:
+    """The JSON written beside a mesh (summary, provenance and extras such as ``source_cells``)."""
+    js = MeshOutputs.at(msh_path).summary
+    if not js.exists():
+        return {}
+    try:
+        return json.loads(js.read_text())
+    except json.JSONDecodeError as exc:
+        raise MeshFileError(f"cannot read mesh summary {js}: {exc}") from None

@@ -1,4 +1,4 @@
-"""Perfusion files: perfusion.nc (DESIGN.md contract), an XDMF of the fields, PNG maps."""
+"""Perfusion files: perfusion.nc (docs/design.md, "Perfusion file")."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,9 +6,6 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..analysis.maps import plot_cell_fields
-from ..mesh.domain import Mesh
-from .atomic import atomic_outputs
 from .netcdf import read_dataset
 
 COMPARTMENTS = ("supply", "micro", "drain")
@@ -43,26 +40,6 @@ def to_dataset(cells: dict, cell_volume: np.ndarray, on_boundary: np.ndarray, at
     ds.attrs = {k: (int(v) if isinstance(v, bool) else v) for k, v in attrs.items()}
     ds.attrs.update(provenance or {})
     return ds
-
-
-def write_perfusion(path: str | Path, mesh: Mesh, functions: list, cells: dict | None, cell_volume, on_boundary,
-                    attrs: dict, provenance: dict | None, comm) -> list[Path]:
-    """perfusion.nc, perfusion.xdmf/.h5 (``functions``, collective) and perfusion.png (rank 0 data)."""
-    from ..fem.compat import XDMFWriter
-
-    path = Path(path)
-    targets = [path, path.with_suffix(".xdmf"), path.with_suffix(".h5"), path.with_suffix(".png")]
-    with atomic_outputs(*targets, comm=comm) as tmps:
-        with XDMFWriter(functions[0].function_space.mesh, tmps[1], comm) as xdmf:
-            xdmf.write(functions)
-        if comm.rank == 0:
-            to_dataset(cells, cell_volume, on_boundary, attrs, provenance).to_netcdf(tmps[0], engine="netcdf4")
-            panels = [(f"$p_{{{c}}}$ [kPa]", cells[f"p_{c}"]) for c in COMPARTMENTS]
-            panels += [(f"$|w_{{{c}}}|$ [mm/s]", cells[f"w_{c}_magnitude"]) for c in COMPARTMENTS]
-            panels += [(f"$q_{{{c}}}$ [1/s]", cells[f"q_{c}"]) for c in COMPARTMENTS]
-            plot_cell_fields(mesh, panels, tmps[3], title="perfusion",
-                             log=tuple(p[0] for p in panels[3:6]))
-    return targets
 
 
 def read_perfusion(path: str | Path) -> xr.Dataset:

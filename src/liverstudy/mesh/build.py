@@ -1,7 +1,7 @@
 """The mesh step: the configured domain (``domain`` config section) as a Mesh."""
 from __future__ import annotations
 
-from ..io.surface_files import read_surface
+from .surface_files import read_surface
 from . import generate
 from .domain import Mesh
 

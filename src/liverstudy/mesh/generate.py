@@ -8,7 +8,7 @@ import time
 import gmsh
 import numpy as np
 
-from ..io.logs import get_logger
+from ..logs import get_logger
 from .domain import Mesh
 from .liver import liver_surface
 from .surface import SurfaceError, check_closed_manifold

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import ufl
 
 from ..fem import compat
-from .fields import CoefficientFields
+from ..homogenize.coefficients import Coefficients
 
 COMPARTMENTS = ("supply", "micro", "drain")
 
@@ -41,8 +41,8 @@ def pulled_back(K, F):
     return ufl.det(F) * Finv * K * Finv.T
 
 
-def coefficient_functions(mesh, c: CoefficientFields, F=None) -> UFLCoefficients:
-    """DG0 Functions of the per-cell coefficients; K_micro isotropic, pulled back by F if given."""
+def coefficient_functions(mesh, c: Coefficients, K_micro: float, F=None) -> UFLCoefficients:
+    """DG0 Functions of the per-cell coefficients; K_micro [mm^3 s kg^-1] isotropic, pulled back by F if given."""
     d = mesh.geometry.dim
     V0 = compat.function_space(mesh, "DG", 0)
     T0 = compat.dg0_tensor_space(mesh)
@@ -51,7 +51,7 @@ def coefficient_functions(mesh, c: CoefficientFields, F=None) -> UFLCoefficients
             for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
     K_s = compat.cell_values_to_function(T0, c.K_supply.reshape(n, d * d), "K_supply")
     K_d = compat.cell_values_to_function(T0, c.K_drain.reshape(n, d * d), "K_drain")
-    K_m = c.K_micro * ufl.Identity(d)
+    K_m = K_micro * ufl.Identity(d)
     if F is not None:
         K_m = pulled_back(K_m, F)
     return UFLCoefficients(K=(K_s, K_m, K_d), **scal)

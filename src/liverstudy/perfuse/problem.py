@@ -1,6 +1,7 @@
 """The perfusion problem on a DOLFINx mesh: assemble, solve, post-process.
 
-    prob = PerfusionProblem(mesh, fields, degree=2, solver="auto")
+    prob = PerfusionProblem(mesh, coefficients, K_micro, degree=2, solver="auto")
+    prob = PerfusionProblem.from_config(mesh, coefficients, cfg["perfusion"])   # the same, from the config
     info = prob.solve()           # pressures in prob.p (blocked space, components supply/micro/drain)
     cells = prob.cell_results()   # per-cell means in mesh-file order (rank 0)
 
@@ -17,20 +18,23 @@ import dolfinx.fem.petsc
 from petsc4py import PETSc
 
 from ..fem import compat
+from ..homogenize.coefficients import Coefficients
 from . import postprocess
-from .fields import CoefficientFields
 from .forms import bilinear_form, coefficient_functions, linear_form
 from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
 
 
 class PerfusionProblem:
-    def __init__(self, mesh, fields: CoefficientFields, degree: int = 2, solver: str = "auto",
+    def __init__(self, mesh, coefficients: Coefficients, K_micro: float, degree: int = 2, solver: str = "auto",
                  direct_max_dofs: int = 300_000, rtol: float = 1e-10, max_it: int = 1000,
-                 preconditioner: str = "gamg", petsc_options: dict | None = None, F=None, quadrature_degree: int | None = None):
-        self.mesh, self.degree, self.F = mesh, degree, F
+                 preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
+                 quadrature_degree: int | None = None):
+        if not K_micro > 0:
+            raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
+        self.mesh, self.degree, self.F, self.K_micro = mesh, degree, F, float(K_micro)
         self.P = compat.pressure_space(mesh, degree)
         self.p = dolfinx.fem.Function(self.P, name="pressures")
-        self.coefficients = coefficient_functions(mesh, fields, F)
+        self.coefficients = coefficient_functions(mesh, coefficients, K_micro, F)
         qd = quadrature_degree or (2 * degree + (2 if F is not None else 0))
         dx = compat.ufl_mesh_measure(mesh, qd)
         self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
@@ -42,6 +46,16 @@ class PerfusionProblem:
         self.A = dolfinx.fem.petsc.create_matrix(self.a)
         self.b = dolfinx.fem.petsc.create_vector(self.L)
         self.assembly_seconds = 0.0
+
+    @classmethod
+    def from_config(cls, mesh, coefficients: Coefficients, perfusion: dict, F=None,
+                    quadrature_degree: int | None = None) -> "PerfusionProblem":
+        """The problem as the ``perfusion`` config section sets it up (K_micro, degree, solver...)."""
+        p = perfusion
+        return cls(mesh, coefficients, p["K_micro"], degree=p["degree"], solver=p["solver"],
+                   direct_max_dofs=p["direct_max_dofs"], rtol=p["rtol"], max_it=p["max_it"],
+                   preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
+                   quadrature_degree=quadrature_degree)
 
     def assemble(self) -> None:
         t0 = time.perf_counter()

@@ -24,6 +24,11 @@ class ResectionError(ValueError):
     """A cut that cannot be applied (removes a root, removes everything...)."""
 
 
+def nothing_removed(x: np.ndarray) -> np.ndarray:
+    """The removed region of no cut: empty (points of shape (..., 2) or (..., 3))."""
+    return np.zeros(np.asarray(x).shape[:-1], bool)
+
+
 def plane_indicator(point, normal, offset: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
     """Removed region {x : (x - point) . n > offset} of a cut plane, n = normal / |normal|.
 

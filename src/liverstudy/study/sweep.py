@@ -16,6 +16,7 @@ import itertools
 import math
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -90,6 +91,16 @@ def parse_segment(stage: str, text: str) -> dict:
         short, raw = part.split("~", 1)
         key = f"{SECTION[stage]}.{short}"
         out[key] = _typed(key, raw)
+    return out
+
+
+def values_of_path(path) -> dict:
+    """The swept values (dotted key -> typed value) encoded in the stage folders of a run's file path."""
+    out = {}
+    for part in Path(path).parts:
+        stage = part.split("-", 1)[0]
+        if stage in SECTION and part.startswith(f"{stage}-"):
+            out.update(parse_segment(stage, part))
     return out
 
 

@@ -5,38 +5,15 @@ overrides a rule passes to the ``liverstudy`` CLI.
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import yaml
 
-from .. import __version__
 from .. import config as lsconfig
+from ..cli import STEPS
+from ..io.layout import OUTPUTS
+from .code import code_version as module_code_version
 from .sweep import HEALTHY, STAGES, Run, cli_sets, grid, sets_for
-
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
-
-#: library code each step's output depends on, beyond its inputs (for rerun detection)
-STEP_CODE = {
-    "mesh": ("mesh",),
-    "trees": ("trees",),
-    "resect": ("resect", "trees"),
-    "homogenize": ("homogenize",),
-    "perfuse": ("perfuse", "fem"),
-    "grow": ("grow", "perfuse", "fem", "trees"),
-    "collect": ("analysis",),
-    "report": ("analysis",),
-}
-
-#: the main output file of each step inside its folder
-OUTPUT = {
-    "mesh": "mesh.msh",
-    "trees": "trees.nc",
-    "resect": "trees.nc",
-    "homogenize": "homogenized.nc",
-    "perfuse": "perfusion.nc",
-    "grow": "growth.nc",
-}
 
 WILDCARD = {"mesh": "mesh", "trees": "trees", "resect": "resect", "homogenize": "homog",
             "perfuse": "perf", "grow": "grow"}
@@ -52,13 +29,8 @@ WILDCARD_CONSTRAINTS = {
 
 
 def code_version(step: str) -> str:
-    """Package version plus a hash of the step's library source, so a code change reruns it."""
-    h = hashlib.sha256()
-    for sub in STEP_CODE[step]:
-        for f in sorted((PACKAGE_DIR / sub).rglob("*.py")):
-            h.update(f.relative_to(PACKAGE_DIR).as_posix().encode())
-            h.update(f.read_bytes())
-    return f"{__version__}+{h.hexdigest()[:12]}"
+    """Package version plus a hash of the source the step's front door imports (study.code)."""
+    return module_code_version(f"liverstudy.{STEPS[step].module}")
 
 
 class Study:
@@ -89,7 +61,16 @@ class Study:
             parts.append(resect if (st == "resect" and resect) else "{%s}" % WILDCARD[st])
             if st == step:
                 break
-        return str(self.root / "/".join(parts) / (filename or OUTPUT[step]))
+        return str(self.root / "/".join(parts) / (filename or OUTPUTS[step].MAIN))
+
+    def outputs(self, step: str, resect: str | None = None) -> dict[str, str]:
+        """Every file the step writes (name -> path pattern), as the rule declares them."""
+        main = self.study_file(OUTPUTS[step].MAIN) if step in ("collect", "report") else self.pattern(step, resect=resect)
+        return {k: str(v) for k, v in OUTPUTS[step].at(main).files().items()}
+
+    def directories(self, step: str) -> tuple[str, ...]:
+        """Names of the step's outputs that are folders (declared with directory())."""
+        return OUTPUTS[step].DIRECTORIES
 
     def log(self, step: str) -> str:
         return str(self.root / "logs" / Path(self.pattern(step)).relative_to(self.root)
@@ -105,12 +86,18 @@ class Study:
         return cli_sets(sets_for(step, folders))
 
     def params(self, step: str, wildcards) -> dict:
-        """What a step's output depends on besides its input files: its section and its code."""
+        """What a step's output depends on besides its input files: the config sections it takes and its code."""
         folders = {st: wildcards[WILDCARD[st]] for st, _ in STAGES if WILDCARD[st] in wildcards.keys()}
         cfg = lsconfig.apply_sets(self.cfg, sets_for(step, folders))
-        section = dict(STAGES).get(step)
-        return {"config": lsconfig.to_json(cfg[section]) if section else "",
+        return {"config": lsconfig.to_json({s: cfg[s] for s in STEPS[step].sections}),
                 "code": code_version(step)}
+
+    def branch_inputs(self, wildcards) -> dict[str, str]:
+        """Mesh and trees of a branch: the originals for the healthy branch, the resected ones otherwise."""
+        step = "trees" if wildcards["resect"] == HEALTHY else "resect"
+        files = {"mesh": self.pattern("mesh") if step == "trees" else self.pattern("resect", "mesh.msh"),
+                 "trees": self.pattern(step, "trees.nc")}
+        return {k: v.format(**dict(wildcards.items())) for k, v in files.items()}
 
     # ------------------------------------------------------------------ targets
     def targets(self, step: str) -> list[str]:
@@ -122,7 +109,7 @@ class Study:
         for run in self.runs:
             for br in branches:
                 folder = run.folder(step, resect=br)
-                out.append(str(self.root / folder / OUTPUT[step]))
+                out.append(str(self.root / folder / OUTPUTS[step].MAIN))
         return list(dict.fromkeys(out))
 
     def study_file(self, name: str) -> str:

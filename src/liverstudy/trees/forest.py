@@ -81,6 +81,14 @@ class Forest:
         return np.linalg.norm(self.position[segs] - self.position[self.parent[segs]], axis=1)
 
 
+class TreeError(ValueError):
+    """Trees that cannot be built as configured; ``forest`` holds the state reached, if any, for inspection."""
+
+    def __init__(self, message: str, forest: Forest | None = None):
+        super().__init__(message)
+        self.forest = forest
+
+
 def levels(parent: np.ndarray) -> list[np.ndarray]:
     """Nodes grouped by depth (level 0 = roots); raises if some node never reaches a root."""
     csr = children_csr(parent)

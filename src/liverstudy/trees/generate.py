@@ -15,24 +15,20 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..io.logs import get_logger
+from ..logs import get_logger
 from ..mesh.domain import Mesh
 from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM
 from ..mesh.locate import MeshLocator
 from ..seeding import rng as seeded_rng
-from .annealing import anneal, children_table
-from .forest import Forest, TreeInfo, levels, subtree_terminal_counts
+from .annealing import anneal
+from .forest import Forest, TreeError, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
-from .intersect import SegmentIndex, find_violations
 from .power import murray_radius, segment_power, weight_coefficient
+from .repair import repair_intersections, separate_planar
 from .topology import hierarchical_tree
 
 log = get_logger(__name__)
-
-
-class TreeError(ValueError):
-    """A tree configuration that cannot be built (root outside the domain, ...)."""
 
 
 # ----------------------------------------------------------------------------- roots
@@ -244,231 +240,6 @@ def _assemble(builds: list[TreeBuild]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.concatenate(xs), np.concatenate(parents), np.concatenate(trees), np.concatenate(fixed)
 
 
-def _split_many(x, parent, tree, fixed, segs, s, offsets):
-    """Insert one excursion node on each segment segs[k] at parameter s[k], displaced by offsets[k]."""
-    segs = np.asarray(segs, dtype=np.int64)
-    if len(segs) == 0:
-        return x, parent, tree, fixed
-    p = parent[segs]
-    new = len(parent) + np.arange(len(segs))
-    pos = x[p] + np.asarray(s)[:, None] * (x[segs] - x[p]) + np.asarray(offsets)
-    parent = np.concatenate([parent, p])
-    parent[segs] = new
-    return (np.vstack([x, pos]), parent, np.concatenate([tree, tree[segs]]),
-            np.concatenate([fixed, np.zeros(len(segs), bool)]))
-
-
-def _relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, locator, rng,
-                   index, reach: float = 4.0, n_candidates: int = 48, improve_only: bool = False) -> bool:
-    """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
-
-    The node's segments are its own (from its parent) and those to its children ``kids[node]``;
-    each is sampled at 8 points and scored by the clearance (distance to the other trees'
-    vessel walls, ``index(tree)``: a SegmentIndex) minus its own radius and epsilon, for
-    the 8 candidate spots that are clearest themselves.
-    Candidates lie within ``reach`` x ``required`` of the node. Without ``improve_only`` the
-    move needs a positive margin; with it, any gain over the current spot is taken (a node
-    that can only get out step by step, e.g. a vessel threaded between two thicker ones).
-    """
-    rho = required * rng.uniform(0.5 if improve_only else 1.0, reach, n_candidates)
-    if planar:
-        ang = rng.uniform(0, 2 * np.pi, n_candidates)
-        step = np.stack([np.cos(ang), np.sin(ang), np.zeros(n_candidates)], axis=1)
-    else:
-        step = rng.normal(size=(n_candidates, 3))
-        step /= np.linalg.norm(step, axis=1, keepdims=True)
-    cand = x[node] + rho[:, None] * step
-    cand = np.vstack([x[node], cand[locator.contains(cand)]])
-    if len(cand) == 1:
-        return False
-    far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
-    along = np.linspace(0.125, 1.0, 8)
-    others = index(tree[node])
-    r_own = max(r for _, r in far)
-    wall_reach = r_own + epsilon + 3 * required        # ranks up to 3 more r_a + r_b + eps
-    # the spot's own clearance bounds its segments' margin: score the segments of the 8 best
-    spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
-    cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:8]]])
-    margin = np.full(len(cand), np.inf)
-    for end, r in far:
-        samples = end + along[None, :, None] * (cand - end)[:, None, :]
-        clear = others.clearance(samples.reshape(-1, 3), wall_reach)
-        margin = np.minimum(margin, clear.reshape(len(cand), len(along)).min(axis=1) - r - epsilon)
-    best = 1 + int(np.argmax(margin[1:]))
-    if margin[best] <= (margin[0] if improve_only else 0.0):
-        return False
-    x[node] = cand[best]
-    return True
-
-
-NEAR_SLACK = 0.05        # radius padding of the incremental intersection check
-
-
-def repair_intersections(x, parent, tree, fixed, infos, eta, epsilon, planar: bool,
-                         locator: MeshLocator, max_rounds: int):
-    """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps."""
-    n_repaired = n_terminals_moved = 0
-    history = []
-    seen: dict[tuple[int, int], int] = {}
-    relocated: dict[int, int] = {}          # a terminal is relocated at most 3 times
-    stuck: dict[int, int] = {}              # rounds a segment has been in a violation
-    dirty = pad = None                      # nodes whose segment moved in the last round; padded radii
-    rng = np.random.default_rng(12345)
-    margin = 0.25 if planar else 0.5      # extra clearance of a repair, as a fraction of r_a + r_b + eps
-    for rnd in range(max_rounds):
-        flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
-        # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
-        # pad_a + pad_b + eps when last checked stays clear while neither segment moves or
-        # outgrows its pad; every other pair is checked again (radii follow every repair,
-        # the equal pressure drop spreads a change to the siblings).
-        if pad is not None:
-            pad = np.concatenate([pad, np.full(len(parent) - len(pad), np.nan)])
-            changed = dirty | ~(radius <= pad)
-            pad[changed] = (1 + NEAR_SLACK) * radius[changed]
-            keep = ~changed[near.a] & ~changed[near.b]
-            near = find_violations(x, parent, radius, tree, epsilon, changed=changed,
-                                   also=(near.a[keep], near.b[keep]), pad=pad)
-        if pad is None or len(near.violated()) == 0:     # first round, or confirm the last
-            pad = (1 + NEAR_SLACK) * radius
-            near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
-        viol = near.violated()
-        history.append(len(viol))
-        if len(viol) == 0:
-            log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
-                     n_repaired, n_terminals_moved, rnd)
-            return x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved, history
-        indices: dict[int, SegmentIndex] = {}
-        kids = children_table(parent)          # the topology is fixed within a round
-        dirty = np.zeros(len(parent), bool)
-
-        def touch(node):
-            """Mark the segments that end or start at ``node`` as moved."""
-            dirty[node] = True
-            dirty[kids[node][kids[node] >= 0]] = True
-
-        def other_trees(i, x=x, parent=parent, radius=radius):
-            """Segments of all trees but i at the start of this round (built once per round)."""
-            if i not in indices:
-                segs = np.flatnonzero((parent >= 0) & (tree != i))
-                indices[i] = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs])
-            return indices[i]
-
-        # one repair per segment and round: the segment with the worse deficit moves
-        for seg in np.unique(np.concatenate([viol.a, viol.b])).tolist():
-            stuck[seg] = stuck.get(seg, 0) + 1
-        deficit = viol.required - viol.distance
-        order = np.argsort(-deficit)
-        pa, pb = x[parent[viol.a]], x[parent[viol.b]]
-        ca = pa + viol.s[:, None] * (x[viol.a] - pa)
-        cb = pb + viol.t[:, None] * (x[viol.b] - pb)
-        split_seg, split_s, split_off = [], [], []
-        for i in order:
-            a, b, s, t = int(viol.a[i]), int(viol.b[i]), viol.s[i], viol.t[i]
-            if dirty[a] or dirty[b]:          # moved already in this round
-                continue
-            # move the thinner vessel, but never at a fixed node (terminal or root) if avoidable
-            cand = []
-            for m, sm, away in ((a, s, ca[i] - cb[i]), (b, t, cb[i] - ca[i])):
-                node = parent[m] if sm <= 1e-6 else (m if sm >= 1 - 1e-6 else -1)
-                pinned = node >= 0 and (fixed[node] or parent[node] < 0)
-                cand.append((pinned, radius[m], m, sm, node, away))
-            cand.sort(key=lambda c: (c[0], c[1]))
-            key = (min(a, b), max(a, b))
-            seen[key] = seen.get(key, 0) + 1
-            # (3D only: in a crowded plane a moved terminal's own segment finds new neighbours)
-            thick = not planar and max(radius[a], radius[b]) > 3.0 * min(radius[a], radius[b])
-            if not planar and max(stuck[a], stuck[b]) > 4:
-                # a thin vessel that pushing does not free (typically threaded between two
-                # vessels of the other tree): move its node nearest the contact to the
-                # clearest spot around, step by step
-                m, sm = (a, s) if radius[a] <= radius[b] else (b, t)
-                ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
-                ends = [e for e in ends if not fixed[e] and parent[e] >= 0]
-                if ends and _relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i],
-                                           epsilon, planar, locator, rng, other_trees,
-                                           reach=4.0 * (1 + max(stuck[a], stuck[b]) // 10),
-                                           improve_only=True):
-                    touch(ends[0])
-                    n_repaired += 1
-                    continue
-            if seen[key] > 2 or thick:
-                # a terminal by a much thicker vessel, or moving the vessels did not help
-                # twice: relocate the terminal to a clear spot nearby
-                terms = [c for c in cand if c[0] and c[4] >= 0 and parent[c[4]] >= 0]
-                if terms and relocated.get(terms[0][4], 0) < 3 and _relocate_node(
-                        x, parent, kids, tree, radius, terms[0][4], viol.required[i], epsilon,
-                        planar, locator, rng, other_trees):
-                    relocated[terms[0][4]] = relocated.get(terms[0][4], 0) + 1
-                    touch(terms[0][4])
-                    n_repaired += 1
-                    n_terminals_moved += 1
-                    continue
-            extra = margin * (1 + seen[key] // 3)      # escalate for pairs that keep coming back
-            for pinned, _, m, sm, at_node, away in cand:
-                lateral = away * np.array([1.0, 1.0, 0.0]) if planar else away   # terminals stay in the plane
-                if pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
-                    # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * lateral / np.linalg.norm(lateral)
-                    if locator.contains(target[None])[0]:
-                        x[at_node] = target
-                        touch(at_node)
-                        n_repaired += 1
-                        n_terminals_moved += 1
-                        break
-                    continue
-                if pinned:                         # a root: step off it
-                    sm = float(np.clip(sm, 0.1, 0.9))
-                    at_node = -1
-                if planar:
-                    sign = 1.0 if infos[tree[m]].kind == "supply" else -1.0
-                    if abs(away[2]) > 1e-12:
-                        sign = float(np.sign(away[2]))
-                    direction = np.array([0.0, 0.0, sign])
-                else:
-                    norm = np.linalg.norm(away)
-                    other = b if m == a else a
-                    if norm > 1e-12:
-                        direction = away / norm
-                    else:
-                        direction = np.cross(x[m] - x[parent[m]], x[other] - x[parent[other]])
-                        direction /= max(np.linalg.norm(direction), 1e-300)
-                amount = (deficit[i] + extra * viol.required[i]) * direction
-                base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
-                if not planar and not locator.contains((base + amount)[None])[0]:
-                    continue
-                if at_node >= 0:
-                    x[at_node] = base + amount
-                    touch(at_node)
-                else:
-                    split_seg.append(m)
-                    split_s.append(sm)
-                    split_off.append(amount)
-                    dirty[m] = True
-                n_repaired += 1
-                break
-        x, parent, tree, fixed = _split_many(x, parent, tree, fixed, split_seg, split_s,
-                                             np.reshape(split_off, (-1, 3)))
-        dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
-        if rnd % 5 == 0 or len(viol) < 20:
-            log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
-    raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
-                    f"({history[-1]} left; history {history[-10:]})")
-
-
-def separate_planar(x, parent, tree, fixed, radius, infos, epsilon):
-    """2D domains: lift branch nodes of supplying trees to z = +1.1 (r + eps/2), draining ones to -1.1 (r + eps/2).
-
-    r is the radius of the segment ending in the node; by Murray's law every segment of
-    a supplying tree then lies above z = r_a + eps/2 except near its terminals, and every
-    draining one below, so only terminal segments can still come too close.
-    """
-    x = x.copy()
-    free = ~fixed & (parent >= 0)
-    sign = np.array([1.0 if t.kind == "supply" else -1.0 for t in infos])[tree]
-    x[free, 2] = sign[free] * 1.1 * (radius[free] + 0.5 * epsilon)
-    return x
-
-
 def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
     """All trees of ``trees`` config ``cfg`` in ``mesh`` (domain config ``domain``)."""
     t_start = time.perf_counter()
@@ -512,11 +283,11 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
     planar = mesh.dim == 2
     if planar and len(infos) > 1:
         _, radius, _ = forest_hydraulics(x, parent, tree, infos, eta)
-        x = separate_planar(x, parent, tree, fixed, radius, infos, eps)
+        x = separate_planar(x, parent, fixed, tree, radius, infos, eps)
     t_repair = time.perf_counter()
-    x, parent, tree, fixed, flow, radius, pressure, repaired, moved_terminals, history = \
-        repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator,
-                             cfg["repair_rounds"])
+    rep = repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator, cfg["repair_rounds"],
+                               np.random.default_rng(12345))
+    x, parent, tree, flow, radius, pressure = rep.x, rep.parent, rep.tree, rep.flow, rep.radius, rep.pressure
 
     checks = check_hydraulics(x, parent, Hydraulics(flow, radius, pressure), eta)
     seg = parent >= 0
@@ -530,9 +301,9 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                      power_final=float(power.sum()), n_nodes=int(np.sum(tree == i)),
                      n_segments=int(mine.sum()))
         new_infos.append(TreeInfo(**{**info.__dict__, "attrs": attrs}))
-    forest_attrs = dict(checks, intersections_repaired=int(repaired),
-                        terminals_moved=int(moved_terminals),
-                        repair_rounds=len(history) - 1, violation_history=history,
+    forest_attrs = dict(checks, intersections_repaired=int(rep.n_repaired),
+                        terminals_moved=int(rep.n_terminals_moved),
+                        repair_rounds=len(rep.history) - 1, violation_history=rep.history,
                         clearance=eps, planar=int(planar),
                         time_repair_s=time.perf_counter() - t_repair,
                         time_total_s=time.perf_counter() - t_start)

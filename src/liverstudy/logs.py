@@ -75,3 +75,9 @@ class Progress:
     def __exit__(self, *exc):
         if exc[0] is None and self.done < self.total:
             self.logger.info(self.line())
+
+
+def quiet_other_ranks(comm) -> None:
+    """Only MPI rank 0 logs below WARNING."""
+    if comm.rank != 0:
+        logging.getLogger(LOGGER_NAME).setLevel(logging.WARNING)

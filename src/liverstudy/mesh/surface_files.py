@@ -1,4 +1,4 @@
-"""User surfaces (STL, OBJ, PLY, OFF, VTK/VTU) read through meshio as points and triangles."""
+"""User surfaces (STL, OBJ, PLY, OFF, VTK/VTU) read through meshio (the mesh step's input) as points and triangles."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 
-from ..mesh.surface import SurfaceError
+from .surface import SurfaceError
 
 
 def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

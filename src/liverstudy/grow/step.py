@@ -1,0 +1,95 @@
+"""The grow step: perturbed mesh, trees and coefficients + the healthy perfusion -> growth.nc and its pictures."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from ..analysis.growth_figures import plot_growth, q_table
+from ..fem import compat
+from ..io.atomic import atomic_outputs
+from ..io.coefficients_files import load_coefficients
+from ..io.forest_files import write_forest
+from ..io.growth_files import write_growth
+from ..io.inputs import InputError, dolfinx_mesh_path, mesh_and_forest, source_cells
+from ..io.layout import GrowOutputs
+from ..io.perfusion_files import read_perfusion
+from ..io.provenance import attributes
+from ..logs import get_logger, quiet_other_ranks
+from ..perfuse.postprocess import boundary_cells
+from ..trees.remodel import remodel_forest
+from .history import to_dataset
+from .loop import output_times, run_growth
+
+log = get_logger("grow")
+
+
+def healthy_reference(reference: Path, mesh: Path, cell_volume: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q_supply [1/s] and p_micro [kPa] of the healthy perfusion at the cells this mesh came from."""
+    ref = read_perfusion(reference)
+    src = source_cells(mesh, len(cell_volume))
+    if "q_supply" not in ref or src.max(initial=-1) >= ref.sizes.get("cell", 0):
+        raise InputError(f"--reference {reference}: no q_supply for the {src.max() + 1} source cells of "
+                         f"--mesh {mesh} (perfusion file of another mesh?)")
+    if np.abs(ref["cell_volume"].values[src] - cell_volume).max() > 1e-9 * cell_volume.max():
+        raise InputError(f"--reference {reference}: cell volumes differ from --mesh {mesh}'s source cells "
+                         "(perfusion file of another mesh)")
+    return ref["q_supply"].values[src], ref["p_micro"].values[src]
+
+
+def run(growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Path, reference: Path,
+        out: Path) -> GrowOutputs:
+    """Poroelastic growth driven by hyperperfusion against the healthy reference: growth.nc
+    (+ .xdmf, PNGs, q_supply table, remodelled trees)."""
+    comm = MPI.COMM_WORLD
+    quiet_other_ranks(comm)
+    g = growth
+    outs = GrowOutputs.at(out)
+    mesh_np, forest, eta = mesh_and_forest(mesh, trees)
+    n = len(mesh_np.cells)
+    coeff, _ = load_coefficients(coefficients, mesh_np, perfusion["beta_floor"])
+    cell_volume = mesh_np.cell_volumes()
+    q_equi, p_micro_healthy = healthy_reference(reference, mesh, cell_volume)
+    p_ref = p_micro_healthy if g["pressure_reference"] == "healthy" else None
+    on_boundary = boundary_cells(mesh_np.cells)
+    q_max = g["histogram_max_factor"] * float(np.average(np.abs(q_equi), weights=cell_volume))
+    t_out = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
+    if set(t_out) != {float(t) for t in g["output_times_h"] if t <= g["t_end_h"]}:
+        log.warning("growth.output_times_h %s moved to the nearest time steps: %s h", g["output_times_h"], t_out)
+    dmesh = compat.read_mesh(dolfinx_mesh_path(mesh), comm)
+    prov = attributes("grow", {"growth": g, "perfusion": perfusion})
+    log.info("growth: %d cells, %g h in steps of %g h, k+ %g /h, m+ %g, theta+ %g, outputs at %s h", n,
+             g["t_end_h"], g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"], t_out)
+    t0 = time.perf_counter()
+    with atomic_outputs(*outs.paths(), comm=comm) as tmp_paths:
+        tmp = GrowOutputs(*tmp_paths)
+        if comm.rank == 0:
+            tmp.remodelled.mkdir()
+        V0 = compat.function_space(dmesh, "DG", 0)
+        with compat.XDMFWriter(dmesh, tmp.xdmf, comm) as xdmf:
+            def on_output(t, mech, snap):
+                q = compat.cell_values_to_function(V0, snap["q_supply"], "q_supply")
+                xdmf.write([mech.u, mech.theta, q], t)
+                moved = remodel_forest(forest, mech.displacement_at(), eta)
+                if comm.rank == 0:
+                    write_forest(moved, tmp.remodelled_forest(t), dict(prov, time_h=t))
+                    log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
+                             snap["volume"], float(snap["theta"].mean()))
+
+            hist = run_growth(dmesh, coeff, q_equi, p_ref, g, perfusion, cell_volume, on_output)
+        if comm.rank == 0:
+            attrs = {"total_time_s": time.perf_counter() - t0, "n_steps": len(hist.step_time_h),
+                     "mean_step_s": float(np.mean(hist.step_seconds)), "pressure_reference": g["pressure_reference"],
+                     "staggered_iterations_per_step": 1, "q_histogram_max": q_max,
+                     "volume_initial": float(mesh_np.volume()), **prov}
+            gds = to_dataset(hist, cell_volume, on_boundary, q_equi, g["histogram_bins"], q_max, attrs, mesh_np.dim)
+            write_growth(gds, tmp.growth)
+            plot_growth(gds, tmp.volume_png, tmp.theta_png, tmp.histograms_png)
+            tmp.q_table.write_text(q_table(gds))
+    v = hist.volume
+    log.info("grew from %.6g to %.6g (x%.4f) in %.1f s (%.2f s per step)", mesh_np.volume(), v[-1],
+             v[-1] / mesh_np.volume(), time.perf_counter() - t0, float(np.mean(hist.step_seconds)))
+    log.info("wrote %s", ", ".join(str(p) for p in outs.paths()))
+    return outs

@@ -1,0 +1,38 @@
+"""The resect step: cut the mesh and the trees -> trees.nc (+ .vtp, table) and the remnant mesh.msh beside it."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..io.forest_files import write_forest
+from ..io.inputs import mesh_and_forest
+from ..io.layout import ResectOutputs
+from ..io.mesh_files import write_mesh
+from ..io.provenance import attributes
+from ..logs import get_logger
+from ..trees.stats import to_markdown
+from .cut import cut_mesh, nothing_removed, plane_indicator, resect_forest
+
+log = get_logger("resect")
+
+
+def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
+    """Cut the mesh and the trees by resection.plane, mark orphans, redistribute flow x resection.inflow_factor:
+    trees.nc (+ .vtp, table) and mesh.msh beside it."""
+    outs = ResectOutputs.at(out)
+    m, forest, eta = mesh_and_forest(mesh, trees)
+    plane = resection["plane"]
+    removed = nothing_removed if plane is None else \
+        plane_indicator(plane["point"], plane["normal"], resection["offset"])
+    remnant, kept_cells = cut_mesh(m, removed)
+    resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta)
+    prov = attributes("resect", {"resection": resection})
+    write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
+    write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra={"source_cells": kept_cells.tolist()})
+    for r in rows:
+        log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
+                 r["tree"], r["N_vessel_before"], r["N_vessel"], r["N_term_before"], r["N_term"],
+                 r["N_orphan"], r["N_sealed"], r["Q_perf"])
+    log.info("remnant mesh: %d of %d cells, measure %.6g (was %.6g)", len(remnant.cells), len(m.cells),
+             remnant.volume(), m.volume())
+    return outs
+

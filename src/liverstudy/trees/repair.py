@@ -1,0 +1,296 @@
+"""Check-and-repair of inter-tree intersections (docs/design.md, "Non-intersection").
+
+Round after round: fresh hydraulics, an exact check of all segment pairs of different
+trees (distance > r_a + r_b + clearance), and one repair per violating segment:
+
+- push the thinner vessel away from the other (a branch node, or an excursion node inserted
+  on the segment; on a 2D domain the trees move apart in z, as in the paper);
+- a terminal beside a much thicker vessel, or a pair that pushing did not separate twice:
+  relocate the terminal to the clearest spot nearby;
+- a thin vessel that stays in a violation for several rounds (threaded between two vessels of
+  the other tree): move its node nearest the contact, step by step, to the clearest spot.
+
+After the first round only the pairs that a repair may have changed are checked again
+(radii padded by NEAR_SLACK); the last round is always a full check.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from ..logs import get_logger
+from ..mesh.locate import MeshLocator
+from .annealing import children_table
+from .forest import Forest, TreeError, TreeInfo
+from .hydraulics import forest_hydraulics
+from .intersect import SegmentIndex, find_violations
+
+log = get_logger(__name__)
+
+NEAR_SLACK = 0.05          # radius padding of the incremental check: radii change with every repair
+THICK_RATIO = 3.0          # a vessel this much thicker than its partner: relocate the terminal at once (3D)
+STUCK_ROUNDS = 4           # rounds in a violation before the thin vessel's node is relocated (3D)
+PUSHES_BEFORE_RELOCATION = 2   # a pair seen more often than this gets its terminal relocated
+MAX_RELOCATIONS = 3        # per terminal, so that a terminal cannot wander off
+ESCALATE_EVERY = 3         # the push margin grows by one step every this many repeats of a pair
+MARGIN_PLANAR = 0.25       # extra clearance of a push, as a fraction of r_a + r_b + eps (crowded 2D plane)
+MARGIN_3D = 0.5
+RELOCATION_REACH = 4.0     # candidate spots within this many r_a + r_b + eps of the node ...
+REACH_GROWS_EVERY = 10     # ... growing by that much for every this many rounds a segment is stuck
+N_CANDIDATES = 48          # random candidate spots per relocation
+N_SCORED = 8               # the clearest spots whose segments are scored in full
+N_ALONG = 8                # samples along each segment of a scored spot
+AT_END = 1e-6              # a closest point within this segment parameter of an end is at the node
+
+
+@dataclass
+class RepairResult:
+    """The repaired forest arrays and what it took."""
+
+    x: np.ndarray
+    parent: np.ndarray
+    tree: np.ndarray
+    fixed: np.ndarray
+    flow: np.ndarray
+    radius: np.ndarray
+    pressure: np.ndarray
+    n_repaired: int
+    n_terminals_moved: int
+    history: list[int]          # violations found in each round
+
+
+class Mover(NamedTuple):
+    """One side of a violating pair, as a candidate to be moved."""
+
+    pinned: bool               # the closest point is a terminal or a root
+    radius: float
+    segment: int               # distal node of the segment
+    s: float                   # closest-point parameter along the segment (0 proximal, 1 distal)
+    node: int                  # the node at the closest point, -1 inside the segment
+    away: np.ndarray           # from the other vessel's closest point to this one's
+
+
+def split_segments(x, parent, tree, fixed, segs, s, offsets):
+    """Insert one excursion node on each segment segs[k] at parameter s[k], displaced by offsets[k]."""
+    segs = np.asarray(segs, dtype=np.int64)
+    if len(segs) == 0:
+        return x, parent, tree, fixed
+    p = parent[segs]
+    new = len(parent) + np.arange(len(segs))
+    pos = x[p] + np.asarray(s)[:, None] * (x[segs] - x[p]) + np.asarray(offsets)
+    parent = np.concatenate([parent, p])
+    parent[segs] = new
+    return (np.vstack([x, pos]), parent, np.concatenate([tree, tree[segs]]),
+            np.concatenate([fixed, np.zeros(len(segs), bool)]))
+
+
+def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, locator: MeshLocator, rng,
+                  index: Callable[[int], SegmentIndex], reach: float = RELOCATION_REACH,
+                  improve_only: bool = False) -> bool:
+    """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
+
+    The node's segments are its own (from its parent) and those to its children ``kids[node]``;
+    each is sampled at N_ALONG points and scored by the clearance (distance to the other trees'
+    vessel walls, ``index(tree)``) minus its own radius and epsilon, for the N_SCORED candidate
+    spots that are clearest themselves. Candidates lie within ``reach`` x ``required`` of the
+    node. Without ``improve_only`` the move needs a positive margin; with it, any gain over the
+    current spot is taken (a node that can only get out step by step).
+    """
+    rho = required * rng.uniform(0.5 if improve_only else 1.0, reach, N_CANDIDATES)
+    if planar:
+        ang = rng.uniform(0, 2 * np.pi, N_CANDIDATES)
+        step = np.stack([np.cos(ang), np.sin(ang), np.zeros(N_CANDIDATES)], axis=1)
+    else:
+        step = rng.normal(size=(N_CANDIDATES, 3))
+        step /= np.linalg.norm(step, axis=1, keepdims=True)
+    cand = x[node] + rho[:, None] * step
+    cand = np.vstack([x[node], cand[locator.contains(cand)]])
+    if len(cand) == 1:
+        return False
+    far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
+    along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
+    others = index(tree[node])
+    r_own = max(r for _, r in far)
+    wall_reach = r_own + epsilon + 3 * required        # ranks up to 3 more r_a + r_b + eps
+    # the spot's own clearance bounds its segments' margin: score the segments of the clearest spots
+    spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
+    cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
+    margin = np.full(len(cand), np.inf)
+    for end, r in far:
+        samples = end + along[None, :, None] * (cand - end)[:, None, :]
+        clear = others.clearance(samples.reshape(-1, 3), wall_reach)
+        margin = np.minimum(margin, clear.reshape(len(cand), len(along)).min(axis=1) - r - epsilon)
+    best = 1 + int(np.argmax(margin[1:]))
+    if margin[best] <= (margin[0] if improve_only else 0.0):
+        return False
+    x[node] = cand[best]
+    return True
+
+
+def separate_planar(x, parent, fixed, tree, radius, infos: tuple[TreeInfo, ...], epsilon):
+    """2D domains: lift branch nodes of supplying trees to z = +1.1 (r + eps/2), draining ones to -1.1 (r + eps/2).
+
+    r is the radius of the segment ending in the node; by Murray's law every segment of
+    a supplying tree then lies above z = r_a + eps/2 except near its terminals, and every
+    draining one below, so only terminal segments can still come too close.
+    """
+    x = x.copy()
+    free = ~fixed & (parent >= 0)
+    sign = np.array([1.0 if t.kind == "supply" else -1.0 for t in infos])[tree]
+    x[free, 2] = sign[free] * 1.1 * (radius[free] + 0.5 * epsilon)
+    return x
+
+
+def _movers(viol, i, x, parent, fixed, radius, ca, cb) -> list[Mover]:
+    """Both sides of violation i, the one to move first first: unpinned before pinned, thinner first."""
+    out = []
+    for m, sm, away in ((int(viol.a[i]), viol.s[i], ca[i] - cb[i]), (int(viol.b[i]), viol.t[i], cb[i] - ca[i])):
+        node = parent[m] if sm <= AT_END else (m if sm >= 1 - AT_END else -1)
+        pinned = bool(node >= 0 and (fixed[node] or parent[node] < 0))
+        out.append(Mover(pinned, float(radius[m]), m, float(sm), int(node), away))
+    return sorted(out, key=lambda c: (c.pinned, c.radius))
+
+
+def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], eta: float, epsilon: float,
+                         planar: bool, locator: MeshLocator, max_rounds: int,
+                         rng: np.random.Generator) -> RepairResult:
+    """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps."""
+    n_repaired = n_terminals_moved = 0
+    history = []
+    seen: dict[tuple[int, int], int] = {}   # how often a pair was found
+    relocated: dict[int, int] = {}          # relocations per terminal
+    stuck: dict[int, int] = {}              # rounds a segment has been in a violation
+    dirty = pad = near = None               # nodes whose segment moved in the last round; padded radii
+    margin = MARGIN_PLANAR if planar else MARGIN_3D
+    for rnd in range(max_rounds):
+        flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
+        # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
+        # pad_a + pad_b + eps when last checked stays clear while neither segment moves or
+        # outgrows its pad; every other pair is checked again (radii follow every repair,
+        # the equal pressure drop spreads a change to the siblings).
+        if pad is not None:
+            pad = np.concatenate([pad, np.full(len(parent) - len(pad), np.nan)])
+            changed = dirty | ~(radius <= pad)
+            pad[changed] = (1 + NEAR_SLACK) * radius[changed]
+            keep = ~changed[near.a] & ~changed[near.b]
+            near = find_violations(x, parent, radius, tree, epsilon, changed=changed,
+                                   also=(near.a[keep], near.b[keep]), pad=pad)
+        if pad is None or len(near.violated()) == 0:     # first round, or confirm the last
+            pad = (1 + NEAR_SLACK) * radius
+            near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
+        viol = near.violated()
+        history.append(len(viol))
+        if len(viol) == 0:
+            log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
+                     n_repaired, n_terminals_moved, rnd)
+            return RepairResult(x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved,
+                                history)
+        indices: dict[int, SegmentIndex] = {}
+        kids = children_table(parent)          # the topology is fixed within a round
+        dirty = np.zeros(len(parent), bool)
+
+        def touch(node):
+            """Mark the segments that end or start at ``node`` as moved."""
+            dirty[node] = True
+            dirty[kids[node][kids[node] >= 0]] = True
+
+        def other_trees(i, x=x, parent=parent, radius=radius):
+            """Segments of all trees but i at the start of this round (built once per round)."""
+            if i not in indices:
+                segs = np.flatnonzero((parent >= 0) & (tree != i))
+                indices[i] = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs])
+            return indices[i]
+
+        for seg in np.unique(np.concatenate([viol.a, viol.b])).tolist():
+            stuck[seg] = stuck.get(seg, 0) + 1
+        deficit = viol.required - viol.distance
+        pa, pb = x[parent[viol.a]], x[parent[viol.b]]
+        ca = pa + viol.s[:, None] * (x[viol.a] - pa)
+        cb = pb + viol.t[:, None] * (x[viol.b] - pb)
+        split_seg, split_s, split_off = [], [], []
+        # one repair per segment and round: the pair with the worse deficit first
+        for i in np.argsort(-deficit):
+            a, b = int(viol.a[i]), int(viol.b[i])
+            if dirty[a] or dirty[b]:
+                continue
+            movers = _movers(viol, i, x, parent, fixed, radius, ca, cb)
+            key = (min(a, b), max(a, b))
+            seen[key] = seen.get(key, 0) + 1
+            # (3D only: in a crowded plane a moved terminal's own segment finds new neighbours)
+            thick = not planar and max(radius[a], radius[b]) > THICK_RATIO * min(radius[a], radius[b])
+            if not planar and max(stuck[a], stuck[b]) > STUCK_ROUNDS:
+                m, sm = (a, viol.s[i]) if radius[a] <= radius[b] else (b, viol.t[i])
+                ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
+                ends = [e for e in ends if not fixed[e] and parent[e] >= 0]
+                reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
+                if ends and relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
+                                          planar, locator, rng, other_trees, reach=reach, improve_only=True):
+                    touch(ends[0])
+                    n_repaired += 1
+                    continue
+            if seen[key] > PUSHES_BEFORE_RELOCATION or thick:
+                terms = [c for c in movers if c.pinned and c.node >= 0 and parent[c.node] >= 0]
+                if terms and relocated.get(terms[0].node, 0) < MAX_RELOCATIONS and relocate_node(
+                        x, parent, kids, tree, radius, terms[0].node, viol.required[i], epsilon,
+                        planar, locator, rng, other_trees):
+                    relocated[terms[0].node] = relocated.get(terms[0].node, 0) + 1
+                    touch(terms[0].node)
+                    n_repaired += 1
+                    n_terminals_moved += 1
+                    continue
+            extra = margin * (1 + seen[key] // ESCALATE_EVERY)
+            for c in movers:
+                at_node, sm, m = c.node, c.s, c.segment
+                lateral = c.away * np.array([1.0, 1.0, 0.0]) if planar else c.away   # terminals stay in the plane
+                if c.pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
+                    # a terminal too close to the other vessel: move the terminal itself
+                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * lateral / np.linalg.norm(lateral)
+                    if locator.contains(target[None])[0]:
+                        x[at_node] = target
+                        touch(at_node)
+                        n_repaired += 1
+                        n_terminals_moved += 1
+                        break
+                    continue
+                if c.pinned:                         # a root: step off it
+                    sm = float(np.clip(sm, 0.1, 0.9))
+                    at_node = -1
+                if planar:
+                    sign = 1.0 if infos[tree[m]].kind == "supply" else -1.0
+                    if abs(c.away[2]) > 1e-12:
+                        sign = float(np.sign(c.away[2]))
+                    direction = np.array([0.0, 0.0, sign])
+                else:
+                    norm = np.linalg.norm(c.away)
+                    other = b if m == a else a
+                    if norm > 1e-12:
+                        direction = c.away / norm
+                    else:
+                        direction = np.cross(x[m] - x[parent[m]], x[other] - x[parent[other]])
+                        direction /= max(np.linalg.norm(direction), 1e-300)
+                amount = (deficit[i] + extra * viol.required[i]) * direction
+                base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
+                if not planar and not locator.contains((base + amount)[None])[0]:
+                    continue
+                if at_node >= 0:
+                    x[at_node] = base + amount
+                    touch(at_node)
+                else:
+                    split_seg.append(m)
+                    split_s.append(sm)
+                    split_off.append(amount)
+                    dirty[m] = True
+                n_repaired += 1
+                break
+        x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s,
+                                                np.reshape(split_off, (-1, 3)))
+        dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
+        if rnd % 5 == 0 or len(viol) < 20:
+            log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
+    flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
+    raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
+                    f"({history[-1]} left; history {history[-10:]})",
+                    Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow, pressure=pressure,
+                           active=np.ones(len(parent), bool), trees=tuple(infos)))
