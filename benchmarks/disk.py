@@ -18,6 +18,7 @@ import xarray as xr
 import yaml
 from _common import ROOT, write
 
+from liverstudy.analysis.histograms import weighted_stats
 from liverstudy.grow import law
 
 
@@ -39,8 +40,9 @@ def main():
     cfg = yaml.safe_load(Path(args.config).read_text())
     t0 = time.perf_counter()
     if not args.no_run:
-        subprocess.run([str(Path(sys.executable).parent / "snakemake"), "--cores", "2", "--configfile", args.config,
-                        "--rerun-incomplete", "-q", "progress"], cwd=ROOT, check=True)
+        snakemake = str(Path(sys.executable).parent / "snakemake")
+        subprocess.run([snakemake, "--cores", "2", "--configfile", args.config, "--rerun-incomplete",
+                        "-q", "progress"], cwd=ROOT, check=True)
     wall = time.perf_counter() - t0 if not args.no_run else None
     name = cfg["study"]["name"]
     growth_file = sorted((ROOT / "results" / name).glob("**/grow-k_plus~0.01/growth.nc"))[0]
@@ -55,15 +57,15 @@ def main():
         with open(tsv) as fh:
             row = next(csv.DictReader(fh, delimiter="\t"))
         rules[str(tsv.relative_to(ROOT / "results" / name / "benchmarks"))] = {
-            "s": float(row["s"]), "max_rss_mib": float(row["max_rss"]) if row["max_rss"] not in ("-", "NA") else None}
+            "s": float(row["s"]),
+            "max_rss_mib": float(row["max_rss"]) if row["max_rss"] not in ("-", "NA") else None}
     a0 = float(ds.attrs["volume_initial"])
     res = {
         "config": str(Path(args.config).relative_to(ROOT)), "growth_file": str(growth_file.relative_to(ROOT)),
         "cells": int(ds.sizes["cell"]), "area_mesh_mm2": a0,
         "area_t0_mm2": float(ds.volume.sel(time_h=0.0)), "area_t300_mm2": float(ds.volume.isel(time_h=-1)),
         "paper_area_t0_mm2": 314.16, "paper_area_t300_mm2": 627.08,
-        "theta_end": {"min": float(theta_end.min()), "mean": float(np.average(theta_end, weights=w)),
-                      "max": float(theta_end.max()), "std": float(np.sqrt(np.average((theta_end - np.average(theta_end, weights=w)) ** 2, weights=w))),
+        "theta_end": {**dict(zip(("min", "mean", "max", "std"), weighted_stats(theta_end, w))),
                       "quantiles_5_50_95": np.quantile(theta_end, [0.05, 0.5, 0.95]).tolist()},
         "q_supply_mean_by_time": dict(zip(map(float, ds.time_h.values), map(float, ds.q_supply_mean.values))),
         "law_alone_theta_300h": float(pred[-1]), "law_alone_area_300h_mm2": a0 * float(pred[-1]),

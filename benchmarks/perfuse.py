@@ -96,15 +96,17 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
                                                                        rtol=rtol))
             info = prob.solve()
             mb = prob.mass_balance()
-            rec.update(dofs=prob.n_dofs, assembly_s=round(prob.assembly_seconds, 3), coupled_solve_s=round(info.seconds, 3),
+            rec.update(dofs=prob.n_dofs, assembly_s=round(prob.assembly_seconds, 3),
+                       coupled_solve_s=round(info.seconds, 3),
                        coupled_iterations=info.iterations, residual=info.residual,
                        mass_balance_relative=mb["mass_balance_relative"])
             single = single_compartment_solves(prob, rtol)
             rec["single_compartment"] = single
             rec["three_single_s"] = round(sum(s["seconds"] for s in single), 3)
             rec["coupled_over_three_single"] = round(info.seconds / rec["three_single_s"], 3)
-            fs = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative", rtol=rtol,
-                                                                     preconditioner="fieldsplit", max_it=5000))
+            split = dict(PERFUSION, degree=2, solver="iterative", rtol=rtol, preconditioner="fieldsplit",
+                         max_it=5000)
+            fs = PerfusionProblem.from_config(dm, fields_of(c), split)
             try:
                 fi = fs.solve()
                 rec.update(fieldsplit_iterations=fi.iterations, fieldsplit_solve_s=round(fi.seconds, 3))
@@ -131,12 +133,14 @@ def disk(rtol):
         dm = dolfinx_mesh(mesh, tmp)
         for solver in ("direct", "iterative"):
             t0 = time.perf_counter()
-            prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver=solver, rtol=rtol))
+            pc = dict(PERFUSION, degree=2, solver=solver, rtol=rtol)
+            prob = PerfusionProblem.from_config(dm, fields_of(c), pc)
             setup = time.perf_counter() - t0
             info = prob.solve()
             cells = prob.cell_results()
             mb = prob.mass_balance()
-            rec[solver] = {"dofs": prob.n_dofs, "setup_s": round(setup, 3), "assembly_s": round(prob.assembly_seconds, 3),
+            rec[solver] = {"dofs": prob.n_dofs, "setup_s": round(setup, 3),
+                           "assembly_s": round(prob.assembly_seconds, 3),
                            "solve_s": round(info.seconds, 3), "iterations": info.iterations,
                            "mass_balance_relative": mb["mass_balance_relative"]}
             prob.destroy()

@@ -101,14 +101,16 @@ def test_trees_step_is_reproducible(cli, tmp_path, disk_mesh):
         cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", tmp_path / name / "trees.nc", check=True)
     with xr.open_dataset(tmp_path / "a/trees.nc") as a, xr.open_dataset(tmp_path / "b/trees.nc") as b:
         assert a.equals(b) and a.attrs["liverstudy_config_hash"] == b.attrs["liverstudy_config_hash"]
-        assert a.attrs["supply_stat_n_terminals"] == 40 and a.attrs["drain_stat_murray_exponent_median"] == pytest.approx(3)
+        assert a.attrs["supply_stat_n_terminals"] == 40
+        assert a.attrs["drain_stat_murray_exponent_median"] == pytest.approx(3)
     assert (tmp_path / "a/trees.vtp").read_bytes() == (tmp_path / "b/trees.vtp").read_bytes()
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
         "trees-statistics.csv", "trees-statistics.md", "trees.nc", "trees.vtp"]
 
 
 @pytest.mark.parametrize("sets, code, message", [
-    (["--set", "trees.networks.supply.root=[0, 30, 0]"], 1, "trees.networks.supply.root = [0.0, 30.0, 0.0] lies outside"),
+    (["--set", "trees.networks.supply.root=[0, 30, 0]"], 1,
+     "trees.networks.supply.root = [0.0, 30.0, 0.0] lies outside"),
     (["--set", "trees.networks.supply.terminals=0"], 2, "'trees.networks.supply.terminals' = 0 is invalid"),
     (["--set", "trees.networks.drain.kind=vein"], 2, "'trees.networks.drain.kind' = \"vein\" is invalid"),
     (["--set", "domain.kind=ellipsoid"], 1, "is 2D but domain.kind = ellipsoid is 3D"),

@@ -43,8 +43,8 @@ def test_forward_euler_matches_its_closed_form_exactly(theta_plus):
 @pytest.mark.parametrize("theta_plus", [1.5, 2.0, 3.0])
 def test_euler_converges_to_the_continuous_solution_at_first_order(theta_plus):
     t = np.array([50.0, 150.0, 300.0])
-    errs = [np.abs(law.integrate(t, 1.0, 0.01, 1.0, theta_plus, dt) - continuous_closed_form(t, 0.01, theta_plus)).max()
-            for dt in (2.0, 1.0, 0.5)]
+    exact = continuous_closed_form(t, 0.01, theta_plus)
+    errs = [np.abs(law.integrate(t, 1.0, 0.01, 1.0, theta_plus, dt) - exact).max() for dt in (2.0, 1.0, 0.5)]
     assert errs[0] < 0.01                        # the Euler error at dt = 2 h
     assert errs[0] / errs[1] == pytest.approx(2.0, rel=0.05) and errs[1] / errs[2] == pytest.approx(2.0, rel=0.05)
 
@@ -169,7 +169,8 @@ def _fields(mesh_np, scale=1.0):
     K = np.broadcast_to(0.5 * np.eye(d), (m, d, d)).copy()
     ring = (np.linalg.norm(xc, axis=1) > 4.0).astype(float)
     return Coefficients(K_supply=K, K_drain=K.copy(), beta_supply=np.full(m, 10.0), beta_drain=np.full(m, 10.0),
-                        beta_out=50.0 * ring, p_out=np.zeros(m), source_in=scale * (1 + 0.5 * np.cos(xc[:, 0])) * 0.1)
+                        beta_out=50.0 * ring, p_out=np.zeros(m),
+                        source_in=scale * (1 + 0.5 * np.cos(xc[:, 0])) * 0.1)
 
 
 def test_doubled_inflow_doubles_q_at_t0_and_growth_relieves_it(disk):

@@ -201,7 +201,8 @@ def test_doubling_the_inflow_doubles_q_supply(disk):
     mesh = compat.read_mesh(xdmf)
     c = _random(mesh_np)
     c = replace(c, p_out=np.zeros_like(c.p_out))
-    one, two = (PerfusionProblem(mesh, cc, K_MICRO, degree=1, solver="direct") for cc in (c, c.scaled(source_in=2.0)))
+    one, two = (PerfusionProblem(mesh, cc, K_MICRO, degree=1, solver="direct")
+                for cc in (c, c.scaled(source_in=2.0)))
     one.solve()
     two.solve()
     q1, q2 = one.cell_results()["q_supply"], two.cell_results()["q_supply"]

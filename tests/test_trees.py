@@ -76,7 +76,8 @@ def _f(x, parent, scale):
 @pytest.mark.parametrize("relocate", [0, 2])
 def test_annealing_delta_f_is_exact(relocate):
     rng = np.random.default_rng(4)
-    x, parent, fixed = hierarchical_tree(np.array([0.0, 10.0, 0.0]), np.pad(rng.uniform(-7, 7, (300, 2)), ((0, 0), (0, 1))))
+    terminals = np.pad(rng.uniform(-7, 7, (300, 2)), ((0, 0), (0, 1)))
+    x, parent, fixed = hierarchical_tree(np.array([0.0, 10.0, 0.0]), terminals)
     nt = subtree_terminal_counts(parent)
     f0 = _f(x, parent, 1.0)
     res = anneal(x, parent, nt, ~fixed, 1.0, 20000, 1e-2, 1e-5, 8, seed=5, relocate=relocate)

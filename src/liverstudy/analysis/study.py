@@ -2,7 +2,7 @@
 
 study.nc has one dimension per swept key (coordinates named by the dotted key) when the runs
 form a full grid, else a ``run`` dimension with the keys as coordinates; plus time_h, step
-and bin from the growth files (DESIGN.md, study file).
+and bin from the growth files (docs/design.md, "Study file").
 """
 from __future__ import annotations
 

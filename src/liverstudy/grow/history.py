@@ -39,15 +39,22 @@ def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarra
     stats = [interior_stats(s["q_supply"], cell_volume, on_boundary) for s in snap]
     th = np.array(h.theta_stats)
     data = {
-        "theta": (("time_h", "cell"), np.array([s["theta"] for s in snap]), {"units": "1", "long_name": "growth factor theta"}),
+        "theta": (("time_h", "cell"), np.array([s["theta"] for s in snap]),
+                  {"units": "1", "long_name": "growth factor theta"}),
         "q_supply": (("time_h", "cell"), np.array([s["q_supply"] for s in snap]),
                      {"units": "s-1", "long_name": "q_supply in the current configuration"}),
-        "J": (("time_h", "cell"), np.array([s["J"] for s in snap]), {"units": "1", "long_name": "cell mean of det F"}),
+        "J": (("time_h", "cell"), np.array([s["J"] for s in snap]),
+              {"units": "1", "long_name": "cell mean of det F"}),
         "volume": ("time_h", volume_at, {"units": vol_units, "long_name": "domain volume (area in 2D)"}),
-        "q_supply_max": ("time_h", [s["max"] for s in stats], {"units": "s-1", "long_name": "max q_supply, interior cells"}),
-        "q_supply_mean": ("time_h", [s["mean"] for s in stats], {"units": "s-1", "long_name": "volume-weighted mean q_supply, interior cells"}),
-        "q_supply_std": ("time_h", [s["std"] for s in stats], {"units": "s-1", "long_name": "volume-weighted std q_supply, interior cells"}),
-        "q_supply_histogram": (("time_h", "bin"), hist, {"units": "1", "long_name": "relative frequency of q_supply (cell-volume weighted, boundary cells left out)"}),
+        "q_supply_max": ("time_h", [s["max"] for s in stats],
+                         {"units": "s-1", "long_name": "max q_supply, interior cells"}),
+        "q_supply_mean": ("time_h", [s["mean"] for s in stats],
+                          {"units": "s-1", "long_name": "volume-weighted mean q_supply, interior cells"}),
+        "q_supply_std": ("time_h", [s["std"] for s in stats],
+                         {"units": "s-1", "long_name": "volume-weighted std q_supply, interior cells"}),
+        "q_supply_histogram": (("time_h", "bin"), hist,
+                               {"units": "1", "long_name": "relative frequency of q_supply "
+                                "(cell-volume weighted, boundary cells left out)"}),
         "q_bin_centre": ("bin", centres, {"units": "s-1", "long_name": "q_supply histogram bin centre"}),
         "q_equi": ("cell", q_equi, {"units": "s-1", "long_name": "homeostatic q_supply at the material points"}),
         "cell_volume": ("cell", cell_volume, {"units": vol_units, "long_name": "reference cell volume"}),
@@ -56,7 +63,8 @@ def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarra
         "step_time_h": ("step", step_t, {"units": "h", "long_name": "time of each step"}),
     }
     for k, name in enumerate(("min", "mean", "max", "std")):
-        data[f"step_theta_{name}"] = ("step", th[:, k], {"units": "1", "long_name": f"theta {name} (volume weighted)"})
+        data[f"step_theta_{name}"] = ("step", th[:, k],
+                                      {"units": "1", "long_name": f"theta {name} (volume weighted)"})
     for name, vals, ln in (("step_newton_iterations", h.newton_iterations, "mechanics Newton iterations"),
                            ("step_perfusion_iterations", h.perfusion_iterations, "perfusion solver iterations"),
                            ("step_seconds", h.step_seconds, "wall time of the step [s]"),

@@ -1,4 +1,4 @@
-"""The coupled growth time loop (DESIGN.md, growth coupling per time step).
+"""The coupled growth time loop (docs/design.md, "Coupling per time step").
 
 For t_n = 0, dt, ..., t_end (one staggered pass per step, not iterated):
 
@@ -78,7 +78,8 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
         pinfo = perf.solve()
         mech.set_theta(theta)
         ninfo = mech.solve(step=f"{n} (t = {t:g} h)")
-        q = comm.bcast(compat.function_to_cell_values(cellwise.cell_means(mesh, q_current, g["quadrature_degree"])),
+        q_cells = cellwise.cell_means(mesh, q_current, g["quadrature_degree"])
+        q = comm.bcast(compat.function_to_cell_values(q_cells),
                        root=0)
         vol = mech.current_volume()
         hist.step_time_h.append(float(t))
@@ -88,7 +89,8 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
         hist.perfusion_iterations.append(pinfo.iterations)
         hist.mass_balance.append(perf.mass_balance()["mass_balance_relative"])
         if any(abs(t - ot) < 1e-9 for ot in out_times):
-            hist.snapshots[float(t)] = {"theta": theta.copy(), "q_supply": q, "J": comm.bcast(mech.J_cells(), root=0),
+            hist.snapshots[float(t)] = {"theta": theta.copy(), "q_supply": q,
+                                        "J": comm.bcast(mech.J_cells(), root=0),
                                         "volume": vol}
             if on_output is not None:
                 on_output(float(t), mech, hist.snapshots[float(t)])

@@ -81,10 +81,12 @@ def run(growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Pa
             hist = run_growth(dmesh, coeff, q_equi, p_ref, g, perfusion, cell_volume, on_output)
         if comm.rank == 0:
             attrs = {"total_time_s": time.perf_counter() - t0, "n_steps": len(hist.step_time_h),
-                     "mean_step_s": float(np.mean(hist.step_seconds)), "pressure_reference": g["pressure_reference"],
+                     "mean_step_s": float(np.mean(hist.step_seconds)),
+                     "pressure_reference": g["pressure_reference"],
                      "staggered_iterations_per_step": 1, "q_histogram_max": q_max,
                      "volume_initial": float(mesh_np.volume()), **prov}
-            gds = to_dataset(hist, cell_volume, on_boundary, q_equi, g["histogram_bins"], q_max, attrs, mesh_np.dim)
+            gds = to_dataset(hist, cell_volume, on_boundary, q_equi, g["histogram_bins"], q_max, attrs,
+                             mesh_np.dim)
             write_growth(gds, tmp.growth)
             plot_growth(gds, tmp.volume_png, tmp.theta_png, tmp.histograms_png)
             tmp.q_table.write_text(q_table(gds))

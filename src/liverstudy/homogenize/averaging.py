@@ -259,7 +259,7 @@ def point_sums(centers: np.ndarray, points: np.ndarray, weights: np.ndarray, R: 
     if len(points) == 0 or len(centers) == 0:
         return S
     grid = Grid.build(points, centers, R, dim)
-    _point_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(np.asarray(points, float)[:, :dim]),
-                np.ascontiguousarray(w), grid.origin, grid.spacing, grid.shape, grid.start, grid.items,
-                float(R), dim, S)
+    pts = np.ascontiguousarray(np.asarray(points, float)[:, :dim])
+    _point_sums(_pad3(np.asarray(centers, float)[:, :dim]), pts, np.ascontiguousarray(w), grid.origin,
+                grid.spacing, grid.shape, grid.start, grid.items, float(R), dim, S)
     return S

@@ -87,7 +87,8 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
     attrs = {
         "av_radius": float(av_radius), "r_thresh": float(r_thresh), "sigma": sigma,
         "av_volume": av_volume(av_radius, mesh.dim),
-        "av_shape": "ball" if mesh.dim == 3 else "disk of radius av_radius times 1 mm thickness, in-plane components",
+        "av_shape": "ball" if mesh.dim == 3 else
+                    "disk of radius av_radius times 1 mm thickness, in-plane components",
         "eta": float(eta),
         "p_micro_ref_supply": sup.micro_pressure, "p_micro_ref_drain": drn.micro_pressure,
         "Q_perf_supply": sup.flow, "Q_perf_drain": drn.flow,

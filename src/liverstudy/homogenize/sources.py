@@ -3,7 +3,7 @@
 theta(x) = sum_u Q_u G_sigma(x - x_u) (paper, source term theta_in). Each Gaussian is
 integrated over the cells within 4 sigma (degree-2 quadrature) and rescaled so that its
 cell integrals sum to one over the *discrete* domain: sum_c source_c V_c = sum_u Q_u
-exactly (DESIGN.md: we accept no mass error). An outlet whose Gaussian misses every
+exactly (docs/design.md, "Sources": we accept no mass error). An outlet whose Gaussian misses every
 quadrature point (sigma far below the cell size) puts its flow into its nearest cell.
 """
 from __future__ import annotations

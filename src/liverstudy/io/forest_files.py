@@ -1,4 +1,4 @@
-"""Forest files: netCDF (the contract of DESIGN.md) and a VTK polydata (.vtp) beside it for ParaView."""
+"""Forest files: netCDF (docs/design.md, "Forest file") and a VTK polydata (.vtp) beside it for ParaView."""
 from __future__ import annotations
 
 import base64

@@ -38,7 +38,7 @@ def dolfinx_mesh_path(mesh_path: Path) -> Path:
 
 
 def source_cells(mesh_path: Path, n_cells: int) -> np.ndarray:
-    """Cells of the source (healthy) mesh that the cells of this mesh came from (resect step); identity otherwise."""
+    """Cells of the source (healthy) mesh that this mesh's cells came from (resect step); identity otherwise."""
     extra = read_summary(mesh_path)
     cells = np.asarray(extra.get("source_cells", np.arange(n_cells)), dtype=np.int64)
     if len(cells) != n_cells:

@@ -1,4 +1,4 @@
-"""Provenance attributes carried by every output file (DESIGN.md, file contracts)."""
+"""Provenance attributes carried by every output file (docs/design.md, "File contracts")."""
 from __future__ import annotations
 
 import functools

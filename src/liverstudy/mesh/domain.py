@@ -15,7 +15,7 @@ class Mesh:
 
     points: (n, gdim) node coordinates [mm]; gdim = 2 for the disk, 3 otherwise.
     cells: (m, gdim + 1) node indices; this order is *the* cell index of every
-    per-cell array in the project (DESIGN.md, file contracts).
+    per-cell array in the project (docs/design.md, "File contracts").
     facets: (k, gdim) node indices of the boundary facets.
     """
 

@@ -1,4 +1,4 @@
-"""User surfaces (STL, OBJ, PLY, OFF, VTK/VTU) read through meshio (the mesh step's input) as points and triangles."""
+"""User surfaces (STL, OBJ, PLY, OFF, VTK/VTU), the mesh step's input, read by meshio as points and triangles."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Per-cell results of a perfusion solve (DESIGN.md perfusion file) and its mass balance."""
+"""Per-cell results of a perfusion solve (docs/design.md, "Perfusion file") and its mass balance."""
 from __future__ import annotations
 
 import numpy as np

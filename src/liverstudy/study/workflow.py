@@ -65,7 +65,10 @@ class Study:
 
     def outputs(self, step: str, resect: str | None = None) -> dict[str, str]:
         """Every file the step writes (name -> path pattern), as the rule declares them."""
-        main = self.study_file(OUTPUTS[step].MAIN) if step in ("collect", "report") else self.pattern(step, resect=resect)
+        if step in ("collect", "report"):
+            main = self.study_file(OUTPUTS[step].MAIN)
+        else:
+            main = self.pattern(step, resect=resect)
         return {k: str(v) for k, v in OUTPUTS[step].at(main).files().items()}
 
     def directories(self, step: str) -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-"""The forest: all vascular trees of a case as flat node arrays (DESIGN.md, forest file).
+"""The forest: all vascular trees of a case as flat node arrays (docs/design.md, "Forest file").
 
 A node's segment is the one that ends in it (the segment is identified by its distal
 node), so segment values (radius, flow) live on nodes and are NaN on roots.

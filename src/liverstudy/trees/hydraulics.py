@@ -1,4 +1,4 @@
-"""Final hydraulics of a tree with fixed geometry (DESIGN.md, final hydraulics).
+"""Final hydraulics of a tree with fixed geometry (docs/design.md, "Final hydraulics").
 
 Flows: every active terminal draws Q_perf / N_active; Kirchhoff sums them up the tree.
 Radii: Murray's r_p^3 = sum r_c^3 at every branching and the same pressure drop

@@ -1,7 +1,7 @@
 """Exact segment-segment distances between trees, with a KD-tree broad phase.
 
 Two vessels a, b of different trees intersect when the distance between their axes is
-at most r_a + r_b + epsilon (DESIGN.md, non-intersection).
+at most r_a + r_b + epsilon (docs/design.md, "Non-intersection").
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tree power with Murray radii: f = sum_a w_a l_a, w_a = kappa Q_a^(2/3) (paper eqs. tree-power, radius-murray)."""
+"""Tree power with Murray radii: f = sum_a w_a l_a, w_a = kappa Q_a^(2/3) (eqs. tree-power, radius-murray)."""
 from __future__ import annotations
 
 import math

@@ -11,7 +11,7 @@ from .hydraulics import forest_hydraulics
 
 def remodel_forest(forest: Forest, displacement: Callable[[np.ndarray], np.ndarray], eta: float) -> Forest:
     """Nodes moved by u(x) (mm -> mm, shape (n, 3)); flows from the active terminals, radii and
-    pressures recomputed with Murray's law and the tree's pressure drop (DESIGN.md, final hydraulics).
+    pressures recomputed with Murray's law and the tree's pressure drop (docs/design.md, "Final hydraulics").
     Orphans move but keep radius, no flow and inactive."""
     x = forest.position + np.asarray(displacement(forest.position), float)
     flow, radius, pressure = forest_hydraulics(x, forest.parent, forest.tree, forest.trees, eta,

@@ -246,7 +246,8 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 lateral = c.away * np.array([1.0, 1.0, 0.0]) if planar else c.away   # terminals stay in the plane
                 if c.pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
                     # a terminal too close to the other vessel: move the terminal itself
-                    target = x[at_node] + (deficit[i] + extra * viol.required[i]) * lateral / np.linalg.norm(lateral)
+                    push = (deficit[i] + extra * viol.required[i]) / np.linalg.norm(lateral)
+                    target = x[at_node] + push * lateral
                     if locator.contains(target[None])[0]:
                         x[at_node] = target
                         touch(at_node)
