@@ -10,7 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT_DIR = ROOT / "results" / "benchmarks"
+#: where the JSON (and PNG) files go; the test suite points it at a temporary folder
+OUT_DIR = Path(os.environ.get("LIVERSTUDY_BENCHMARK_DIR", ROOT / "results" / "benchmarks"))
 
 
 def machine() -> dict:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-import yaml
 from _common import ROOT, write
 
+from liverstudy import config as lsconfig
 from liverstudy.analysis.histograms import weighted_stats
 from liverstudy.grow import law
 
@@ -37,7 +37,7 @@ def main():
     ap.add_argument("--name", default="disk")
     ap.add_argument("--no-run", action="store_true", help="only analyse the results already there")
     args = ap.parse_args()
-    cfg = yaml.safe_load(Path(args.config).read_text())
+    cfg = lsconfig.load(args.config)
     t0 = time.perf_counter()
     if not args.no_run:
         snakemake = str(Path(sys.executable).parent / "snakemake")
@@ -45,7 +45,8 @@ def main():
                         "-q", "progress"], cwd=ROOT, check=True)
     wall = time.perf_counter() - t0 if not args.no_run else None
     name = cfg["study"]["name"]
-    growth_file = sorted((ROOT / "results" / name).glob("**/grow-k_plus~0.01/growth.nc"))[0]
+    results = ROOT / cfg["study"]["results_dir"] / name
+    growth_file = sorted(results.glob("**/grow-k_plus~0.01/growth.nc"))[0]
     ds = xr.open_dataset(growth_file)
     g = cfg["growth"]
     pred = law_alone(g["k_plus"], g["m_plus"], g["theta_plus"], g["dt_h"], g["t_end_h"],
@@ -53,15 +54,15 @@ def main():
     theta_end = ds["theta"].isel(time_h=-1).values
     w = ds["cell_volume"].values
     rules = {}
-    for tsv in (ROOT / "results" / name / "benchmarks").glob("**/*.tsv"):
+    for tsv in (results / "benchmarks").glob("**/*.tsv"):
         with open(tsv) as fh:
             row = next(csv.DictReader(fh, delimiter="\t"))
-        rules[str(tsv.relative_to(ROOT / "results" / name / "benchmarks"))] = {
+        rules[str(tsv.relative_to(results / "benchmarks"))] = {
             "s": float(row["s"]),
             "max_rss_mib": float(row["max_rss"]) if row["max_rss"] not in ("-", "NA") else None}
     a0 = float(ds.attrs["volume_initial"])
     res = {
-        "config": str(Path(args.config).relative_to(ROOT)), "growth_file": str(growth_file.relative_to(ROOT)),
+        "config": str(args.config), "growth_file": str(growth_file),
         "cells": int(ds.sizes["cell"]), "area_mesh_mm2": a0,
         "area_t0_mm2": float(ds.volume.sel(time_h=0.0)), "area_t300_mm2": float(ds.volume.isel(time_h=-1)),
         "paper_area_t0_mm2": 314.16, "paper_area_t300_mm2": 627.08,

@@ -1,7 +1,9 @@
 """Mesh sizes, measures and timings: the paper's disk and the liver-like organ at several sizes.
 
-    .venv/bin/python benchmarks/mesh.py   ->  results/benchmarks/mesh.json
+    .venv/bin/python benchmarks/mesh.py [--disk-mesh-size 0.125 0.4] [--liver-mesh-size 8 5 3.5]
+        ->  results/benchmarks/mesh.json
 """
+import argparse
 import math
 
 from _common import peak_rss_mib, timer, write
@@ -25,15 +27,19 @@ def run(name, fn, exact=None):
 
 
 def main():
-    cases = [
-        run("disk r=10 h=0.125 (paper)", lambda: generate.disk(10.0, 0.125), math.pi * 100),
-        run("disk r=10 h=0.4 (default study)", lambda: generate.disk(10.0, 0.4), math.pi * 100),
-        run("ellipsoid 10x8x6 h=0.5", lambda: generate.ellipsoid((10, 8, 6), 0.5),
-            4 / 3 * math.pi * 480),
-    ]
-    for h in (8.0, 5.0, 3.5):
-        cases.append(run(f"liver scale=1 h={h}", lambda h=h: generate.liver(1.0, h)))
-    write("mesh", {"cases": cases})
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--disk-mesh-size", type=float, nargs="*", default=[0.125, 0.4],
+                    help="0.125 is the paper's disk, 0.4 the default study's")
+    ap.add_argument("--ellipsoid-mesh-size", type=float, nargs="*", default=[0.5])
+    ap.add_argument("--liver-mesh-size", type=float, nargs="*", default=[8.0, 5.0, 3.5])
+    ap.add_argument("--name", default="mesh")
+    args = ap.parse_args()
+    cases = [run(f"disk r=10 h={h}", lambda h=h: generate.disk(10.0, h), math.pi * 100)
+             for h in args.disk_mesh_size]
+    cases += [run(f"ellipsoid 10x8x6 h={h}", lambda h=h: generate.ellipsoid((10, 8, 6), h), 4 / 3 * math.pi * 480)
+              for h in args.ellipsoid_mesh_size]
+    cases += [run(f"liver scale=1 h={h}", lambda h=h: generate.liver(1.0, h)) for h in args.liver_mesh_size]
+    write(args.name, {"cases": cases})
 
 
 if __name__ == "__main__":

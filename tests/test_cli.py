@@ -1,5 +1,6 @@
 """The command line: help, validation errors, mesh outputs."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -148,3 +149,68 @@ def test_homogenize_step_and_bad_input(cli, tmp_path, disk_mesh):
     proc = cli("homogenize", "--mesh", ball, "--trees", trees, "--out", bad / "h.nc")
     assert proc.returncode == 1 and "is 3D but --trees" in proc.stderr
     assert not bad.exists()
+
+
+def test_a_front_door_from_python_gives_the_cli_result(cli, tmp_path, disk_mesh):
+    """liverstudy.homogenize.step.run is what `liverstudy homogenize` calls: same files, same numbers."""
+    import xarray as xr
+
+    from liverstudy import config as lsconfig
+    from liverstudy.homogenize import step
+    from liverstudy.io.layout import HomogenizeOutputs
+    trees = tmp_path / "trees.nc"
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees, check=True)
+    cli("homogenize", "--mesh", disk_mesh, "--trees", trees, "--set", "homogenization.av_radius=2",
+        "--out", tmp_path / "cli" / "homogenized.nc", check=True)
+    cfg = lsconfig.load(None, ["homogenization.av_radius=2"])
+    outs = step.run(cfg["homogenization"], disk_mesh, trees, tmp_path / "py" / "homogenized.nc")
+    assert outs == HomogenizeOutputs.at(tmp_path / "py" / "homogenized.nc")
+    assert sorted(p.name for p in (tmp_path / "py").iterdir()) == sorted(p.name for p in outs.paths())
+    with xr.open_dataset(tmp_path / "cli" / "homogenized.nc") as a, xr.open_dataset(outs.coefficients) as b:
+        assert a.equals(b)      # data and coordinates identical
+        assert a.attrs["liverstudy_config_hash"] == b.attrs["liverstudy_config_hash"]
+
+
+def test_every_step_writes_exactly_its_declared_outputs(cli, tmp_path, disk_mesh):
+    from liverstudy.io.layout import ResectOutputs, TreesOutputs
+    trees = TreesOutputs.at(tmp_path / "t" / "trees.nc")
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees.trees, check=True)
+    assert sorted(p.name for p in trees.trees.parent.iterdir()) == sorted(p.name for p in trees.paths())
+    cut = ResectOutputs.at(tmp_path / "r" / "trees.nc")
+    cli("resect", "--mesh", disk_mesh, "--trees", trees.trees, "--set", "resection.plane={point: [3, 0, 0], "
+        "normal: [1, 0, 0]}", "--out", cut.trees, check=True)
+    assert sorted(p.name for p in cut.trees.parent.iterdir()) == sorted(p.name for p in cut.paths())
+
+
+def test_sparse_trees_never_give_impossible_pressures(cli, tmp_path):
+    """Disk h = 0.8, 500 + 500 terminals: some AVs hold no lower vessels. No source goes there; AV 1 mm is refused
+    with a message naming the cells and the keys to change, AV 2 mm solves within the trees' pressures."""
+    import xarray as xr
+    sets = ["--set", "domain.mesh_size=0.8", "--set", "trees.networks.supply.terminals=500",
+            "--set", "trees.networks.drain.terminals=500", "--set", "perfusion.degree=1"]
+    mesh, trees = tmp_path / "mesh.msh", tmp_path / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    for av in (1, 2):
+        coeff = tmp_path / f"h{av}" / "homogenized.nc"
+        cli("homogenize", *sets, "--set", f"homogenization.av_radius={av}", "--mesh", mesh, "--trees", trees,
+            "--out", coeff, check=True)
+        with xr.open_dataset(coeff) as h:
+            empty = (h["beta_supply"] == 0).values
+            assert np.all(h["source_in"].values[empty] == 0.0)
+            assert float((h["source_in"] * h["cell_volume"]).sum()) == pytest.approx(80.0, rel=1e-12)
+            assert h.attrs["cells_without_supply"] == int(empty.sum())
+            if av == 1:
+                assert empty.sum() > 0 and h.attrs["inflow_displaced_fraction"] > 0
+        out = tmp_path / f"p{av}" / "perfusion.nc"
+        proc = cli("perfuse", *sets, "--mesh", mesh, "--coefficients", coeff, "--out", out)
+        if av == 1:
+            assert proc.returncode == 1 and "outside the possible pressures [-0.4, 0.8] kPa" in proc.stderr
+            assert re.search(r"\d+ cells hold no lower-hierarchy supplying", proc.stderr), proc.stderr
+            assert "homogenization.av_radius" in proc.stderr and not out.parent.exists()
+        else:
+            assert proc.returncode == 0, proc.stderr
+            with xr.open_dataset(out) as p:
+                for c in ("supply", "micro", "drain"):
+                    assert -0.4 <= float(p[f"p_{c}"].min()) and float(p[f"p_{c}"].max()) <= 0.8
+                assert abs(p.attrs["mass_balance_relative"]) < 1e-10

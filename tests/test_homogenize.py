@@ -172,19 +172,39 @@ def test_sources_conserve_the_inflow_exactly(sigma):
     pts = np.pad(rng.uniform(-9.5, 9.5, (50, 2)), ((0, 0), (0, 1)))
     pts = pts[np.linalg.norm(pts, axis=1) < 9.8]
     Q = rng.uniform(0.1, 3.0, len(pts))
-    per_cell = spread(mesh, pts, Q, sigma, max_pairs=5000)[:, 0]      # several chunks
+    per_cell = spread(mesh, pts, Q, sigma, max_pairs=5000).per_cell[:, 0]      # several chunks
     assert per_cell.sum() == pytest.approx(Q.sum(), rel=1e-12)
     assert np.all(per_cell >= 0)
-    assert np.allclose(per_cell, spread(mesh, pts, Q, sigma)[:, 0], rtol=1e-12, atol=1e-15)
+    assert np.allclose(per_cell, spread(mesh, pts, Q, sigma).per_cell[:, 0], rtol=1e-12, atol=1e-15)
 
 
 def test_homogenized_mass_balance_and_sigma_independence():
     f = _two_level_forest()
     mesh = meshgen.disk(5.0, 0.5)
+    thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())        # the four thin segments are the compartment
     totals = []
     for sigma in (0.1, 0.5, None):
-        c = homogenize(mesh, f, 1.0, 0.05, sigma, ETA)
+        c = homogenize(mesh, f, 1.0, thresh, sigma, ETA)
         assert abs(c.attrs["mass_balance_in_relative"]) < 1e-12
         assert abs(c.attrs["mass_balance_out_relative"]) < 1e-12
         totals.append(np.sum(c.source_in * c.cell_volume))
     assert np.allclose(totals, 8.0, rtol=1e-12)
+    # below every vessel radius there is no compartment to carry the sources: refused, naming the keys
+    with pytest.raises(ValueError, match="no averaging volume holds lower-hierarchy supply vessels.*r_thresh"):
+        homogenize(mesh, f, 1.0, 0.05, None, ETA)
+
+
+def test_sources_go_only_where_the_compartment_exists_and_mass_stays_exact():
+    mesh = meshgen.disk(10.0, 0.5)
+    rng = np.random.default_rng(4)
+    pts = np.pad(rng.uniform(-6, 6, (40, 2)), ((0, 0), (0, 1)))
+    Q = rng.uniform(0.1, 3.0, len(pts))
+    allowed = mesh.centroids()[:, 0] < 1.3              # no compartment at x > 1.3 mm
+    res = spread(mesh, pts, Q, 1.5, allowed=allowed)
+    assert np.all(res.per_cell[~allowed] == 0.0)
+    assert res.per_cell.sum() == pytest.approx(Q.sum(), rel=1e-12)
+    # the displaced share of each outlet is the part of its own unrestricted Gaussian beyond x = 1.3
+    for i in (0, 7, 23):
+        alone = spread(mesh, pts[i:i + 1], np.ones(1), 1.5).per_cell[:, 0]
+        assert res.displaced[i] == pytest.approx(alone[~allowed].sum(), rel=1e-9, abs=1e-14)
+    assert 0 < res.displaced.max() <= 1 and spread(mesh, pts, Q, 1.5).displaced.max() == 0.0

@@ -135,7 +135,7 @@ def test_mesh_files_keep_cell_order(tmp_path):
     mesh = generate.disk(5.0, 0.5)
     out = write_mesh(mesh, tmp_path / "mesh.msh", {"liverstudy_step": "mesh"})
     for key in ("msh", "xdmf"):
-        back = read_mesh(out[key])
+        back = read_mesh(getattr(out, key))
         assert np.array_equal(back.cells, mesh.cells)
         assert np.array_equal(back.points, mesh.points)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mesh.h5", "mesh.json", "mesh.msh", "mesh.xdmf"]

@@ -237,13 +237,13 @@ def test_validation_names_the_variable():
         validate(c.scaled(beta_out=0.0), 10, 2)
 
 
-def _coefficients_file(path, mesh, c: Coefficients):
+def _coefficients_file(path, mesh, c: Coefficients, attrs: dict | None = None):
     d = mesh.dim
     data = {k: ("cell", getattr(c, k)) for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
     data.update(K_supply=(("cell", "i", "j"), c.K_supply), K_drain=(("cell", "i", "j"), c.K_drain),
                 cell_volume=("cell", mesh.cell_volumes()),
                 centroid=(("cell", "xyz"), np.pad(mesh.centroids(), ((0, 0), (0, 3 - d)))))
-    xr.Dataset(data, attrs={"av_radius": 1.0, "r_thresh": 0.1}).to_netcdf(path)
+    xr.Dataset(data, attrs={"av_radius": 1.0, "r_thresh": 0.1, **(attrs or {})}).to_netcdf(path)
     assert set(COEFF_FIELDS) - {"sink_rate", "p_supply_bar", "p_drain_bar"} <= set(data)
 
 
@@ -322,3 +322,43 @@ def test_cells_without_lower_vessels_fail_without_and_follow_p_micro_with_the_be
     cells = prob.cell_results()
     deep = mesh_np.centroids()[:, 0] > 3.5          # cells whose dofs see no supplying vessel
     assert np.abs(cells["p_supply"][deep] - cells["p_micro"][deep]).max() < 1e-3 * np.abs(cells["p_micro"]).max()
+
+
+# --------------------------------------------------------------------------- physical plausibility
+
+def test_a_pressure_outside_the_trees_range_is_an_error_naming_compartment_and_key(disk):
+    from liverstudy.perfuse.bounds import PerfusionError, PressureBounds
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    free = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="direct")
+    free.solve()
+    p = free.p.x.array.reshape(-1, 3)
+    lo, hi = float(p.min()), float(p.max())
+    wide = PressureBounds(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo), 1.0)      # 0.4 span each side: room
+    PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="direct", bounds=wide).solve()
+    narrow = PressureBounds(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo), 0.5)    # 0.2 each side: too little
+    prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="direct", bounds=narrow)
+    with pytest.raises(PerfusionError, match=r"p_(supply|micro|drain) reaches .* kPa at x = \(.*\) mm, outside "
+                                             r"the possible pressures .*perfusion.pressure_tolerance = 0.5 x inflow factor 1"):
+        prob.solve()
+    assert narrow.low == pytest.approx(lo + 0.1 * (hi - lo)) and narrow.high == pytest.approx(hi - 0.1 * (hi - lo))
+
+
+def test_cli_refuses_impossible_pressures_and_writes_nothing(disk, cli, tmp_path):
+    mesh_np, _, d = disk
+    coeff = tmp_path / "homogenized.nc"
+    _coefficients_file(coeff, mesh_np, _random(mesh_np), {"tree_pressure_min": 0.0, "tree_pressure_max": 0.01})
+    out = tmp_path / "out" / "perfusion.nc"
+    proc = cli("perfuse", "--mesh", d / "mesh.msh", "--coefficients", coeff, "--out", out)
+    assert proc.returncode == 1 and "outside the possible pressures" in proc.stderr
+    assert "homogenization.av_radius" in proc.stderr
+    assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_the_pressure_window_widens_with_the_inflow_factor():
+    from liverstudy.perfuse.bounds import PressureBounds
+    healthy = PressureBounds.of({"tree_pressure_min": 0.0, "tree_pressure_max": 0.4}, 1.0)
+    assert (healthy.low, healthy.high) == pytest.approx((-0.4, 0.8))
+    tripled = PressureBounds.of({"tree_pressure_min": -0.2, "tree_pressure_max": 0.4, "tree_inflow_factor": 3.0}, 0.5)
+    assert (tripled.low, tripled.high) == pytest.approx((-0.2 - 0.9, 0.4 + 0.9))
+    assert PressureBounds.of({"av_radius": 1.0}, 1.0) is None      # hand-made coefficients: nothing to check

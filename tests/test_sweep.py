@@ -60,3 +60,32 @@ def test_sets_from_folders():
                                                  "homogenization.av_radius": 5.0}
     assert S.sets_for("mesh", folders) == {"domain.mesh_size": 0.25}
     assert S.cli_sets({"domain.mesh_size": 0.25}) == "--set domain.mesh_size=0.25"
+
+
+def test_code_version_covers_what_each_step_imports():
+    """The hash of a step covers every module its front door reaches, and nothing it cannot reach."""
+    from liverstudy.study.code import PACKAGE_DIR, module_closure
+    from liverstudy.study.workflow import code_version
+
+    def files(step_module):
+        return {p.relative_to(PACKAGE_DIR).as_posix() for p in module_closure(step_module)}
+
+    grow = files("liverstudy.grow.step")
+    assert {"grow/loop.py", "grow/history.py", "perfuse/problem.py", "perfuse/forms.py", "fem/compat.py",
+            "homogenize/coefficients.py", "io/coefficients_files.py", "trees/remodel.py", "logs.py"} <= grow
+    assert "trees/annealing.py" not in grow and "homogenize/averaging.py" not in grow
+    trees = files("liverstudy.trees.step")
+    assert {"trees/repair.py", "trees/annealing.py", "mesh/locate.py", "seeding.py"} <= trees
+    assert not any(f.startswith(("fem/", "perfuse/", "grow/")) for f in trees)     # no DOLFINx for trees
+    mesh = files("liverstudy.mesh.step")
+    assert "mesh/surface_files.py" in mesh and not any(f.startswith("trees/") for f in mesh)
+    assert code_version("grow") != code_version("perfuse") and code_version("grow").startswith("0.")
+
+
+def test_a_run_s_swept_values_are_read_from_its_folders():
+    path = ("results/s/mesh-mesh_size~0.5/trees-seed~2/resect-base/homogenize-av_radius~1,r_thresh~0.05/"
+            "perfuse-base/grow-k_plus~0.00001/growth.nc")
+    assert S.values_of_path(path) == {"domain.mesh_size": 0.5, "trees.seed": 2, "homogenization.av_radius": 1.0,
+                                      "homogenization.r_thresh": 0.05, "growth.k_plus": 1e-5}
+    assert isinstance(S.values_of_path(path)["trees.seed"], int)
+    assert S.values_of_path("elsewhere/growth.nc") == {}

@@ -11,6 +11,7 @@ import xarray as xr
 import yaml
 
 from conftest import ROOT
+from liverstudy.io.layout import OUTPUTS
 
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 pytestmark = pytest.mark.workflow
@@ -93,6 +94,18 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
                  f"{grow}/growth.nc", f"{grow}/growth.xdmf", f"{grow}/growth-q_supply.md",
                  f"{grow}/remodelled-trees/trees-t4h.vtp"):
         assert (run / name).exists(), name
+    # every file a job leaves in its folder is a declared output of its rule (subfolders: later stages)
+    for step, main in (("mesh", "mesh.msh"), ("trees", "trees-base/trees.nc"),
+                       ("resect", "trees-base/resect-base/trees.nc"),
+                       ("homogenize", "trees-base/healthy/homogenize-base/homogenized.nc"),
+                       ("perfuse", "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.nc"),
+                       ("grow", f"{grow}/growth.nc")):
+        declared = {p.name for p in OUTPUTS[step].at(run / main).paths()}
+        folder = (run / main).parent
+        found = {p.name for p in folder.iterdir() if p.is_file() or p.name in declared}
+        assert found == declared, (step, found ^ declared)
+    assert sorted(p.name for p in (run / grow / "remodelled-trees").iterdir() if not p.name.startswith(".")) == [
+        "trees-t0h.nc", "trees-t0h.vtp", "trees-t4h.nc", "trees-t4h.vtp"]
     study = wd / "results/default/study/study.nc"
     with xr.open_dataset(study) as ds:
         assert ds["volume"].dims == ("growth.k_plus", "time_h")

@@ -344,6 +344,14 @@ properties:
           Where an averaging volume holds no lower-hierarchy vessel, beta_supply and beta_drain are
           raised to beta_floor x their median so that p_supply / p_drain follow p_micro there
           (symmetric exchange: mass stays exact); 0 disables and such cells make the solve fail.
+      pressure_tolerance:
+        type: number
+        minimum: 0
+        default: 1.0
+        description: >-
+          Every perfusion solve checks that all pressures lie within the trees' node pressures
+          [p_min, p_max] widened by this fraction of p_max - p_min on both sides; a solution outside
+          is an error (the coefficients cannot carry the flow somewhere), never an output.
       preconditioner:
         enum: [gamg, fieldsplit]
         default: gamg

@@ -25,8 +25,10 @@ from ..analysis.histograms import weighted_stats
 from ..fem import cellwise, compat
 from ..logs import Progress, get_logger
 from ..homogenize.coefficients import Coefficients
+from ..perfuse.bounds import PerfusionError
 from ..perfuse.postprocess import flow_densities
 from ..perfuse.problem import PerfusionProblem
+from ..perfuse.solver import SolverError
 from . import law
 from .history import GrowthHistory
 from .mechanics import Mechanics
@@ -75,7 +77,10 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
     progress = Progress("growth", len(steps), log, interval=10.0, unit="step")
     for n, t in enumerate(steps):
         t0 = time.perf_counter()
-        pinfo = perf.solve()
+        try:
+            pinfo = perf.solve()
+        except (SolverError, PerfusionError) as exc:
+            raise type(exc)(f"perfusion at growth step {n} (t = {t:g} h): {exc}") from None
         mech.set_theta(theta)
         ninfo = mech.solve(step=f"{n} (t = {t:g} h)")
         q_cells = cellwise.cell_means(mesh, q_current, g["quadrature_degree"])

@@ -59,6 +59,30 @@ def _compartment_fields(mesh: Mesh, forest: Forest, comp: Compartment, R: float,
     return K, beta, p_bar
 
 
+def _carries(K: np.ndarray, beta: np.ndarray, name: str, av_radius: float, r_thresh: float) -> np.ndarray:
+    """Cells where compartment ``name`` exists (its AV holds lower-hierarchy vessels: K and beta > 0)."""
+    ok = (beta > 0) & (np.trace(K, axis1=1, axis2=2) > 0)
+    if not ok.any():
+        raise ValueError(f"no averaging volume holds lower-hierarchy {name} vessels (radius <= "
+                         f"homogenization.r_thresh = {r_thresh:g} mm within homogenization.av_radius = "
+                         f"{av_radius:g} mm): raise r_thresh or av_radius, or use more terminals")
+    return ok
+
+
+def _share(displaced: np.ndarray, flow: np.ndarray) -> float:
+    """Flow-weighted share of the outlets' Gaussians that had to move to cells where the compartment exists."""
+    total = float(np.sum(flow))
+    return float(np.sum(displaced * flow)) / total if total else 0.0
+
+
+def _pressure_range(forest: Forest) -> dict:
+    """Lowest and highest node pressure of the active trees [kg mm^-1 s^-2] and the factor on their inflow
+    (resection.inflow_factor of a resected forest): the range perfusion must stay in."""
+    p = forest.pressure[forest.active & np.isfinite(forest.pressure)]
+    return {"tree_pressure_min": float(p.min()), "tree_pressure_max": float(p.max()),
+            "tree_inflow_factor": float(forest.attrs.get("inflow_factor", 1.0))}
+
+
 def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
                source_sigma: float | None, eta: float) -> Coefficients:
     """All per-cell coefficients of the three-compartment model for one AV radius."""
@@ -70,11 +94,16 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
     K_s, beta_s, p_s = _compartment_fields(mesh, forest, comps["supply"], av_radius, eta)
     K_d, beta_d, p_d = _compartment_fields(mesh, forest, comps["drain"], av_radius, eta)
     sup, drn = comps["supply"], comps["drain"]
-    source_in = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma)[:, 0] / vol
+    # sources and sinks only where their compartment exists: elsewhere nothing could carry them
+    has_supply = _carries(K_s, beta_s, "supply", av_radius, r_thresh)
+    has_drain = _carries(K_d, beta_d, "drain", av_radius, r_thresh)
+    inflow_spread = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma, allowed=has_supply)
+    source_in = inflow_spread.per_cell[:, 0] / vol
     # outflow: distributed drain outlet flows, their pressures, and the coefficient that passes them
     q_out = drn.outlet_flow
-    sums = spread(mesh, forest.position[drn.outlets], np.stack([q_out, q_out * forest.pressure[drn.outlets]], 1),
-                  sigma)
+    outflow_spread = spread(mesh, forest.position[drn.outlets],
+                            np.stack([q_out, q_out * forest.pressure[drn.outlets]], 1), sigma, allowed=has_drain)
+    sums = outflow_spread.per_cell
     sink_rate = sums[:, 0] / vol
     with np.errstate(invalid="ignore", divide="ignore"):
         p_out = np.where(sums[:, 0] > 0, sums[:, 1] / sums[:, 0], 0.0)
@@ -96,6 +125,10 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
         "n_lower_supply": int(len(sup.lower)), "n_lower_drain": int(len(drn.lower)),
         "n_upper_supply": int(len(sup.upper)), "n_upper_drain": int(len(drn.upper)),
         "inflow": inflow, "outflow_distributed": outflow,
+        "cells_without_supply": int(np.sum(~has_supply)), "cells_without_drain": int(np.sum(~has_drain)),
+        "inflow_displaced_fraction": _share(inflow_spread.displaced, sup.outlet_flow),
+        "outflow_displaced_fraction": _share(outflow_spread.displaced, q_out),
+        **_pressure_range(forest),
         "mass_balance_in": inflow - float(sup.outlet_flow.sum()),
         "mass_balance_in_relative": (inflow - sup.flow) / sup.flow if sup.flow else 0.0,
         "mass_balance_out_relative": (outflow - drn.flow) / drn.flow if drn.flow else 0.0,

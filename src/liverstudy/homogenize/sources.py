@@ -8,6 +8,8 @@ quadrature point (sigma far below the cell size) puts its flow into its nearest 
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -21,13 +23,20 @@ QUADRATURE = {
 }
 
 
+class Spread(NamedTuple):
+    per_cell: np.ndarray       # (m, k) per-cell sums of value x weight
+    displaced: np.ndarray      # (n,) share of each point's Gaussian that fell on cells not allowed
+
+
 def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
-           max_pairs: int = 2_000_000) -> np.ndarray:
+           allowed: np.ndarray | None = None, max_pairs: int = 2_000_000) -> Spread:
     """Per-cell sums of values_u * w_uc, w_uc the normalised Gaussian weight of point u on cell c.
 
     values (n,) or (n, k); for each point the weights sum to one over the cells, so
-    result.sum(axis=0) == values.sum(axis=0) to round-off. Points are processed in
-    chunks of at most ``max_pairs`` (point, cell) pairs, so memory stays bounded.
+    per_cell.sum(axis=0) == values.sum(axis=0) to round-off. With ``allowed`` (bool per cell)
+    only those cells receive weight: each Gaussian is renormalised over them, and a point
+    whose Gaussian reaches none of them goes to its nearest allowed cell. Points are processed
+    in chunks of at most ``max_pairs`` (point, cell) pairs, so memory stays bounded.
     """
     if not sigma > 0:
         raise ValueError(f"homogenization.source_sigma must be > 0, got {sigma}")
@@ -35,11 +44,17 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
     vals = vals[:, None] if vals.ndim == 1 else vals
     d = mesh.dim
     centroids = mesh.centroids()
+    ok = np.ones(len(centroids), bool) if allowed is None else np.asarray(allowed, bool)
+    if not ok.any():
+        raise ValueError("no cell may receive the outlets' flow")
     kd = cKDTree(centroids)
+    kd_ok = kd if ok.all() else cKDTree(centroids[ok])
+    ok_cells = np.flatnonzero(ok)
     pts = np.asarray(points, float)[:, :d]
     vol = mesh.cell_volumes()
     reach = 4.0 * sigma + float(np.max(np.linalg.norm(mesh.points[mesh.cells] - centroids[:, None], axis=2)))
     out = np.zeros((len(mesh.cells), vals.shape[1]))
+    displaced = np.zeros(len(pts))
     probe = pts[np.linspace(0, len(pts) - 1, min(len(pts), 32)).astype(int)] if len(pts) else pts
     per_point = max([1] + [len(h) for h in kd.query_ball_point(probe, reach)])
     chunk = max(1, max_pairs // per_point)
@@ -52,10 +67,14 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
         qp = np.einsum("qv,cvk->cqk", QUADRATURE[d], mesh.points[mesh.cells[cells]])
         r2 = np.sum((qp - p[rows][:, None, :]) ** 2, axis=2)
         g = np.exp(-0.5 * r2 / sigma**2).mean(axis=1) * vol[cells]
+        whole = np.bincount(rows, weights=g, minlength=len(p))
+        g = np.where(ok[cells], g, 0.0)
         total = np.bincount(rows, weights=g, minlength=len(p))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            displaced[lo:lo + chunk] = np.where(whole > 0, 1.0 - total / whole, 1.0 - ok[kd.query(p)[1]])
         empty = np.flatnonzero(total <= 0)
-        if len(empty):                          # sigma below the mesh resolution
-            _, nearest = kd.query(p[empty])
+        if len(empty):                          # sigma below the mesh resolution, or no allowed cell reached
+            nearest = ok_cells[kd_ok.query(p[empty])[1]]
             rows = np.concatenate([rows, empty])
             cells = np.concatenate([cells, nearest])
             g = np.concatenate([g, np.ones(len(empty))])
@@ -63,4 +82,4 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
         w = g / total[rows]
         for k in range(vals.shape[1]):
             out[:, k] += np.bincount(cells, weights=vals[lo:lo + chunk][rows, k] * w, minlength=len(out))
-    return out
+    return Spread(out, displaced)

@@ -20,6 +20,7 @@ from petsc4py import PETSc
 from ..fem import compat
 from ..homogenize.coefficients import Coefficients
 from . import postprocess
+from .bounds import PressureBounds, check_pressures
 from .forms import bilinear_form, coefficient_functions, linear_form
 from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
 
@@ -28,10 +29,10 @@ class PerfusionProblem:
     def __init__(self, mesh, coefficients: Coefficients, K_micro: float, degree: int = 2, solver: str = "auto",
                  direct_max_dofs: int = 300_000, rtol: float = 1e-10, max_it: int = 1000,
                  preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
-                 quadrature_degree: int | None = None):
+                 quadrature_degree: int | None = None, bounds: PressureBounds | None = None):
         if not K_micro > 0:
             raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
-        self.mesh, self.degree, self.F, self.K_micro = mesh, degree, F, float(K_micro)
+        self.mesh, self.degree, self.F, self.K_micro, self.bounds = mesh, degree, F, float(K_micro), bounds
         self.P = compat.pressure_space(mesh, degree)
         self.p = dolfinx.fem.Function(self.P, name="pressures")
         self.coefficients = coefficient_functions(mesh, coefficients, K_micro, F)
@@ -50,12 +51,14 @@ class PerfusionProblem:
     @classmethod
     def from_config(cls, mesh, coefficients: Coefficients, perfusion: dict, F=None,
                     quadrature_degree: int | None = None) -> "PerfusionProblem":
-        """The problem as the ``perfusion`` config section sets it up (K_micro, degree, solver...)."""
+        """The problem as the ``perfusion`` config section sets it up (K_micro, degree, solver, the pressure
+        check against the trees' pressures recorded in the coefficients)."""
         p = perfusion
         return cls(mesh, coefficients, p["K_micro"], degree=p["degree"], solver=p["solver"],
                    direct_max_dofs=p["direct_max_dofs"], rtol=p["rtol"], max_it=p["max_it"],
                    preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
-                   quadrature_degree=quadrature_degree)
+                   quadrature_degree=quadrature_degree,
+                   bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]))
 
     def assemble(self) -> None:
         t0 = time.perf_counter()
@@ -69,11 +72,14 @@ class PerfusionProblem:
         self.assembly_seconds = time.perf_counter() - t0
 
     def solve(self) -> SolveInfo:
-        """Assemble (again: F may have changed) and solve; raises SolverError on failure."""
+        """Assemble (again: F may have changed) and solve; SolverError if the solver fails, PerfusionError
+        if a pressure leaves the trees' range (``bounds``)."""
         self.assemble()
         x = compat.petsc_vec(self.p)
         info = self.solver.solve(self.A, self.b, x)
         self.p.x.scatter_forward()
+        if self.bounds is not None:
+            check_pressures(self.p, self.bounds)
         return info
 
     def split(self) -> list:

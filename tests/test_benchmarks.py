@@ -1,0 +1,63 @@
+"""Every benchmark script runs at a tiny size and writes its JSON, so none of them rots."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from conftest import ROOT
+
+pytestmark = pytest.mark.slow
+
+TINY_LIVER = ["--liver-mesh-size", "14"]
+CASES = {
+    "mesh": ["--disk-mesh-size", "1.0", "--ellipsoid-mesh-size", "2.0", *TINY_LIVER],
+    "trees": ["--skip-disk", "--sizes", "150", "300", "--liver-mesh-size", "14"],
+    "homogenize": ["--skip-disk", "--skip-brute-force", "--liver-terminals", "200", *TINY_LIVER],
+    "perfuse": ["--skip-disk", "--liver-terminals", "1000", "--liver-mesh-size", "16", "14",
+                "--liver-av-radius", "25"],
+}
+
+
+def _run(script, args, out_dir):
+    env = dict(os.environ, LIVERSTUDY_BENCHMARK_DIR=str(out_dir))
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / f"{script}.py"), *args, "--name", script],
+                          capture_output=True, text=True, env=env, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    res = json.loads((out_dir / f"{script}.json").read_text())
+    assert res["benchmark"] == script and res["machine"]["cpu_count"] >= 1
+    return res
+
+
+@pytest.mark.parametrize("script", list(CASES))
+def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
+    res = _run(script, CASES[script], tmp_path)
+    if script == "mesh":
+        assert abs(res["cases"][0]["relative_error"]) < 0.05 and len(res["cases"]) == 3
+    elif script == "trees":
+        assert [c["statistics"][0]["n_terminals"] for c in res["liver_scaling"]] == [150, 300]
+        assert all(c["attrs"]["violation_history"][-1] == 0 for c in res["liver_scaling"])
+    elif script == "homogenize":
+        assert abs(res["liver"][0]["mass_balance_in_relative"]) < 1e-12
+    else:
+        sizes = res["liver"]["sizes"]
+        assert len(sizes) == 2 and all(abs(s["mass_balance_relative"]) < 1e-6 for s in sizes)
+
+
+def test_disk_benchmark_runs_a_tiny_study(tmp_path):
+    cfg = {"study": {"name": "bench-tiny", "results_dir": str(tmp_path / "results"),
+                     "sweep": {"homogenization.av_radius": [5.0], "growth.k_plus": [0.01]}},
+           "domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
+           "trees": {"annealing": {"rounds": 1},
+                     "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0,
+                                             "root_pressure": 0.4},
+                                  "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}},
+           "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},
+           "perfusion": {"degree": 1},
+           "growth": {"k_plus": 0.01, "t_end_h": 10.0, "output_times_h": [0.0, 10.0]}}
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    res = _run("disk", ["--config", str(config)], tmp_path)
+    assert res["area_t300_mm2"] > res["area_t0_mm2"] > 0.95 * res["paper_area_t0_mm2"]
