@@ -14,3 +14,8 @@ def rng(seed: int, *purpose: str | int) -> np.random.Generator:
     """
     words = [zlib.crc32(str(p).encode()) for p in purpose]
     return np.random.default_rng(np.random.SeedSequence([int(seed), *words]))
+
+
+def stream_seed(seed: int, *purpose: str | int) -> int:
+    """An integer seed (< 2^31) drawn from ``rng(seed, *purpose)``, for compiled kernels that seed themselves."""
+    return int(rng(seed, *purpose).integers(2**31 - 1))

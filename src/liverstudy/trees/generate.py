@@ -19,7 +19,7 @@ from ..logs import get_logger
 from ..mesh.domain import Mesh
 from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM
 from ..mesh.locate import MeshLocator
-from ..seeding import rng as seeded_rng
+from ..seeding import rng as seeded_rng, stream_seed
 from .annealing import anneal
 from .forest import Forest, TreeError, TreeInfo, levels, subtree_terminal_counts
 from .geometry import optimize_geometry, weighted_length
@@ -152,7 +152,7 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
         factor = acfg["cooling"] ** k
         a = anneal(x, parent, nt, ~fixed, scale, int(acfg["swaps_per_node"] * len(parent)),
                    acfg["t_start"] * mean_seg * factor, acfg["t_end"] * mean_seg * factor,
-                   acfg["neighbours"], seed + 7919 * k, acfg["relocate"])
+                   acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"])
         parent, x = a.parent, a.position
         lv = levels(parent)
         nt, w = _weights(parent, lv, scale)
@@ -269,8 +269,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
 
     builds = []
     for i, (info, root, term) in enumerate(zip(infos, roots, terminals)):
-        b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"] * 1000 + i,
-                          name=info.name)
+        b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"], name=info.name)
         b.report["short_segments_left"] = enforce_min_length(b.x, b.parent, b.fixed, cfg["min_length"])
         if mesh.dim == 3:
             b.report["outside_segments_left"] = pull_inside(b.x, b.parent, b.fixed, locator,
@@ -286,7 +285,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
         x = separate_planar(x, parent, fixed, tree, radius, infos, eps)
     t_repair = time.perf_counter()
     rep = repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator, cfg["repair_rounds"],
-                               np.random.default_rng(12345))
+                               seeded_rng(cfg["seed"], "repair"))
     x, parent, tree, flow, radius, pressure = rep.x, rep.parent, rep.tree, rep.flow, rep.radius, rep.pressure
 
     checks = check_hydraulics(x, parent, Hydraulics(flow, radius, pressure), eta)
