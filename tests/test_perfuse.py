@@ -338,8 +338,9 @@ def test_a_pressure_outside_the_trees_range_is_an_error_naming_compartment_and_k
     PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="direct", bounds=wide).solve()
     narrow = PressureBounds(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo), 0.5)    # 0.2 each side: too little
     prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="direct", bounds=narrow)
-    with pytest.raises(PerfusionError, match=r"p_(supply|micro|drain) reaches .* kPa at x = \(.*\) mm, outside "
-                                             r"the possible pressures .*perfusion.pressure_tolerance = 0.5 x inflow factor 1"):
+    message = (r"p_(supply|micro|drain) reaches .* kPa at x = \(.*\) mm, outside the possible pressures "
+               r".*perfusion.pressure_tolerance = 0.5 x inflow factor 1")
+    with pytest.raises(PerfusionError, match=message):
         prob.solve()
     assert narrow.low == pytest.approx(lo + 0.1 * (hi - lo)) and narrow.high == pytest.approx(hi - 0.1 * (hi - lo))
 
@@ -359,6 +360,7 @@ def test_the_pressure_window_widens_with_the_inflow_factor():
     from liverstudy.perfuse.bounds import PressureBounds
     healthy = PressureBounds.of({"tree_pressure_min": 0.0, "tree_pressure_max": 0.4}, 1.0)
     assert (healthy.low, healthy.high) == pytest.approx((-0.4, 0.8))
-    tripled = PressureBounds.of({"tree_pressure_min": -0.2, "tree_pressure_max": 0.4, "tree_inflow_factor": 3.0}, 0.5)
+    attrs = {"tree_pressure_min": -0.2, "tree_pressure_max": 0.4, "tree_inflow_factor": 3.0}
+    tripled = PressureBounds.of(attrs, 0.5)
     assert (tripled.low, tripled.high) == pytest.approx((-0.2 - 0.9, 0.4 + 0.9))
     assert PressureBounds.of({"av_radius": 1.0}, 1.0) is None      # hand-made coefficients: nothing to check
