@@ -228,3 +228,32 @@ def test_the_explicit_staggering_converges_at_first_order_in_dt(disk):
     d3 = end[1.0] - end[0.5]
     assert d2 / d3 == pytest.approx(2.0, rel=0.15) and d1 / d2 == pytest.approx(2.0, rel=0.25)
     assert abs(d2) < 5e-3 * end[0.5]        # first order: the error at dt = 2 h is about d2, 0.3 %
+
+
+# --------------------------------------------------------------------------- independent oracles of the stress law
+
+def _constant_value(mesh, expr, shape):
+    """A spatially constant UFL tensor evaluated by integrating its components over the mesh."""
+    vol = cellwise.integral(mesh, 1.0 + 0 * ufl.SpatialCoordinate(mesh)[0], 2)
+    return np.array([[cellwise.integral(mesh, expr[i, j], 4) / vol for j in range(shape)] for i in range(shape)])
+
+
+@pytest.mark.parametrize("which", ["disk", "ball"])
+def test_first_piola_matches_the_hand_derived_stress_at_random_states(which, request):
+    """P = theta^(-1/d) [mu (Fe - Fe^-T) + lambda ln Je Fe^-T] - J p F^-T with Fe = theta^(-1/d) F
+    (from Psi = lambda/8 ln^2 I3 + mu/2 (I1 - d - ln I3)), at a non-symmetric F, theta != 1, p != 0."""
+    _, mesh = request.getfixturevalue(which)
+    d = mesh.geometry.dim
+    E, nu = 5.0, 0.35
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    mech = Mechanics(mesh, E, nu, alpha=0.0, u0=1.0)
+    rng = np.random.default_rng(7)
+    for theta, p in ((1.37, 0.21), (1.8, -0.4)):
+        F = np.eye(d) + 0.3 * rng.normal(size=(d, d))
+        assert np.linalg.det(F) > 0.2
+        Fe = theta ** (-1.0 / d) * F
+        Fe_invT = np.linalg.inv(Fe).T
+        want = theta ** (-1.0 / d) * (mu * (Fe - Fe_invT) + lam * np.log(np.linalg.det(Fe)) * Fe_invT) \
+            - np.linalg.det(F) * p * np.linalg.inv(F).T
+        got = _constant_value(mesh, mech.first_piola(ufl.as_matrix(F.tolist()), theta, p), d)
+        assert np.abs(got - want).max() < 1e-12 * np.abs(want).max()

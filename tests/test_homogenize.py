@@ -208,3 +208,16 @@ def test_sources_go_only_where_the_compartment_exists_and_mass_stays_exact():
         alone = spread(mesh, pts[i:i + 1], np.ones(1), 1.5).per_cell[:, 0]
         assert res.displaced[i] == pytest.approx(alone[~allowed].sum(), rel=1e-9, abs=1e-14)
     assert 0 < res.displaced.max() <= 1 and spread(mesh, pts, Q, 1.5).displaced.max() == 0.0
+
+
+def test_each_outlet_gaussian_is_centred_at_the_outlet_with_variance_d_sigma2():
+    """First and second moments of one outlet's spread over the cells: mean = outlet, trace of the covariance =
+    d sigma^2 (plus the cells' own spread, h^2/12-ish), for an outlet well inside the domain."""
+    mesh = meshgen.disk(10.0, 0.2)
+    sigma, outlet = 1.1, np.array([1.3, -0.7, 0.0])
+    w = spread(mesh, outlet[None], np.ones(1), sigma).per_cell[:, 0]
+    xc = mesh.centroids()
+    mean = (w[:, None] * xc).sum(axis=0)
+    assert np.linalg.norm(mean - outlet[:2]) < 0.01 * sigma
+    var = (w * ((xc - mean) ** 2).sum(axis=1)).sum()
+    assert var == pytest.approx(2 * sigma**2, rel=0.02)

@@ -364,3 +364,19 @@ def test_the_pressure_window_widens_with_the_inflow_factor():
     tripled = PressureBounds.of(attrs, 0.5)
     assert (tripled.low, tripled.high) == pytest.approx((-0.2 - 0.9, 0.4 + 0.9))
     assert PressureBounds.of({"av_radius": 1.0}, 1.0) is None      # hand-made coefficients: nothing to check
+
+
+def test_the_pull_back_is_J_F_inverse_K_F_inverse_transpose_under_shear():
+    """F = I + gamma e1 (x) e2 (not symmetric, so F^-1 K F^-T and F^-T K F^-1 differ) against numpy."""
+    from liverstudy.perfuse.forms import pulled_back
+    mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 2, 2, 2)
+    F = np.eye(3)
+    F[0, 1] = 0.45
+    F[2, 0] = -0.2
+    K = np.array([[2.0, 0.3, 0.1], [0.3, 1.5, -0.2], [0.1, -0.2, 0.7]])
+    want = np.linalg.det(F) * np.linalg.inv(F) @ K @ np.linalg.inv(F).T
+    expr = pulled_back(ufl.as_matrix(K.tolist()), ufl.as_matrix(F.tolist()))
+    got = np.array([[cellwise.integral(mesh, expr[i, j], 2) for j in range(3)] for i in range(3)])
+    assert np.abs(got - want).max() < 1e-13
+    wrong = np.linalg.det(F) * np.linalg.inv(F).T @ K @ np.linalg.inv(F)
+    assert np.abs(wrong - want).max() > 0.1           # the test can tell the two orders apart
