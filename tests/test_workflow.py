@@ -165,3 +165,51 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
     assert (wd / "results/default/study/report.md").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
+
+
+def test_a_cut_runs_through_the_whole_pipeline(tmp_path):
+    """Disk cut at x > 3 mm, inflow x 1.5: every number the cut should leave, read back independently."""
+    from scipy.spatial import cKDTree
+
+    from liverstudy.io.forest_files import read_forest
+    from liverstudy.io.mesh_files import read_mesh
+    cfg = dict(BASE, resection={"plane": {"point": [3.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]},
+                                "inflow_factor": 1.5})
+    wd = _workdir(tmp_path, cfg)
+    _snakemake(wd)
+    base = wd / "results/default/mesh-base"
+    healthy, remnant = read_mesh(base / "mesh.msh"), read_mesh(base / "trees-base/resect-base/mesh.msh")
+    # the remnant's cells are the healthy cells left of the plane, found by their centroids
+    keep = np.flatnonzero(healthy.centroids()[:, 0] <= 3.0)
+    dist, src = cKDTree(healthy.centroids()).query(remnant.centroids())
+    assert dist.max() < 1e-9 and sorted(src.tolist()) == keep.tolist()
+    assert remnant.volume() == pytest.approx(healthy.cell_volumes()[keep].sum(), rel=1e-12)
+    # growth compares against the healthy q_supply at the same material points
+    grow = base / "trees-base/resect-base/homogenize-base/perfuse-base/grow-base/growth.nc"
+    ref = base / "trees-base/healthy/homogenize-base/perfuse-base/perfusion.nc"
+    with xr.open_dataset(grow) as g, xr.open_dataset(ref) as h:
+        assert np.array_equal(g["q_equi"].values, h["q_supply"].values[src])
+        assert g["volume"].values[-1] > g["volume"].values[0]
+    # the resected forest: flows, sealed ends, orphans
+    before = read_forest(base / "trees-base/trees.nc")
+    after = read_forest(base / "trees-base/resect-base/trees.nc")
+    assert np.all(after.position[:, 0] <= 3.0)
+    kids = np.bincount(after.parent[after.parent >= 0], minlength=after.n_nodes)
+    for i, t in enumerate(after.trees):
+        mine = (after.tree == i) & after.active & (after.parent >= 0)
+        leaves = mine & (kids == 0)
+        q = after.flow[leaves]
+        terminal = q > 0
+        want = before.trees[i].flow * (1.5 if t.kind == "supply" else 1.0)
+        assert q[terminal].sum() == pytest.approx(want, rel=1e-12)          # all of it reaches the terminals
+        assert np.allclose(q[terminal], want / terminal.sum(), rtol=1e-12)   # spread evenly
+        assert np.all(q[~terminal] == 0.0)                                  # sealed ends carry nothing
+        inner = np.flatnonzero(mine & (kids > 0))
+        child_sum = np.bincount(after.parent[mine], weights=after.flow[mine], minlength=after.n_nodes)
+        assert np.allclose(after.flow[inner], child_sum[inner], rtol=1e-12)   # Kirchhoff on the active part
+        orphans = (after.tree == i) & ~after.active & (after.parent >= 0)
+        assert np.all(after.flow[orphans] == 0.0)
+    assert (~after.active).any()                            # the cut left orphans to check
+    moved = read_forest(grow.parent / "remodelled-trees/trees-t4h.nc")
+    assert np.array_equal(moved.active, after.active)
+    assert np.all(moved.flow[~moved.active & (moved.parent >= 0)] == 0)
