@@ -13,7 +13,10 @@ from liverstudy.study.sweep import HEALTHY
 min_version("8.0")
 
 
-configfile: "config/config.yaml"
+# A --configfile stands alone over the schema defaults; without one the default study is
+# config/config.yaml. --config KEY=VALUE overrides either, key by key.
+if not workflow.overwrite_configfiles:
+    workflow.configfile("config/config.yaml")
 
 
 try:

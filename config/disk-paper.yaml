@@ -5,7 +5,7 @@
 #   .venv/bin/snakemake --cores 2 --configfile config/disk-paper.yaml     (or benchmarks/disk.py)
 study:
   name: disk-paper
-  sweep:              # one value each: --configfile merges into config/config.yaml's sweep
+  sweep:              # one value each (benchmarks/disk.py reads the grow-k_plus~0.01 run)
     homogenization.av_radius: [1.0]
     growth.k_plus: [0.01]
 

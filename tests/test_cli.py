@@ -214,3 +214,41 @@ def test_sparse_trees_never_give_impossible_pressures(cli, tmp_path):
                 for c in ("supply", "micro", "drain"):
                     assert -0.4 <= float(p[f"p_{c}"].min()) and float(p[f"p_{c}"].max()) <= 0.8
                 assert abs(p.attrs["mass_balance_relative"]) < 1e-10
+
+
+def test_mismatched_inputs_and_impossible_cuts_are_refused(cli, tmp_path, disk_mesh):
+    trees = tmp_path / "trees.nc"
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees, check=True)     # disk r = 10 mm
+    small = tmp_path / "small" / "mesh.msh"
+    cli("mesh", "--set", "domain.radius=5", "--set", "domain.mesh_size=1", "--out", small, check=True)
+    out = tmp_path / "h" / "homogenized.nc"
+    proc = cli("homogenize", "--mesh", small, "--trees", trees, "--out", out)
+    assert proc.returncode == 1 and "was grown in another domain than --mesh" in proc.stderr
+    import json
+    summary = small.with_suffix(".json")                  # without the hash, the geometry still tells
+    meta = json.loads(summary.read_text())
+    summary.write_text(json.dumps({k: v for k, v in meta.items() if k != "domain_hash"}))
+    proc = cli("homogenize", "--mesh", small, "--trees", trees, "--out", out)
+    assert proc.returncode == 1 and "active nodes lie outside the bounding box of --mesh" in proc.stderr
+    cut = tmp_path / "r" / "trees.nc"
+    proc = cli("resect", "--mesh", disk_mesh, "--trees", trees, "--set",
+               "resection.plane={point: [30, 0, 0], normal: [1, 0, 0]}", "--out", cut)
+    assert proc.returncode == 1 and "removes no cell of --mesh" in proc.stderr and "resection.plane" in proc.stderr
+    assert not out.parent.exists() and not cut.parent.exists()
+
+
+def test_a_mesh_too_large_is_refused_before_meshing(cli, tmp_path):
+    out = tmp_path / "m" / "mesh.msh"
+    proc = cli("mesh", "--set", "domain.kind=liver", "--set", "domain.mesh_size=0.4", "--out", out)
+    assert proc.returncode == 1 and "would give about" in proc.stderr
+    assert "domain.max_cells = 5,000,000" in proc.stderr
+    assert not out.parent.exists()
+
+
+def test_a_killed_run_s_temporary_folder_is_removed_by_the_next_run(cli, tmp_path):
+    out = tmp_path / "m" / "mesh.msh"
+    stale = out.parent / ".mesh.msh.partial-killed"
+    stale.mkdir(parents=True)
+    (stale / "mesh.msh").write_text("half")
+    cli("mesh", "--set", "domain.mesh_size=2", "--out", out, check=True)
+    assert sorted(p.name for p in out.parent.iterdir()) == ["mesh.h5", "mesh.json", "mesh.msh", "mesh.xdmf"]

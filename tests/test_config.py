@@ -118,3 +118,32 @@ def test_resolved_config_roundtrips_through_yaml():
     cfg = lsconfig.load(None)
     assert lsconfig.resolve(yaml.safe_load(yaml.safe_dump(cfg))) == cfg
     assert lsconfig.config_hash(cfg) == lsconfig.config_hash(lsconfig.load(None))
+
+
+@pytest.mark.parametrize("cfg, message", [
+    ({"growth": {"dt_h": 15.0, "t_end_h": 100.0}},
+     "'growth.t_end_h' = 100 is not a multiple of 'growth.dt_h' = 15"),
+    ({"growth": {"dt_h": 20.0, "t_end_h": 10.0}}, "'growth.dt_h' = 20 is longer than 'growth.t_end_h' = 10"),
+    ({"trees": {"networks": {"a": {"kind": "supply", "terminals": 5, "flow": 1.0, "root_pressure": 0.3,
+                                   "pressure_drop": 0.25},
+                             "v": {"kind": "drain", "terminals": 5, "flow": 1.0, "root_pressure": 0.0,
+                                   "pressure_drop": 0.1}}}},
+     "supplying tree 'a' ends at 0.05 kPa (trees.networks.a.root_pressure - pressure_drop), below where "
+     "draining tree 'v' starts collecting, 0.1 kPa"),
+    ({"study": {"sweep": {"growth.k_plus": []}}},
+     "'study.sweep.growth.k_plus' is an empty list; give at least one"),
+    ({"homogenization": {"K_micro": 0.01}}, "unknown key 'homogenization.K_micro' (moved to 'perfusion.K_micro')"),
+])
+def test_keys_that_must_agree_are_checked_at_config_time(cfg, message):
+    with pytest.raises(ConfigError) as err:
+        lsconfig.resolve(cfg)
+    assert message in str(err.value)
+
+
+def test_strings_from_the_command_line_are_yaml_where_the_key_wants_no_string():
+    """snakemake --config 'growth={t_end_h: 20, output_times_h: [0, 10]}' hands the nested values over as text."""
+    cfg = lsconfig.resolve({"growth": {"t_end_h": "20", "output_times_h": "[0, 10]", "k_plus": "1e-3"},
+                            "domain": {"optimize": "false"}, "study": {"name": "123"}})
+    assert cfg["growth"]["t_end_h"] == 20 and cfg["growth"]["output_times_h"] == [0, 10]
+    assert cfg["growth"]["k_plus"] == pytest.approx(1e-3) and cfg["domain"]["optimize"] is False
+    assert cfg["study"]["name"] == "123"           # a string key keeps its text

@@ -8,6 +8,7 @@ import pytest
 from liverstudy.io.mesh_files import read_mesh, write_mesh
 from liverstudy.mesh.surface_files import read_surface
 from liverstudy.mesh import generate
+from liverstudy import config as lsconfig
 from liverstudy.mesh.build import build_mesh
 from liverstudy.mesh.liver import HEPATIC_VEIN_OUTLET, HILUM, liver_sdf, liver_surface
 from liverstudy.mesh.surface import SurfaceError, check_closed_manifold, enclosed_volume, icosphere
@@ -103,7 +104,8 @@ def test_surface_file_becomes_tetrahedra(tmp_path):
     pts, tris = _ellipsoid_surface()
     path = tmp_path / "organ.stl"
     meshio.write(path, meshio.Mesh(pts, [("triangle", tris)]))
-    mesh = build_mesh({"kind": "surface", "surface": str(path), "mesh_size": 1.0, "optimize": True})
+    domain = {"kind": "surface", "surface": str(path), "mesh_size": 1.0, "optimize": True}
+    mesh = build_mesh(lsconfig.resolve({"domain": domain})["domain"])
     assert mesh.dim == 3 and np.all(mesh.cell_volumes() > 0)
     assert mesh.volume() == pytest.approx(enclosed_volume(pts, tris), rel=0.01)
 

@@ -130,6 +130,9 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
 
     tail = {"grow": 2, "collect": 1, "report": 1, "all": 1}
     assert edit("growth", {"E": 6.0}) == tail
+    assert edit("growth", {"output_times_h": [0.0, 2.0]}) == tail      # no stale outputs of the old times
+    assert sorted(p.name for p in (run / grow / "remodelled-trees").iterdir() if not p.name.startswith(".")) == [
+        "trees-t0h.nc", "trees-t0h.vtp", "trees-t2h.nc", "trees-t2h.vtp"]
     assert edit("resection", {"inflow_factor": 3.0}) == {"resect": 1, "homogenize": 1, "perfuse": 1, **tail}
     assert edit("homogenization", {"av_radius": 4.0}) == {"homogenize": 2, "perfuse": 2, **tail}
     assert edit("perfusion", {"degree": 2}) == {"perfuse": 2, **tail}
@@ -165,3 +168,22 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
     assert (wd / "results/default/study/report.md").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
+
+
+def test_a_configfile_stands_alone_and_command_line_values_are_typed(tmp_path):
+    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"homogenization.av_radius": [1.0, 5.0],
+                                                        "growth.k_plus": [0.01, 0.02]}}))
+    assert _job_counts(_snakemake(wd, "-n", "stage_grow").stdout)["grow"] == 4
+    (wd / "mine.yaml").write_text(yaml.safe_dump(dict(BASE, study={"name": "mine", "sweep": {}})))
+    counts = _job_counts(_snakemake(wd, "-n", "stage_grow", "--configfile", "mine.yaml").stdout)
+    assert counts["grow"] == 1 and counts["homogenize"] == 2     # one run (both branches), no inherited sweep
+    out = _snakemake(wd, "-n", "stage_grow", "--config", "growth={t_end_h: 20, output_times_h: [0, 20]}").stdout
+    assert _job_counts(out)["grow"] == 4
+
+
+def test_every_swept_combination_is_checked_before_any_job(tmp_path):
+    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.dt_h": [2.0, 3.0]}}))   # t_end_h 4
+    proc = _snakemake(wd, "-n", check=False)
+    assert proc.returncode != 0
+    assert "'growth.t_end_h' = 4 is not a multiple of 'growth.dt_h' = 3" in proc.stdout + proc.stderr
+    assert "growth.dt_h': 3.0" in proc.stdout + proc.stderr          # names the run

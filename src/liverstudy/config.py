@@ -19,7 +19,7 @@ import yaml
 
 __all__ = [
     "ConfigError", "schema", "load", "resolve", "apply_sets", "parse_set",
-    "get", "set_value", "key_schema", "config_hash", "to_json",
+    "get", "set_value", "key_schema", "config_hash", "to_json", "check_semantics",
 ]
 
 
@@ -90,6 +90,9 @@ def _message(err: jsonschema.ValidationError) -> str:
         return f"missing key '{_dotted(path + [err.message.split(chr(39))[1]])}'"
     if err.validator in ("minProperties",):
         return f"'{_dotted(path)}' must not be empty"
+    if err.validator == "minItems" and isinstance(err.instance, list) and not err.instance:
+        what = "value" if path and path[0] == "study" else "item"
+        return f"'{_dotted(path)}' is an empty list; give at least one {what}"
     where = _dotted(path)
     return f"'{where}' = {json.dumps(err.instance)} is invalid; allowed: {_allowed(s)}"
 
@@ -214,14 +217,56 @@ def _check_sweep(cfg: dict) -> None:
         raise ConfigError("invalid configuration (study.sweep):\n  " + "\n  ".join(problems))
 
 
-def _check_semantics(cfg: dict) -> None:
+def check_semantics(cfg: dict, where: str = "") -> None:
+    """What the schema cannot say: keys that must agree with each other. ConfigError names them."""
+    problems = []
     d = cfg["domain"]
     if d["kind"] == "surface" and not d["surface"]:
-        raise ConfigError("invalid configuration: 'domain.surface' must name a surface file "
-                          "when domain.kind = surface")
+        problems.append("'domain.surface' must name a surface file when domain.kind = surface")
     plane = cfg["resection"]["plane"]
     if plane is not None and not any(plane["normal"]):
-        raise ConfigError("invalid configuration: 'resection.plane.normal' must not be zero")
+        problems.append("'resection.plane.normal' must not be zero")
+    g = cfg["growth"]
+    if g["dt_h"] > g["t_end_h"]:
+        problems.append(f"'growth.dt_h' = {g['dt_h']:g} is longer than 'growth.t_end_h' = {g['t_end_h']:g}")
+    elif abs(round(g["t_end_h"] / g["dt_h"]) * g["dt_h"] - g["t_end_h"]) > 1e-9 * g["t_end_h"]:
+        problems.append(f"'growth.t_end_h' = {g['t_end_h']:g} is not a multiple of 'growth.dt_h' = {g['dt_h']:g}")
+    nets = cfg["trees"]["networks"]
+    ends = {name: n["root_pressure"] + (-1 if n["kind"] == "supply" else 1) * n["pressure_drop"]
+            for name, n in nets.items()}
+    for s in (n for n in nets if nets[n]["kind"] == "supply"):
+        for r in (n for n in nets if nets[n]["kind"] == "drain"):
+            if ends[s] < ends[r] - 1e-12:
+                problems.append(
+                    f"supplying tree '{s}' ends at {ends[s]:g} kPa (trees.networks.{s}.root_pressure - "
+                    f"pressure_drop), below where draining tree '{r}' starts collecting, {ends[r]:g} kPa "
+                    f"(trees.networks.{r}.root_pressure + pressure_drop): blood would have to flow uphill")
+    if problems:
+        raise ConfigError(f"invalid configuration{where}:\n  " + "\n  ".join(problems))
+
+
+def _yaml_strings(cfg, s: dict):
+    """Strings where the schema wants no string, parsed as YAML (``--config 'growth={t_end_h: 20}'``)."""
+    if isinstance(cfg, dict):
+        props = s.get("properties", {})
+        extra = s.get("additionalProperties") if isinstance(s.get("additionalProperties"), dict) else {}
+        return {k: _yaml_strings(v, props.get(k, extra)) for k, v in cfg.items()}
+    if isinstance(cfg, list) and isinstance(s.get("items"), dict):
+        return [_yaml_strings(v, s["items"]) for v in cfg]
+    types = s.get("type", [])
+    types = types if isinstance(types, list) else [types]
+    if isinstance(cfg, str) and types and "string" not in types:
+        try:
+            value = yaml.safe_load(cfg)
+        except yaml.YAMLError:
+            return cfg
+        if isinstance(value, str) and ("number" in types or "integer" in types):
+            try:
+                return float(value)          # YAML 1.1 reads 1e-3 as text
+            except ValueError:
+                return cfg
+        return cfg if isinstance(value, str) else _yaml_strings(value, s)
+    return cfg
 
 
 def resolve(cfg: dict | None, source: str = "config", sets=None) -> dict:
@@ -232,13 +277,13 @@ def resolve(cfg: dict | None, source: str = "config", sets=None) -> dict:
     cfg = {} if cfg is None else cfg
     if not isinstance(cfg, dict):
         raise ConfigError(f"invalid configuration ({source}): top level must be a mapping")
-    full = _fill_defaults(cfg, schema())
+    full = _fill_defaults(_yaml_strings(cfg, schema()), schema())
     if sets:
         full = _fill_defaults(apply_sets(full, sets), schema())
         source += " with --set overrides"
     _validate(full, source)
     _check_sweep(full)
-    _check_semantics(full)
+    check_semantics(full, f" ({source})")
     return full
 
 

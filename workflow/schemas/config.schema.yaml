@@ -89,6 +89,13 @@ properties:
         type: boolean
         default: true
         description: Run gmsh's tetrahedral quality optimiser (3D only).
+      max_cells:
+        type: integer
+        minimum: 1
+        default: 5000000
+        description: >-
+          The mesh step estimates the cell count from the domain's volume and mesh_size before
+          meshing (about 5 V / h^3 tetrahedra, 2.3 A / h^2 triangles) and refuses above this.
 
   trees:
     type: object

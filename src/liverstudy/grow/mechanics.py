@@ -31,6 +31,7 @@ import dolfinx.fem.petsc
 import dolfinx.mesh
 
 from ..fem import cellwise, compat
+from ..fem.ksp import reason_name
 
 
 class MechanicsError(RuntimeError):
@@ -245,7 +246,7 @@ class Mechanics:
             self.ksp.solve(self.b, du)
             if self.ksp.getConvergedReason() < 0:
                 raise MechanicsError(f"mechanics linear solve failed at time step {step} (Newton iteration "
-                                     f"{it}, residual {r:.3e}, reason {self.ksp.getConvergedReason()})")
+                                     f"{it}, residual {r:.3e}: {reason_name(self.ksp.getConvergedReason())})")
             x0 = x.copy()
             step_len, r_new = 1.0, math.inf
             for _ in range(8):                      # backtracking on ||R||

@@ -24,6 +24,18 @@ def mesh_and_forest(mesh_path: Path, trees_path: Path) -> tuple[Mesh, Forest, fl
     if planar != (mesh.dim == 2):
         raise InputError(f"--mesh {mesh_path} is {mesh.dim}D but --trees {trees_path} was grown in a "
                          f"{'2D' if planar else '3D'} domain")
+    ours, theirs = read_summary(mesh_path).get("domain_hash"), forest.attrs.get("domain_hash")
+    if ours and theirs and ours != theirs:
+        raise InputError(f"--trees {trees_path} was grown in another domain than --mesh {mesh_path} "
+                         f"(domain config hash {theirs} vs {ours})")
+    lo, hi = mesh.bounding_box()
+    slack = 0.05 * float(np.max(hi - lo))
+    x = forest.position[forest.active][:, :mesh.dim]
+    out = np.any((x < lo - slack) | (x > hi + slack), axis=1)
+    if out.any():
+        raise InputError(f"--trees {trees_path}: {int(out.sum())} of {len(x)} active nodes lie outside the "
+                         f"bounding box of --mesh {mesh_path} ({lo.round(3).tolist()} .. "
+                         f"{hi.round(3).tolist()} mm): trees of another domain")
     if "eta" not in forest.trees[0].attrs:
         raise InputError(f"--trees {trees_path}: no viscosity attribute {forest.trees[0].name}_eta")
     return mesh, forest, float(forest.trees[0].attrs["eta"])

@@ -20,6 +20,9 @@ BLEND_UNION = 25.0      # mm, smoothing width of the lobe union
 BLEND_CARVE = 15.0      # mm, smoothing width of the visceral carve
 STAR_CENTER = np.array([-20.0, 0.0, 15.0])
 
+#: enclosed volume at scale 1 [mm^3] (measured on the gmsh mesh; scales with scale^3)
+LIVER_VOLUME_MM3 = 2.44e6
+
 #: default roots at scale 1 [mm]: portal hilum on the visceral side, hepatic veins cranial-posterior
 HILUM = np.array([5.0, -10.0, -30.0])
 HEPATIC_VEIN_OUTLET = np.array([-5.0, -35.0, 55.0])

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from ..fem.ksp import reason_name
+
 DIRECT = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
 GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 0,
         "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor"}
@@ -113,7 +115,7 @@ class LinearSolver:
                          int(A.getSize()[0]))
         limit = max(1e3 * self.rtol, 1e-8) if self.method == "iterative" else 1e-8
         if reason < 0 or not np.isfinite(res) or res > limit:
-            why = _reason_name(reason)
+            why = reason_name(reason)
             raise SolverError(f"perfusion solver {desc} failed ({why}) after {its} iterations: "
                               f"relative residual {res:.3e} (tolerance {self.rtol:.1e}, "
                               f"limit {limit:.1e}); see perfusion.solver / perfusion.petsc_options")
@@ -140,10 +142,3 @@ def check_diagonal(A: PETSc.Mat, block_size: int = 3) -> None:
                           f"{' (compartment ' + ', '.join(comps) + ')' if comps else ''}: cells where "
                           "K and beta of a compartment vanish (no lower-hierarchy vessels in the AV); "
                           "increase homogenization.av_radius or homogenization.r_thresh")
-
-
-def _reason_name(reason: int) -> str:
-    for name in dir(PETSc.KSP.ConvergedReason):
-        if not name.startswith("_") and getattr(PETSc.KSP.ConvergedReason, name) == reason:
-            return name
-    return f"reason {reason}"

@@ -6,11 +6,11 @@ from pathlib import Path
 from ..io.forest_files import write_forest
 from ..io.inputs import mesh_and_forest
 from ..io.layout import ResectOutputs
-from ..io.mesh_files import write_mesh
+from ..io.mesh_files import read_summary, write_mesh
 from ..io.provenance import attributes
 from ..logs import get_logger
 from ..trees.stats import to_markdown
-from .cut import cut_mesh, nothing_removed, plane_indicator, resect_forest
+from .cut import ResectionError, cut_mesh, nothing_removed, plane_indicator, resect_forest
 
 log = get_logger("resect")
 
@@ -24,10 +24,14 @@ def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
     removed = nothing_removed if plane is None else \
         plane_indicator(plane["point"], plane["normal"], resection["offset"])
     remnant, kept_cells = cut_mesh(m, removed)
+    if plane is not None and len(kept_cells) == len(m.cells):
+        raise ResectionError(f"resection.plane (point {plane['point']}, normal {plane['normal']}, offset "
+                             f"{resection['offset']:g} mm) removes no cell of --mesh {mesh}: it misses the domain")
     resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta)
     prov = attributes("resect", {"resection": resection})
     write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
-    write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra={"source_cells": kept_cells.tolist()})
+    extra = {"source_cells": kept_cells.tolist(), "domain_hash": read_summary(mesh).get("domain_hash")}
+    write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra=extra)
     for r in rows:
         log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
                  r["tree"], r["N_vessel_before"], r["N_vessel"], r["N_term_before"], r["N_term"],

@@ -41,6 +41,9 @@ class Study:
         self.name = cfg["study"]["name"]
         self.root = Path(cfg["study"]["results_dir"]) / self.name
         self.runs: list[Run] = grid(cfg)
+        for run in self.runs:          # keys that must agree, for every swept combination, before any job
+            if run.values:
+                lsconfig.check_semantics(lsconfig.apply_sets(cfg, run.values), f" (study run {run.values})")
         self.base_config = self._write_base_config()
 
     def _write_base_config(self) -> Path:

@@ -7,7 +7,7 @@ from pathlib import Path
 from ..io.forest_files import write_forest
 from ..io.inputs import InputError
 from ..io.layout import TreesOutputs
-from ..io.mesh_files import read_mesh
+from ..io.mesh_files import read_mesh, read_summary
 from ..io.provenance import attributes
 from ..logs import get_logger
 from .generate import build_forest
@@ -24,6 +24,9 @@ def run(domain: dict, trees: dict, mesh: Path, out: Path) -> TreesOutputs:
     if m.dim != want:
         raise InputError(f"--mesh {mesh} is {m.dim}D but domain.kind = {domain['kind']} is {want}D")
     forest = build_forest(m, domain, trees)
+    grown_on = read_summary(mesh).get("domain_hash")       # the forest belongs to the mesh it was grown in
+    if grown_on:
+        forest = forest.replace(attrs=dict(forest.attrs, domain_hash=grown_on))
     rows = statistics_table(forest)
     forest = forest.replace(trees=tuple(
         replace(t, attrs=dict(t.attrs, **{f"stat_{k}": v for k, v in row.items() if k not in ("tree", "kind")}))
