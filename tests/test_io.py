@@ -1,6 +1,7 @@
 """Conventions implemented once: atomic outputs, provenance, progress, seeding."""
 import json
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -61,3 +62,17 @@ def test_seeded_streams_are_reproducible_and_independent():
     assert np.array_equal(a, rng(1, "terminals", "supply").random(5))
     assert not np.array_equal(a, rng(1, "terminals", "drain").random(5))
     assert not np.array_equal(a, rng(2, "terminals", "supply").random(5))
+
+
+def test_every_step_names_each_of_its_files_once():
+    from dataclasses import fields
+
+    from liverstudy.io.layout import OUTPUTS, GrowOutputs
+    for step, cls in OUTPUTS.items():
+        assert list(cls.NAMES) == [f.name for f in fields(cls)], step
+        outs = cls.at(f"/r/{cls.MAIN}")
+        assert outs.paths()[0] == Path(f"/r/{cls.MAIN}") and len({p.name for p in outs.paths()}) == len(cls.NAMES)
+        assert set(cls.DIRECTORIES) <= set(cls.NAMES)
+    g = GrowOutputs.at("/r/run1.nc")                      # siblings follow the --out stem
+    assert g.volume_png == Path("/r/run1-volume.png") and g.remodelled_forest(46.0) == Path(
+        "/r/remodelled-trees/trees-t46h.nc")

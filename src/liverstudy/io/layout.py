@@ -1,9 +1,9 @@
 """Every file each step writes, named once: the step modules write them, the rules declare them.
 
 ``XOutputs.at(main)`` gives the paths of all files of step X from its main output (the
-``--out`` path of the CLI); siblings take the main file's stem (``growth.nc`` ->
-``growth.xdmf``, ``growth-volume.png``). Fields listed in ``DIRECTORIES`` are folders that
-are replaced as a whole.
+``--out`` path of the CLI). ``NAMES`` maps each field to its file name, ``{stem}`` being the
+main file's stem (``growth.nc`` -> ``growth.xdmf``, ``growth-volume.png``). Fields listed in
+``DIRECTORIES`` are folders that are replaced as a whole.
 """
 from __future__ import annotations
 
@@ -16,8 +16,16 @@ from typing import ClassVar
 class StepOutputs:
     """Base: the files of one step, by name (the rule's output names)."""
 
-    MAIN: ClassVar[str] = ""                  # file name of the main output in the workflow
+    MAIN: ClassVar[str] = ""                      # file name of the main output in the workflow
+    NAMES: ClassVar[dict[str, str]] = {}          # field -> file name ({stem}: the main file's stem)
     DIRECTORIES: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def at(cls, main: str | Path):
+        """All files from the main output's path (the first field is that path itself)."""
+        main = Path(main)
+        first, *rest = cls.NAMES
+        return cls(**{first: main}, **{k: main.with_name(cls.NAMES[k].format(stem=main.stem)) for k in rest})
 
     def files(self) -> dict[str, Path]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -31,30 +39,23 @@ class MeshOutputs(StepOutputs):
     """gmsh file (the cell order of record), XDMF/HDF5 for DOLFINx and ParaView, JSON summary."""
 
     MAIN: ClassVar[str] = "mesh.msh"
+    NAMES: ClassVar[dict[str, str]] = {"msh": "{stem}.msh", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
+                                       "summary": "{stem}.json"}
     msh: Path
     xdmf: Path
     h5: Path
     summary: Path
 
-    @classmethod
-    def at(cls, msh: str | Path) -> "MeshOutputs":
-        msh = Path(msh)
-        return cls(msh, msh.with_suffix(".xdmf"), msh.with_suffix(".h5"), msh.with_suffix(".json"))
-
 
 @dataclass(frozen=True)
 class TreesOutputs(StepOutputs):
     MAIN: ClassVar[str] = "trees.nc"
+    NAMES: ClassVar[dict[str, str]] = {"trees": "{stem}.nc", "vtp": "{stem}.vtp",
+                                       "table": "{stem}-statistics.md", "csv": "{stem}-statistics.csv"}
     trees: Path
     vtp: Path
     table: Path
     csv: Path
-
-    @classmethod
-    def at(cls, nc: str | Path) -> "TreesOutputs":
-        nc = Path(nc)
-        return cls(nc, nc.with_suffix(".vtp"), nc.with_name(f"{nc.stem}-statistics.md"),
-                   nc.with_name(f"{nc.stem}-statistics.csv"))
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,9 @@ class ResectOutputs(StepOutputs):
     """The resected forest (+ .vtp, table) and the remnant mesh (mesh.msh and its siblings) beside it."""
 
     MAIN: ClassVar[str] = "trees.nc"
+    NAMES: ClassVar[dict[str, str]] = {"trees": "{stem}.nc", "vtp": "{stem}.vtp", "table": "{stem}-resection.md",
+                                       "mesh": "mesh.msh", "xdmf": "mesh.xdmf", "h5": "mesh.h5",
+                                       "summary": "mesh.json"}
     trees: Path
     vtp: Path
     table: Path
@@ -70,44 +74,27 @@ class ResectOutputs(StepOutputs):
     h5: Path
     summary: Path
 
-    @classmethod
-    def at(cls, nc: str | Path) -> "ResectOutputs":
-        nc = Path(nc)
-        m = MeshOutputs.at(nc.with_name("mesh.msh"))
-        return cls(nc, nc.with_suffix(".vtp"), nc.with_name(f"{nc.stem}-resection.md"), m.msh, m.xdmf, m.h5,
-                   m.summary)
-
-    @property
-    def remnant_mesh(self) -> MeshOutputs:
-        return MeshOutputs(self.mesh, self.xdmf, self.h5, self.summary)
-
 
 @dataclass(frozen=True)
 class HomogenizeOutputs(StepOutputs):
     MAIN: ClassVar[str] = "homogenized.nc"
+    NAMES: ClassVar[dict[str, str]] = {"coefficients": "{stem}.nc", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
+                                       "png": "{stem}.png"}
     coefficients: Path
     xdmf: Path
     h5: Path
     png: Path
 
-    @classmethod
-    def at(cls, nc: str | Path) -> "HomogenizeOutputs":
-        nc = Path(nc)
-        return cls(nc, nc.with_suffix(".xdmf"), nc.with_suffix(".h5"), nc.with_suffix(".png"))
-
 
 @dataclass(frozen=True)
 class PerfuseOutputs(StepOutputs):
     MAIN: ClassVar[str] = "perfusion.nc"
+    NAMES: ClassVar[dict[str, str]] = {"perfusion": "{stem}.nc", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
+                                       "png": "{stem}.png"}
     perfusion: Path
     xdmf: Path
     h5: Path
     png: Path
-
-    @classmethod
-    def at(cls, nc: str | Path) -> "PerfuseOutputs":
-        nc = Path(nc)
-        return cls(nc, nc.with_suffix(".xdmf"), nc.with_suffix(".h5"), nc.with_suffix(".png"))
 
 
 @dataclass(frozen=True)
@@ -115,6 +102,10 @@ class GrowOutputs(StepOutputs):
     """growth.nc, the XDMF time series, PNGs, the q_supply table and a folder of remodelled forests."""
 
     MAIN: ClassVar[str] = "growth.nc"
+    NAMES: ClassVar[dict[str, str]] = {"growth": "{stem}.nc", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
+                                       "volume_png": "{stem}-volume.png", "theta_png": "{stem}-theta.png",
+                                       "histograms_png": "{stem}-histograms.png", "q_table": "{stem}-q_supply.md",
+                                       "remodelled": "remodelled-trees"}
     DIRECTORIES: ClassVar[tuple[str, ...]] = ("remodelled",)
     growth: Path
     xdmf: Path
@@ -125,14 +116,6 @@ class GrowOutputs(StepOutputs):
     q_table: Path
     remodelled: Path
 
-    @classmethod
-    def at(cls, nc: str | Path) -> "GrowOutputs":
-        nc = Path(nc)
-        s = nc.stem
-        return cls(nc, nc.with_suffix(".xdmf"), nc.with_suffix(".h5"), nc.with_name(f"{s}-volume.png"),
-                   nc.with_name(f"{s}-theta.png"), nc.with_name(f"{s}-histograms.png"),
-                   nc.with_name(f"{s}-q_supply.md"), nc.with_name("remodelled-trees"))
-
     def remodelled_forest(self, t_h: float) -> Path:
         """The remodelled forest at output time t_h inside the ``remodelled`` folder."""
         return self.remodelled / f"trees-t{t_h:g}h.nc"
@@ -141,38 +124,28 @@ class GrowOutputs(StepOutputs):
 @dataclass(frozen=True)
 class CollectOutputs(StepOutputs):
     MAIN: ClassVar[str] = "study.nc"
+    NAMES: ClassVar[dict[str, str]] = {"study": "{stem}.nc"}
     study: Path
-
-    @classmethod
-    def at(cls, nc: str | Path) -> "CollectOutputs":
-        return cls(Path(nc))
 
 
 @dataclass(frozen=True)
 class ReportOutputs(StepOutputs):
     MAIN: ClassVar[str] = "report.md"
+    NAMES: ClassVar[dict[str, str]] = {"report": "{stem}.md", "csv": "{stem}.csv",
+                                       "volume_png": "{stem}-volume.png",
+                                       "histograms_png": "{stem}-histograms.png"}
     report: Path
     csv: Path
     volume_png: Path
     histograms_png: Path
 
-    @classmethod
-    def at(cls, md: str | Path) -> "ReportOutputs":
-        md = Path(md)
-        return cls(md, md.with_suffix(".csv"), md.with_name(f"{md.stem}-volume.png"),
-                   md.with_name(f"{md.stem}-histograms.png"))
-
 
 @dataclass(frozen=True)
 class CalibrateOutputs(StepOutputs):
     MAIN: ClassVar[str] = "calibration.json"
+    NAMES: ClassVar[dict[str, str]] = {"json": "{stem}.json", "png": "{stem}.png"}
     json: Path
     png: Path
-
-    @classmethod
-    def at(cls, js: str | Path) -> "CalibrateOutputs":
-        js = Path(js)
-        return cls(js, js.with_suffix(".png"))
 
 
 #: step name -> its outputs class
