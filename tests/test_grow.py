@@ -257,3 +257,101 @@ def test_first_piola_matches_the_hand_derived_stress_at_random_states(which, req
             - np.linalg.det(F) * p * np.linalg.inv(F).T
         got = _constant_value(mesh, mech.first_piola(ufl.as_matrix(F.tolist()), theta, p), d)
         assert np.abs(got - want).max() < 1e-12 * np.abs(want).max()
+
+
+@pytest.mark.parametrize("theta_plus, m_plus", [(1.5, 2.0), (3.0, 2.0), (3.0, 1.0)])
+def test_euler_of_the_law_converges_to_scipy_s_ode_solution(theta_plus, m_plus):
+    """theta_dot = k+ ((theta+ - theta)/(theta+ - 1))^m+ gamma, gamma = 0.7, integrated by scipy (RK45, tight)."""
+    from scipy.integrate import solve_ivp
+    k_plus, g, t = 0.013, 0.7, np.array([40.0, 120.0, 300.0])
+    ref = solve_ivp(lambda _, y: k_plus * ((theta_plus - y) / (theta_plus - 1)) ** m_plus * g, (0, 300), [1.0],
+                    t_eval=t, rtol=1e-11, atol=1e-13).y[0]
+    errs = [np.abs(law.integrate(t, g, k_plus, m_plus, theta_plus, dt) - ref).max() for dt in (2.0, 1.0, 0.5)]
+    assert errs[-1] < 2e-3 and errs[0] / errs[1] == pytest.approx(2.0, rel=0.1)
+
+
+def test_free_swelling_under_pressure_is_a_uniform_stretch_from_a_scalar_root_find(ball):
+    """Springs off, uniform theta = 1.3, p = 0.2: F = l I with theta^(-1/3)[mu (le - 1/le) + lam 3 ln(le) / le]
+    = l^2 p, le = l theta^(-1/3) (the hand-derived first Piola stress of a uniform stretch)."""
+    from scipy.optimize import brentq
+    mesh_np, mesh = ball
+    E, nu, theta, p = 5.0, 0.35, 1.3, 0.2
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    c = theta ** (-1.0 / 3.0)
+
+    def residual(stretch):
+        le = stretch * c
+        return c * (mu * (le - 1 / le) + lam * 3 * np.log(le) / le) - stretch**2 * p
+
+    stretch = brentq(residual, 0.5, 3.0, xtol=1e-15)
+    mech = Mechanics(mesh, E, nu, alpha=0.0, u0=1.0)
+    mech.set_theta(np.full(len(mesh_np.cells), theta))
+    V0 = compat.function_space(mesh, "DG", 0)
+    mech.set_pressure(compat.cell_values_to_function(V0, np.full(len(mesh_np.cells), p)))
+    mech.solve(0)
+    assert stretch > theta ** (1 / 3) * 1.01                 # the pressure visibly swells beyond growth
+    assert np.abs(mech.J_cells() - stretch**3).max() < 1e-9
+    assert mech.current_volume() == pytest.approx(stretch**3 * mesh_np.volume(), rel=1e-9)
+
+
+# --------------------------------------------------------------------------- the grow step's error paths
+
+TINY = ["--set", "domain.mesh_size=1.0", "--set", "trees.networks.supply.terminals=60",
+        "--set", "trees.networks.drain.terminals=60", "--set", "trees.annealing.rounds=1",
+        "--set", "homogenization.av_radius=5", "--set", "homogenization.r_thresh=0.3",
+        "--set", "perfusion.degree=1", "--set", "growth.t_end_h=4", "--set", "growth.output_times_h=[0, 4]"]
+
+
+@pytest.fixture(scope="module")
+def grow_inputs(tmp_path_factory):
+    from conftest import run_cli
+    d = tmp_path_factory.mktemp("growcli")
+    run_cli("mesh", *TINY, "--out", d / "mesh.msh", check=True)
+    run_cli("trees", *TINY, "--mesh", d / "mesh.msh", "--out", d / "trees.nc", check=True)
+    run_cli("homogenize", *TINY, "--mesh", d / "mesh.msh", "--trees", d / "trees.nc",
+            "--out", d / "h/homogenized.nc", check=True)
+    run_cli("perfuse", *TINY, "--mesh", d / "mesh.msh", "--coefficients", d / "h/homogenized.nc",
+            "--out", d / "p/perfusion.nc", check=True)
+    run_cli("resect", *TINY, "--mesh", d / "mesh.msh", "--trees", d / "trees.nc", "--out", d / "r/trees.nc",
+            check=True)
+    run_cli("homogenize", *TINY, "--mesh", d / "r/mesh.msh", "--trees", d / "r/trees.nc",
+            "--out", d / "rh/homogenized.nc", check=True)
+    return d
+
+
+def _grow(cli, d, out, *extra, reference=None, mesh=None):
+    return cli("grow", *TINY, *extra, "--mesh", mesh or d / "r/mesh.msh", "--trees", d / "r/trees.nc",
+               "--coefficients", d / "rh/homogenized.nc", "--reference", reference or d / "p/perfusion.nc",
+               "--out", out)
+
+
+def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, grow_inputs):
+    import json
+    import shutil
+    import xarray as xr
+    d = grow_inputs
+    ok = tmp_path / "ok" / "growth.nc"
+    assert _grow(cli, d, ok).returncode == 0
+    with xr.open_dataset(ok) as g:
+        assert list(g.time_h.values) == [0.0, 4.0] and g["volume"].values[-1] > g["volume"].values[0]
+    with xr.open_dataset(d / "p/perfusion.nc") as ref:
+        ref.isel(cell=slice(0, 100)).to_netcdf(tmp_path / "short.nc")
+        bigger = ref.copy()
+        bigger["cell_volume"] = bigger["cell_volume"] * 1.1
+        bigger.to_netcdf(tmp_path / "scaled.nc")
+    cut_mesh = tmp_path / "cutmesh"
+    shutil.copytree(d / "r", cut_mesh)
+    meta = json.loads((cut_mesh / "mesh.json").read_text())
+    meta["source_cells"] = meta["source_cells"][:-3]
+    (cut_mesh / "mesh.json").write_text(json.dumps(meta))
+    cases = [({"reference": tmp_path / "short.nc"}, (), "perfusion file of another mesh"),
+             ({"reference": tmp_path / "scaled.nc"}, (), "cell volumes differ"),
+             ({"mesh": cut_mesh / "mesh.msh"}, (), "source cells for"),
+             ({}, ("--set", "perfusion.pressure_tolerance=0"), "perfusion at growth step 0 (t = 0 h)")]
+    for i, (paths, extra, message) in enumerate(cases):
+        out = tmp_path / f"bad{i}" / "growth.nc"
+        proc = _grow(cli, d, out, *extra, **paths)
+        assert proc.returncode == 1 and message in proc.stderr, (message, proc.stderr[-1500:])
+        assert not out.parent.exists() or not any(out.parent.iterdir())
+    proc = _grow(cli, d, tmp_path / "bad" / "growth.nc", "--set", "growth.dt_h=3")
+    assert proc.returncode == 2 and "'growth.t_end_h' = 4 is not a multiple of 'growth.dt_h' = 3" in proc.stderr

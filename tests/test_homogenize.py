@@ -221,3 +221,20 @@ def test_each_outlet_gaussian_is_centred_at_the_outlet_with_variance_d_sigma2():
     assert np.linalg.norm(mean - outlet[:2]) < 0.01 * sigma
     var = (w * ((xc - mean) ** 2).sum(axis=1)).sum()
     assert var == pytest.approx(2 * sigma**2, rel=0.02)
+
+
+def test_a_single_drain_outlet_sets_p_out_and_beta_out_by_hand():
+    """One resolved drain outlet (node 7 of the mirror tree): p_out is its pressure wherever the sink acts, the
+    sink carries the drain's whole flow, and beta_out = sink / |p_bar_drain - p_out| (p_micro of the drain,
+    root + dp = 0.2 kPa, where the AV holds no lower draining segment)."""
+    f = _two_level_forest()
+    mesh = meshgen.disk(5.0, 0.5)
+    thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())
+    c = homogenize(mesh, f, 1.0, thresh, 0.4, ETA)
+    assert c.attrs["n_outlets_drain"] == 1
+    acts = c.sink_rate > 0
+    assert acts.sum() > 3 and np.allclose(c.p_out[acts], f.pressure[7], rtol=1e-12)
+    assert float(np.sum(c.sink_rate * c.cell_volume)) == pytest.approx(8.0, rel=1e-12)
+    p_ref = np.where(np.isfinite(c.p_drain_bar), c.p_drain_bar, 0.2)
+    assert np.allclose(c.beta_out[acts], c.sink_rate[acts] / np.abs(p_ref[acts] - f.pressure[7]), rtol=1e-12)
+    assert np.all(c.beta_out[~acts] == 0.0)

@@ -113,6 +113,28 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
         assert ds["q_supply_histogram"].sizes["bin"] == 150
         v = ds["volume"].values
         assert np.all(v[:, -1] > v[:, 0]) and v[1, -1] > v[0, -1]     # faster growth, more volume
+    # collect and report against an independent reading of each run's growth file
+    import csv
+    rows = list(csv.DictReader(open(wd / "results/default/study/report.csv")))
+    assert [float(r["growth.k_plus"]) for r in rows] == [0.01, 0.02]
+    with xr.open_dataset(study) as ds:
+        for k, row in zip((0.01, 0.02), rows):
+            path = run / grow.replace("k_plus~0.01", f"k_plus~{k:g}") / "growth.nc"
+            with xr.open_dataset(path) as g:
+                V, theta = g["cell_volume"].values, g["theta"].values
+                mean = (theta * V).sum(axis=1) / V.sum()
+                sel = ds.sel({"growth.k_plus": k})
+                assert np.allclose(sel["theta_mean"].values, mean, rtol=1e-12)
+                assert np.allclose(sel["volume_ratio"].values, g["volume"].values / g.attrs["volume_initial"])
+                hist = sel["q_supply_histogram"].values
+                assert np.allclose(hist.sum(axis=1), 1.0, rtol=1e-12)
+                interior = g["on_boundary"].values == 0
+                q, w = g["q_supply"].values[-1][interior], V[interior]
+                assert sel["q_supply_mean"].values[-1] == pytest.approx(np.average(q, weights=w), rel=1e-12)
+                assert sel["q_supply_max"].values[-1] == pytest.approx(q.max(), rel=1e-12)
+                ratio_end = float(g["volume"].values[-1]) / g.attrs["volume_initial"]
+                assert float(row["volume_ratio_end"]) == pytest.approx(ratio_end, rel=1e-9)
+                assert float(row["theta_mean_end"]) == pytest.approx(mean[-1], rel=1e-9)
     assert "| growth.k_plus |" in (wd / "results/default/study/report.md").read_text()
     assert (wd / "results/default/study/report-volume.png").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
