@@ -355,3 +355,27 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
         assert not out.parent.exists() or not any(out.parent.iterdir())
     proc = _grow(cli, d, tmp_path / "bad" / "growth.nc", "--set", "growth.dt_h=3")
     assert proc.returncode == 2 and "'growth.t_end_h' = 4 is not a multiple of 'growth.dt_h' = 3" in proc.stderr
+
+
+def test_mpirun_grow_equals_serial(cli, tmp_path, grow_inputs):
+    import subprocess
+
+    import xarray as xr
+
+    from conftest import BIN, clean_mpi_env
+    d = grow_inputs
+    serial = tmp_path / "serial" / "growth.nc"
+    assert _grow(cli, d, serial).returncode == 0
+    par = tmp_path / "mpi" / "growth.nc"
+    args = [str(BIN / "liverstudy"), "grow", *TINY, "--mesh", str(d / "r/mesh.msh"),
+            "--trees", str(d / "r/trees.nc"), "--coefficients", str(d / "rh/homogenized.nc"),
+            "--reference", str(d / "p/perfusion.nc"), "--out", str(par)]
+    proc = subprocess.run(["mpirun", "-n", "2", *args], capture_output=True, text=True, env=clean_mpi_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with xr.open_dataset(serial) as a, xr.open_dataset(par) as b:
+        for v in ("volume", "theta", "q_supply", "J", "step_theta_mean"):
+            assert np.allclose(a[v].values, b[v].values, rtol=1e-7, atol=1e-9), v
+    with xr.open_dataset(serial.parent / "remodelled-trees/trees-t4h.nc") as a, \
+            xr.open_dataset(par.parent / "remodelled-trees/trees-t4h.nc") as b:
+        assert np.allclose(a["position"].values, b["position"].values, atol=1e-8)
+        assert np.allclose(a["radius"].values, b["radius"].values, rtol=1e-7, equal_nan=True)

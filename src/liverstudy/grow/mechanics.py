@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import ufl
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
@@ -276,20 +277,38 @@ class Mechanics:
 
     def displacement_at(self):
         """Callable x (n, 3) -> u(x) (n, 3), e.g. for remodelling the trees; points outside the
-        mesh (vessels on the boundary) take the displacement of the nearest dof."""
+        mesh (vessels on the boundary) take the displacement of the nearest dof. Collective under
+        MPI: every rank gets every point's value (from the rank whose cells hold it)."""
         from scipy.spatial import cKDTree
 
         d = self.mesh.geometry.dim
-        udofs = self.u.x.array.reshape(-1, d)
-        nearest = cKDTree(self.V.tabulate_dof_coordinates()[:, :d])
+        comm = self.mesh.comm
+        n_owned = self.V.dofmap.index_map.size_local
+        udofs = self.u.x.array.reshape(-1, d)[:n_owned]
+        nearest = cKDTree(self.V.tabulate_dof_coordinates()[:n_owned, :d])
 
         def u(x):
             pts = np.zeros((len(x), 3))
             pts[:, :d] = np.asarray(x, float)[:, :d]
             vals = compat.eval_at_points(self.u, pts).reshape(len(x), d)
-            miss = ~np.isfinite(vals).all(axis=1)
-            if miss.any():
-                vals[miss] = udofs[nearest.query(pts[miss, :d])[1]]
+            found = np.isfinite(vals).all(axis=1)
+            if comm.size > 1:           # each point from the lowest rank that holds it
+                owner = np.where(found, comm.rank, comm.size).astype(np.int64)
+                comm.Allreduce(MPI.IN_PLACE, owner, op=MPI.MIN)
+                vals = np.where((owner == comm.rank)[:, None], vals, 0.0)
+                comm.Allreduce(MPI.IN_PLACE, vals, op=MPI.SUM)
+                found = owner < comm.size
+            miss = np.flatnonzero(~found)
+            if len(miss):               # outside every cell: the globally nearest dof
+                dist, k = nearest.query(pts[miss, :d]) if n_owned else (np.full(len(miss), np.inf), None)
+                near = udofs[k] if n_owned else np.zeros((len(miss), d))
+                best = comm.allreduce(dist, op=MPI.MIN) if comm.size > 1 else dist
+                take = np.where((dist == best)[:, None], near, 0.0)
+                count = (dist == best).astype(float)
+                if comm.size > 1:
+                    comm.Allreduce(MPI.IN_PLACE, take, op=MPI.SUM)
+                    comm.Allreduce(MPI.IN_PLACE, count, op=MPI.SUM)
+                vals[miss] = take / count[:, None]
             out = np.zeros((len(x), 3))
             out[:, :d] = vals
             return out
