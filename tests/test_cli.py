@@ -252,3 +252,35 @@ def test_a_killed_run_s_temporary_folder_is_removed_by_the_next_run(cli, tmp_pat
     (stale / "mesh.msh").write_text("half")
     cli("mesh", "--set", "domain.mesh_size=2", "--out", out, check=True)
     assert sorted(p.name for p in out.parent.iterdir()) == ["mesh.h5", "mesh.json", "mesh.msh", "mesh.xdmf"]
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 kB tmpfs filled up (skipped where mounting is not allowed)."""
+    import subprocess
+    where = tmp_path / "full"
+    where.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(where)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        with open(where / "filler", "wb") as fh:
+            with pytest.raises(OSError):
+                fh.write(b"\0" * (1 << 20))
+                fh.flush()
+        yield where
+    finally:
+        subprocess.run(["umount", str(where)], check=True)
+
+
+def test_a_full_disk_is_named_and_leaves_nothing(cli, tmp_path, disk_mesh, full_disk):
+    trees = tmp_path / "trees.nc"
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees, check=True)
+    out = full_disk / "h" / "homogenized.nc"
+    proc = cli("homogenize", "--mesh", disk_mesh, "--trees", trees, "--out", out)
+    assert proc.returncode == 1 and f"cannot write {out}: no space left on device" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in full_disk.iterdir()) == ["filler"]        # no partial file, no empty folder
+    log = full_disk / "mesh.log"
+    proc = cli("mesh", "--set", "domain.mesh_size=2", "--out", tmp_path / "m" / "mesh.msh", "--log", log)
+    assert proc.returncode == 1 and f"cannot write log file {log}" in proc.stderr
+    assert proc.stderr.count("Traceback") == 0

@@ -380,3 +380,17 @@ def test_the_pull_back_is_J_F_inverse_K_F_inverse_transpose_under_shear():
     assert np.abs(got - want).max() < 1e-13
     wrong = np.linalg.det(F) * np.linalg.inv(F).T @ K @ np.linalg.inv(F)
     assert np.abs(wrong - want).max() > 0.1           # the test can tell the two orders apart
+
+
+def test_a_truncated_mesh_h5_is_named_and_nothing_is_written(cli, tmp_path):
+    mesh_np = generate.disk(5.0, 1.0)
+    mesh = tmp_path / "mesh.msh"
+    write_mesh(mesh_np, mesh, {})
+    coeff = tmp_path / "homogenized.nc"
+    _coefficients_file(coeff, mesh_np, _random(mesh_np))
+    h5 = mesh.with_suffix(".h5")
+    h5.write_bytes(h5.read_bytes()[:300])
+    out = tmp_path / "p" / "perfusion.nc"
+    proc = cli("perfuse", "--mesh", mesh, "--coefficients", coeff, "--out", out)
+    assert proc.returncode == 1 and f"--mesh {mesh}: cannot read mesh.xdmf / mesh.h5" in proc.stderr, proc.stderr
+    assert not out.parent.exists()

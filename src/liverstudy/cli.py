@@ -20,7 +20,7 @@ import yaml
 
 from . import __version__
 from . import config as lsconfig
-from .logs import get_logger, setup_logging
+from .logs import get_logger, log_failure, setup_logging
 
 log = get_logger("cli")
 
@@ -118,7 +118,18 @@ def run_step(name: str, cfg: dict, args: argparse.Namespace):
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    setup_logging(args.log)
+    try:
+        setup_logging(args.log)
+    except OSError as exc:
+        sys.stderr.write(f"liverstudy {args.step}: cannot open log file {args.log}: {exc}\n")
+        return 1
+    code, failure = _run(args), log_failure()
+    if failure:
+        sys.stderr.write(f"liverstudy {args.step}: {failure}\n")
+    return code or (1 if failure else 0)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         cfg = lsconfig.load(args.config, args.sets)
         if args.step == "config":

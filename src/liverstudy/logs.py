@@ -20,7 +20,7 @@ def setup_logging(log_file: str | Path | None = None, level: int = logging.INFO)
     handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
     if log_file is not None:
         Path(log_file).parent.mkdir(parents=True, exist_ok=True)
-        handlers.append(logging.FileHandler(log_file))
+        handlers.append(LogFile(log_file))
     for h in handlers:
         h.setFormatter(fmt)
         logger.addHandler(h)
@@ -29,6 +29,27 @@ def setup_logging(log_file: str | Path | None = None, level: int = logging.INFO)
     if not any(isinstance(f, _QuietRoot) for f in root.filters):
         root.addFilter(_QuietRoot())    # setuptools' INFO lines from FFCx/cffi JIT compilation
     return logger
+
+
+class LogFile(logging.FileHandler):
+    """A log file whose write failures (a full disk) are kept, once, for the caller to report, not printed."""
+
+    def __init__(self, path: str | Path):
+        super().__init__(path)
+        self.failure: str | None = None
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if self.failure is None:
+            exc = sys.exc_info()[1]
+            self.failure = f"cannot write log file {self.baseFilename}: {exc}"
+
+
+def log_failure() -> str | None:
+    """Why the log file of setup_logging could not be written, if it could not."""
+    for h in logging.getLogger(LOGGER_NAME).handlers:
+        if isinstance(h, LogFile) and h.failure:
+            return h.failure
+    return None
 
 
 class _QuietRoot(logging.Filter):

@@ -13,7 +13,8 @@ from ..io.atomic import atomic_outputs
 from ..io.coefficients_files import load_coefficients
 from ..io.forest_files import write_forest
 from ..io.growth_files import write_growth
-from ..io.inputs import InputError, dolfinx_mesh_path, mesh_and_forest, source_cells
+from ..io.dolfinx_mesh import read_dolfinx_mesh
+from ..io.inputs import InputError, mesh_and_forest, source_cells
 from ..io.layout import GrowOutputs
 from ..io.perfusion_files import read_perfusion
 from ..io.provenance import attributes
@@ -58,7 +59,7 @@ def run(growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Pa
     t_out = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
     if set(t_out) != {float(t) for t in g["output_times_h"] if t <= g["t_end_h"]}:
         log.warning("growth.output_times_h %s moved to the nearest time steps: %s h", g["output_times_h"], t_out)
-    dmesh = compat.read_mesh(dolfinx_mesh_path(mesh), comm)
+    dmesh = read_dolfinx_mesh(mesh, comm)
     prov = attributes("grow", {"growth": g, "perfusion": perfusion})
     log.info("growth: %d cells, %g h in steps of %g h, k+ %g /h, m+ %g, theta+ %g, outputs at %s h", n,
              g["t_end_h"], g["dt_h"], g["k_plus"], g["m_plus"], g["theta_plus"], t_out)

@@ -2,10 +2,39 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
 from pathlib import Path
+
+#: below this much free space a failed write is reported as a full disk
+FULL_DISK_BYTES = 1 << 20
+
+
+def _created_dirs(path: Path) -> list[Path]:
+    """The missing ancestors of ``path`` (and itself), outermost first: what mkdir(parents=True) creates."""
+    missing = []
+    while not path.exists():
+        missing.append(path)
+        path = path.parent
+    return missing[::-1]
+
+
+def write_error(exc: BaseException, target: Path) -> BaseException:
+    """The error to report for a failed write of ``target``: the file and the OS reason, a full disk named."""
+    if isinstance(exc, OSError) and str(exc).startswith(f"[Errno {exc.errno}] cannot write "):
+        return exc                                   # already said (a nested atomic write)
+    where = target.parent if target.parent.exists() else Path(target.anchor or ".")
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        free = None
+    if (free is not None and free < FULL_DISK_BYTES) or getattr(exc, "errno", None) == errno.ENOSPC:
+        return OSError(errno.ENOSPC, f"cannot write {target}: no space left on device ({free} bytes free; {exc})")
+    if isinstance(exc, OSError) and str(target) not in str(exc):
+        return OSError(exc.errno, f"cannot write {target}: {exc.strerror or exc}")
+    return exc
 
 
 @contextlib.contextmanager
@@ -26,8 +55,10 @@ def atomic_outputs(*targets: str | Path, comm=None):
         raise ValueError("atomic_outputs needs targets with distinct file names")
     rank = comm.rank if comm is not None else 0
     tmpdir = None
+    created: list[Path] = []
     if rank == 0:
         for t in targets:
+            created += [d for d in _created_dirs(t.parent) if d not in created]
             t.parent.mkdir(parents=True, exist_ok=True)
         for stale in targets[0].parent.glob(f".{targets[0].name}.partial-*"):
             shutil.rmtree(stale, ignore_errors=True)
@@ -38,7 +69,13 @@ def atomic_outputs(*targets: str | Path, comm=None):
     ok = False
     try:
         tmps = [tmpdir / t.name for t in targets]
-        yield tmps
+        try:
+            yield tmps
+        except (OSError, RuntimeError) as exc:      # NetCDF/HDF5 report a full disk as a RuntimeError
+            err = write_error(exc, targets[0])
+            if err is exc:
+                raise
+            raise err from exc
         ok = True
     finally:
         if comm is not None and comm.size > 1:
@@ -55,6 +92,10 @@ def atomic_outputs(*targets: str | Path, comm=None):
         finally:
             if rank == 0:
                 shutil.rmtree(tmpdir, ignore_errors=True)
+                if not ok:                           # leave no empty folders behind either
+                    for d in reversed(created):
+                        with contextlib.suppress(OSError):
+                            d.rmdir()
 
 
 def _mpi_land():

@@ -10,7 +10,7 @@ from ..analysis.maps import plot_cell_fields
 from ..fem import compat
 from ..io.atomic import atomic_outputs
 from ..io.coefficients_files import load_coefficients, read_coefficients
-from ..io.inputs import dolfinx_mesh_path
+from ..io.dolfinx_mesh import read_dolfinx_mesh
 from ..io.layout import PerfuseOutputs
 from ..io.mesh_files import read_mesh
 from ..io.perfusion_files import COMPARTMENTS, to_dataset
@@ -39,7 +39,7 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
     mesh_np = read_mesh(mesh)
     coeff, floored = load_coefficients(coefficients, mesh_np, pc["beta_floor"])
     log_floor(floored, coeff.n_cells)
-    dmesh = compat.read_mesh(dolfinx_mesh_path(mesh), comm)
+    dmesh = read_dolfinx_mesh(mesh, comm)
     t0 = time.perf_counter()
     prob = PerfusionProblem.from_config(dmesh, coeff, pc)
     log.info("perfusion: P%d, %d dofs on %d rank(s), %s solver", pc["degree"], prob.n_dofs, comm.size,
