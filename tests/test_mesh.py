@@ -146,3 +146,23 @@ def test_mesh_files_keep_cell_order(tmp_path):
 def test_meshing_is_deterministic():
     a, b = generate.ellipsoid((5.0, 4.0, 3.0), 0.8), generate.ellipsoid((5.0, 4.0, 3.0), 0.8)
     assert np.array_equal(a.cells, b.cells) and np.array_equal(a.points, b.points)
+
+
+def test_a_detached_piece_is_dropped_and_the_largest_body_meshed(tmp_path, cli):
+    """A sphere of radius 6 with a detached sphere of radius 1.5 beside it: the mesh is the big sphere
+    (volume within 1 %), and the log names the dropped piece's volume."""
+    from liverstudy.mesh.surface import icosphere
+    p, t = icosphere(4)
+    pts = np.vstack([6.0 * p, 1.5 * p + [12.0, 0.0, 0.0]])
+    tris = np.vstack([t, t + len(p)])
+    path = tmp_path / "two.stl"
+    meshio.write(path, meshio.Mesh(pts, [("triangle", tris)]))
+    out = tmp_path / "m" / "mesh.msh"
+    proc = cli("mesh", "--set", "domain.kind=surface", "--set", f"domain.surface={path}",
+               "--set", "domain.mesh_size=1.0", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    big = abs(enclosed_volume(6.0 * p, t))
+    from liverstudy.io.mesh_files import read_mesh
+    assert read_mesh(out).volume() == pytest.approx(big, rel=0.01)
+    small = abs(enclosed_volume(1.5 * p, t))
+    assert "2 separate closed pieces" in proc.stderr and f"{small:.6g}" in proc.stderr

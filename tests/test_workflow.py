@@ -257,3 +257,48 @@ def test_every_swept_combination_is_checked_before_any_job(tmp_path):
     assert proc.returncode != 0
     assert "'growth.t_end_h' = 4 is not a multiple of 'growth.dt_h' = 3" in proc.stdout + proc.stderr
     assert "growth.dt_h': 3.0" in proc.stdout + proc.stderr          # names the run
+
+
+def _nc_data(root: Path) -> dict:
+    """Every netCDF file below root, as data without wall-time variables (path relative to root -> Dataset)."""
+    out = {}
+    for f in sorted(root.glob("**/*.nc")):
+        with xr.open_dataset(f) as ds:
+            wall = [v for v in ("step_seconds", "total_time_s") if v in ds]
+            out[str(f.relative_to(root))] = ds.drop_vars(wall).load()
+    return out
+
+
+@pytest.mark.parametrize("rule", ["trees", "perfuse", "grow"])
+def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_path, rule):
+    """Snakemake killed hard while a job of ``rule`` runs; --unlock and the README's resume command give
+    the same data in every .nc file as an uninterrupted run."""
+    import os
+    import signal
+    import time
+    cfg = dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
+               growth={"t_end_h": 20.0, "output_times_h": [0.0, 20.0]})
+    (tmp_path / "whole").mkdir()
+    (tmp_path / "killed").mkdir()
+    whole = _workdir(tmp_path / "whole", cfg)
+    _snakemake(whole, "--cores", "1")
+    wd = _workdir(tmp_path / "killed", cfg)
+    proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "1"], cwd=wd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    logs = wd / "results/default/logs"
+    while time.time() < deadline and proc.poll() is None and not list(logs.glob(f"**/{rule}.log")):
+        time.sleep(0.05)
+    time.sleep(0.3)                                # inside the job
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert not (wd / "results/default/study/report.md").exists(), "killed too late"
+    locked = _snakemake(wd, "--rerun-incomplete", check=False)
+    assert locked.returncode != 0 and "cannot be locked" in locked.stdout + locked.stderr
+    _snakemake(wd, "--unlock")
+    _snakemake(wd, "--rerun-incomplete")
+    a, b = _nc_data(whole / "results"), _nc_data(wd / "results")
+    assert sorted(a) == sorted(b) and len(a) >= 10
+    for name in a:
+        assert a[name].equals(b[name]), name
+    assert not list((wd / "results").glob("**/.*.partial-*"))

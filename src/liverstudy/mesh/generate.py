@@ -11,7 +11,7 @@ import numpy as np
 from ..logs import get_logger
 from .domain import Mesh
 from .liver import liver_surface
-from .surface import SurfaceError, check_closed_manifold
+from .surface import SurfaceError, check_closed_manifold, enclosed_volume, split_components
 
 log = get_logger(__name__)
 
@@ -119,6 +119,14 @@ def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,
     points = np.asarray(points, dtype=float)
     triangles = np.asarray(triangles, dtype=np.int64)
     check_closed_manifold(points, triangles, name)
+    parts = split_components(points, triangles)
+    if len(parts) > 1:
+        dropped = [abs(enclosed_volume(points, triangles[t])) for t in parts[1:]]
+        log.warning("%s: %d separate closed pieces; meshing the largest (%.6g mm^3), dropping %s mm^3", name,
+                    len(parts), abs(enclosed_volume(points, triangles[parts[0]])),
+                    ", ".join(f"{v:.6g}" for v in dropped))
+        used, inverse = np.unique(triangles[parts[0]], return_inverse=True)
+        points, triangles = points[used], inverse.reshape(-1, 3)
     with _gmsh(name, mesh_size):
         surf = gmsh.model.addDiscreteEntity(2)
         tags = np.arange(1, len(points) + 1)

@@ -37,6 +37,21 @@ def enclosed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", x[:, 0], np.cross(x[:, 1], x[:, 2])).sum() / 6.0)
 
 
+def split_components(points: np.ndarray, triangles: np.ndarray) -> list[np.ndarray]:
+    """Triangle index arrays of the connected pieces of a surface (triangles sharing a vertex), largest
+    enclosed volume first."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    triangles = np.asarray(triangles, dtype=np.int64)
+    m = len(triangles)
+    rows = np.repeat(np.arange(m), 3)
+    graph = coo_matrix((np.ones(3 * m), (rows, triangles.ravel())), shape=(m, len(points))).tocsr()
+    n, label = connected_components(graph @ graph.T, directed=False)
+    parts = [np.flatnonzero(label == k) for k in range(n)]
+    return sorted(parts, key=lambda t: -abs(enclosed_volume(points, triangles[t])))
+
+
 def icosphere(level: int) -> tuple[np.ndarray, np.ndarray]:
     """Unit sphere triangulation by ``level`` midpoint subdivisions of the icosahedron (outward)."""
     t = (1 + 5 ** 0.5) / 2
