@@ -269,21 +269,26 @@ def _nc_data(root: Path) -> dict:
     return out
 
 
-@pytest.mark.parametrize("rule", ["trees", "perfuse", "grow"])
-def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_path, rule):
+KILL_CFG = dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
+                growth={"t_end_h": 20.0, "output_times_h": [0.0, 20.0]})
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    wd = _workdir(tmp_path_factory.mktemp("whole"), KILL_CFG)
+    _snakemake(wd)
+    return _nc_data(wd / "results")
+
+
+@pytest.mark.parametrize("rule", ["mesh", "trees", "resect", "homogenize", "perfuse", "grow", "collect", "report"])
+def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_path, rule, uninterrupted):
     """Snakemake killed hard while a job of ``rule`` runs; --unlock and the README's resume command give
-    the same data in every .nc file as an uninterrupted run."""
+    the same data in every .nc file as an uninterrupted run, and no temporary folder is left."""
     import os
     import signal
     import time
-    cfg = dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
-               growth={"t_end_h": 20.0, "output_times_h": [0.0, 20.0]})
-    (tmp_path / "whole").mkdir()
-    (tmp_path / "killed").mkdir()
-    whole = _workdir(tmp_path / "whole", cfg)
-    _snakemake(whole, "--cores", "1")
-    wd = _workdir(tmp_path / "killed", cfg)
-    proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "1"], cwd=wd, stdout=subprocess.DEVNULL,
+    wd = _workdir(tmp_path, KILL_CFG)
+    proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "2"], cwd=wd, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
     logs = wd / "results/default/logs"
@@ -297,8 +302,8 @@ def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_pa
     assert locked.returncode != 0 and "cannot be locked" in locked.stdout + locked.stderr
     _snakemake(wd, "--unlock")
     _snakemake(wd, "--rerun-incomplete")
-    a, b = _nc_data(whole / "results"), _nc_data(wd / "results")
-    assert sorted(a) == sorted(b) and len(a) >= 10
-    for name in a:
-        assert a[name].equals(b[name]), name
+    done = _nc_data(wd / "results")
+    assert sorted(done) == sorted(uninterrupted) and len(done) >= 10
+    for name, ds in uninterrupted.items():
+        assert ds.equals(done[name]), name
     assert not list((wd / "results").glob("**/.*.partial-*"))
