@@ -238,3 +238,19 @@ def test_a_single_drain_outlet_sets_p_out_and_beta_out_by_hand():
     p_ref = np.where(np.isfinite(c.p_drain_bar), c.p_drain_bar, 0.2)
     assert np.allclose(c.beta_out[acts], c.sink_rate[acts] / np.abs(p_ref[acts] - f.pressure[7]), rtol=1e-12)
     assert np.all(c.beta_out[~acts] == 0.0)
+
+
+def test_a_bundle_of_parallel_tubes_has_the_poiseuille_bundle_permeability():
+    """Tubes of radius r along x on a square lattice of spacing a: K_xx = pi r^4 / (8 eta a^2) (Poiseuille flow
+    through n = 1/a^2 tubes per unit area), K_yy = K_zz = 0, for an averaging ball much wider than a."""
+    r, a, R = 0.05, 0.5, 6.0
+    ys = np.arange(-8.0, 8.0 + 1e-9, a) + 0.1234            # off-lattice with respect to the AV centre
+    Y, Z = np.meshgrid(ys, ys)
+    p0 = np.stack([np.full(Y.size, -10.0), Y.ravel(), Z.ravel()], axis=1)
+    p1 = p0 + [20.0, 0.0, 0.0]
+    centers = np.array([[0.0, 0.0, 0.0], [1.3, -0.7, 0.4]])
+    T, S = segment_sums(centers, p0, p1, np.full(len(p0), r**4), np.ones((len(p0), 1)), R, 3)
+    K = np.pi / (8 * ETA * av_volume(R, 3)) * T
+    want = np.pi * r**4 / (8 * ETA * a**2)
+    assert np.allclose(K[:, 0, 0], want, rtol=0.02)
+    assert np.abs(K[:, 1:, :]).max() < 1e-12 * want and np.abs(K[:, :, 1:]).max() < 1e-12 * want
