@@ -18,7 +18,7 @@ from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate
 from liverstudy.homogenize.coefficients import Coefficients, validate, with_beta_floor
 from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
-from liverstudy.perfuse.postprocess import boundary_cells
+from liverstudy.perfuse.postprocess import boundary_cells, darcy_velocities
 from liverstudy.perfuse.problem import PerfusionProblem
 from liverstudy.perfuse.solver import LinearSolver, SolverError
 
@@ -68,19 +68,24 @@ def _mms_errors(d, n, degree):
     e = [ph[i] - p[i] for i in range(3)]
     l2 = np.sqrt(sum(cellwise.integral(mesh, ei * ei, 2 * degree + 6) for ei in e))
     h1 = np.sqrt(sum(cellwise.integral(mesh, ufl.inner(ufl.grad(ei), ufl.grad(ei)), 2 * degree + 6) for ei in e))
-    return l2, h1
+    wh = darcy_velocities(ph, c)                      # the post-processed Darcy velocities w_i = -K_i grad p_i
+    we = [wh[f"w_{name}"] + K[i] * ufl.grad(p[i]) for i, name in enumerate(("supply", "micro", "drain"))]
+    w_l2 = np.sqrt(sum(cellwise.integral(mesh, ufl.inner(w, w), 2 * degree + 6) for w in we))
+    return l2, h1, w_l2
 
 
 @pytest.mark.parametrize("d, degree, sizes", [(2, 1, (4, 8, 16)), (2, 2, (4, 8, 16)),
                                               (3, 1, (3, 6, 12)), (3, 2, (2, 4, 8))],
                          ids=["P1-triangles", "P2-triangles", "P1-tetrahedra", "P2-tetrahedra"])
 def test_manufactured_solution_converges_at_the_optimal_rates(d, degree, sizes):
-    """Anisotropic, varying K_i and beta_i, full coupling: L2 rate p+1 and H1 rate p (+-0.2)."""
+    """Anisotropic, varying K_i and beta_i, full coupling: L2 rate p+1 and H1 rate p (+-0.2); the Darcy
+    velocities against -K grad p of the exact solution at rate p (+-0.25)."""
     errs = np.array([_mms_errors(d, n, degree) for n in sizes])
     rates = np.log(errs[:-1] / errs[1:]) / np.log(np.array(sizes[1:]) / np.array(sizes[:-1]))[:, None]
     print(f"d={d} P{degree} L2, H1 rates {rates.round(3).tolist()}")
     assert abs(rates[-1, 0] - (degree + 1)) < 0.2, rates
     assert abs(rates[-1, 1] - degree) < 0.2, rates
+    assert abs(rates[-1, 2] - degree) < 0.25, rates
     assert np.all(np.diff(errs[:, 0]) < 0)
 
 
@@ -394,3 +399,20 @@ def test_a_truncated_mesh_h5_is_named_and_nothing_is_written(cli, tmp_path):
     proc = cli("perfuse", "--mesh", mesh, "--coefficients", coeff, "--out", out)
     assert proc.returncode == 1 and f"--mesh {mesh}: cannot read mesh.xdmf / mesh.h5" in proc.stderr, proc.stderr
     assert not out.parent.exists()
+
+
+def test_velocities_in_the_current_configuration_are_the_piola_push_forward():
+    """w = J^-1 F w_0, w_0 = -K grad_0 p, for a constant non-symmetric F and linear p, against numpy."""
+    mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 2, 2, 2)
+    x = ufl.SpatialCoordinate(mesh)
+    grads = np.array([[0.3, -1.2, 0.5], [1.1, 0.4, -0.2], [-0.6, 0.9, 1.4]])
+    p = ufl.as_vector([sum(g[k] * x[k] for k in range(3)) for g in grads])
+    K = np.array([[2.0, 0.3, 0.1], [0.3, 1.5, -0.2], [0.1, -0.2, 0.7]])
+    c = UFLCoefficients(K=(ufl.as_matrix(K.tolist()),) * 3, beta_supply=1.0, beta_drain=1.0, beta_out=1.0,
+                        p_out=0.0, source_in=0.0)
+    F = np.array([[1.1, 0.4, 0.0], [-0.2, 0.9, 0.3], [0.1, 0.0, 1.2]])
+    w = darcy_velocities(p, c, ufl.as_matrix(F.tolist()))
+    for i, name in enumerate(("supply", "micro", "drain")):
+        want = F @ (-K @ grads[i]) / np.linalg.det(F)
+        got = np.array([cellwise.integral(mesh, w[f"w_{name}"][k], 2) for k in range(3)])
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-14)
