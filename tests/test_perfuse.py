@@ -416,3 +416,31 @@ def test_velocities_in_the_current_configuration_are_the_piola_push_forward():
         want = F @ (-K @ grads[i]) / np.linalg.det(F)
         got = np.array([cellwise.integral(mesh, w[f"w_{name}"][k], 2) for k in range(3)])
         assert np.allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+def test_the_reference_configuration_solve_equals_the_solve_on_the_mapped_mesh():
+    """x = F X (constant, non-symmetric F): the reference-configuration problem (K_micro pulled back, supply/drain
+    coefficients of the reference) has the same nodal pressures as the current-configuration problem on the mapped
+    mesh with K_i = J^-1 F K_i0 F^T, beta = beta_0 / J, theta = theta_0 / J (paper, eqs. pullbackpermeability,
+    updatepermeability, updateperfusioncoeff)."""
+    F = np.array([[1.2, 0.3, 0.0], [-0.1, 0.9, 0.25], [0.05, 0.0, 1.1]])
+    J = np.linalg.det(F)
+    ref = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 3, 3, 3)
+    cur = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 3, 3, 3)
+    cur.geometry.x[:] = cur.geometry.x @ F.T
+    m = ref.topology.index_map(3).size_global
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(m, 3, 3))
+    K0 = np.einsum("mij,mkj->mik", A, A) + 0.1 * np.eye(3)
+    c0 = Coefficients(K_supply=K0, K_drain=0.6 * K0, beta_supply=rng.uniform(1, 5, m),
+                      beta_drain=rng.uniform(1, 5, m), beta_out=np.where(np.arange(m) % 4 == 0, 3.0, 0.0),
+                      p_out=np.full(m, 0.05), source_in=rng.uniform(0.1, 1.0, m))
+    push = lambda K: np.einsum("ij,mjk,lk->mil", F, K, F) / J
+    c = Coefficients(K_supply=push(c0.K_supply), K_drain=push(c0.K_drain), beta_supply=c0.beta_supply / J,
+                     beta_drain=c0.beta_drain / J, beta_out=c0.beta_out / J, p_out=c0.p_out,
+                     source_in=c0.source_in / J)
+    a = PerfusionProblem(ref, c0, 0.4, degree=1, solver="direct", F=ufl.as_matrix(F.tolist()))
+    b = PerfusionProblem(cur, c, 0.4, degree=1, solver="direct")
+    a.solve()
+    b.solve()
+    assert np.abs(a.p.x.array - b.p.x.array).max() < 1e-10 * np.abs(b.p.x.array).max()

@@ -291,10 +291,11 @@ def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_pa
     proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "2"], cwd=wd, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
-    logs = wd / "results/default/logs"
-    while time.time() < deadline and proc.poll() is None and not list(logs.glob(f"**/{rule}.log")):
+    results = wd / "results/default"                 # logs/<run folders>/<rule>.log, study/logs/<rule>.log
+    while time.time() < deadline and proc.poll() is None and not list(results.glob(f"**/{rule}.log")):
         time.sleep(0.05)
     time.sleep(0.3)                                # inside the job
+    assert proc.poll() is None, "Snakemake ended before the job could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     assert not (wd / "results/default/study/report.md").exists(), "killed too late"
