@@ -76,3 +76,26 @@ def test_every_step_names_each_of_its_files_once():
     g = GrowOutputs.at("/r/run1.nc")                      # siblings follow the --out stem
     assert g.volume_png == Path("/r/run1-volume.png") and g.remodelled_forest(46.0) == Path(
         "/r/remodelled-trees/trees-t46h.nc")
+
+
+def test_write_errors_name_the_file_and_a_full_disk_but_leave_computations_alone(tmp_path, monkeypatch):
+    import errno
+    import shutil as sh
+    from collections import namedtuple
+
+    from liverstudy.io.atomic import write_error
+    target = tmp_path / "out.nc"
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(sh, "disk_usage", lambda p: usage(10, 10, 0))
+    solver = RuntimeError("perfusion solver cg/gamg failed")
+    assert write_error(solver, target) is solver                     # not a write: unchanged
+    full = write_error(RuntimeError("NetCDF: HDF error"), target)
+    assert isinstance(full, OSError) and full.errno == errno.ENOSPC and f"cannot write {target}" in str(full)
+    assert write_error(full, target) is full                         # nested writes say it once
+    monkeypatch.setattr(sh, "disk_usage", lambda p: usage(10, 1, 1 << 30))
+    denied = write_error(PermissionError(errno.EACCES, "Permission denied"), target)
+    assert f"cannot write {target}: Permission denied" in str(denied)
+    with pytest.raises(ValueError, match="not a write"):
+        with atomic_outputs(target):
+            raise ValueError("not a write")
+    assert list(tmp_path.iterdir()) == []

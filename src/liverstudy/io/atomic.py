@@ -23,6 +23,8 @@ def _created_dirs(path: Path) -> list[Path]:
 
 def write_error(exc: BaseException, target: Path) -> BaseException:
     """The error to report for a failed write of ``target``: the file and the OS reason, a full disk named."""
+    if not isinstance(exc, OSError) and not any(w in str(exc) for w in ("HDF", "NetCDF")):
+        return exc                                   # a computation that failed, not a write
     if isinstance(exc, OSError) and str(exc).startswith(f"[Errno {exc.errno}] cannot write "):
         return exc                                   # already said (a nested atomic write)
     where = target.parent if target.parent.exists() else Path(target.anchor or ".")
