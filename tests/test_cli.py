@@ -284,3 +284,28 @@ def test_a_full_disk_is_named_and_leaves_nothing(cli, tmp_path, disk_mesh, full_
     proc = cli("mesh", "--set", "domain.mesh_size=2", "--out", tmp_path / "m" / "mesh.msh", "--log", log)
     assert proc.returncode == 1 and f"cannot write log file {log}" in proc.stderr
     assert proc.stderr.count("Traceback") == 0
+
+
+def test_a_disk_that_fills_up_during_the_write_still_ends_with_exit_1(cli, tmp_path, disk_mesh):
+    """Disks that fill at different points of the write (netCDF header, data, XDMF/HDF5): exit 1 with the file
+    named, or success; never a crash at shutdown (was exit 139), never a partial file."""
+    import subprocess
+    trees = tmp_path / "trees.nc"
+    cli("trees", "--mesh", disk_mesh, *SMALL_TREES, "--out", trees, check=True)
+    where = tmp_path / "small"
+    where.mkdir()
+    codes = []
+    for size in ("24k", "96k", "160k", "240k", "320k"):
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                          capture_output=True).returncode != 0:
+            pytest.skip("cannot mount a tmpfs here (needs root)")
+        try:
+            out = where / "h" / "homogenized.nc"
+            proc = cli("homogenize", "--mesh", disk_mesh, "--trees", trees, "--out", out)
+            codes.append(proc.returncode)
+            if proc.returncode:
+                assert proc.returncode == 1 and f"cannot write {out}: no space left on device" in proc.stderr
+                assert list(where.iterdir()) == []
+        finally:
+            subprocess.run(["umount", str(where)], check=True)
+    assert 1 in codes

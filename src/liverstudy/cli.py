@@ -2,11 +2,9 @@
 
     liverstudy <step> --config FILE [--set dotted.key=value ...] [inputs] --out PATH
 
-Each subcommand resolves the config, checks that its input files exist and calls the
-step's front door, ``liverstudy.<step>.step.run(<config sections>, <inputs>, out)``, which
-writes its outputs atomically with provenance. A problem the user can fix ends with one
-message naming the key or file, exit status 2 (configuration) or 1 (inputs, solver),
-and no output left behind.
+Each subcommand resolves the config, checks its input files exist and calls the step's front door,
+``liverstudy.<step>.step.run(<config sections>, <inputs>, out)``. A problem the user can fix ends with
+one message naming the key or file, exit status 2 (configuration) or 1 (inputs, solver), no output.
 """
 from __future__ import annotations
 
@@ -42,18 +40,14 @@ STEPS = {
     "trees": Step("trees.step", ("domain", "trees"), {"mesh": "mesh"},
                   "power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics)"),
     "resect": Step("resect.step", ("resection",), {"mesh": "mesh", "trees": "trees"},
-                   "cut the mesh and the trees by resection.plane, mark orphans, redistribute flow: "
-                   "trees.nc (+ .vtp, table) and mesh.msh beside it"),
+                   "cut mesh and trees by resection.plane, orphans, redistributed flow: trees.nc, mesh.msh"),
     "homogenize": Step("homogenize.step", ("homogenization",), {"mesh": "mesh", "trees": "trees"},
-                       "averaged permeabilities, perfusion coefficients, exact-mass sources and sinks per "
-                       "cell: homogenized.nc (+ .xdmf, .png)"),
+                       "averaged permeabilities, perfusion coefficients, sources and sinks: homogenized.nc"),
     "perfuse": Step("perfuse.step", ("perfusion",), {"mesh": "mesh", "coefficients": "coefficients"},
-                    "three-compartment Darcy pressures, flow densities and velocities: perfusion.nc "
-                    "(+ .xdmf, .png)"),
+                    "three-compartment Darcy pressures, flow densities and velocities: perfusion.nc"),
     "grow": Step("grow.step", ("growth", "perfusion"),
                  {"mesh": "mesh", "trees": "trees", "coefficients": "coefficients", "reference": "reference"},
-                 "poroelastic growth driven by hyperperfusion against the healthy reference: growth.nc "
-                 "(+ .xdmf, PNGs, q_supply table, remodelled trees)"),
+                 "poroelastic growth against the healthy reference: growth.nc, PNGs, remodelled trees"),
     "collect": Step("analysis.collect", ("study",), {"inputs": "inputs"},
                     "gather the growth runs into study.nc (one dimension per swept key, time_h, step, bin)"),
     "report": Step("analysis.report", ("study",), {"study": "study_file"},
@@ -130,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    sys.unraisablehook = lambda u: log.debug("ignored in %s: %s", u.object, u.exc_value)   # after a failed write
     try:
         cfg = lsconfig.load(args.config, args.sets)
         if args.step == "config":
@@ -143,7 +138,3 @@ def _run(args: argparse.Namespace) -> int:
         log.error("%s failed: %s", args.step, exc)
         return 1
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -27,6 +27,8 @@ def write_error(exc: BaseException, target: Path) -> BaseException:
         return exc                                   # a computation that failed, not a write
     if isinstance(exc, OSError) and str(exc).startswith(f"[Errno {exc.errno}] cannot write "):
         return exc                                   # already said (a nested atomic write)
+    while target.parent.name.startswith(".") and ".partial-" in target.parent.name:
+        target = target.parent.parent / target.name          # name the file where it was going, not its temporary
     where = target.parent if target.parent.exists() else Path(target.anchor or ".")
     try:
         free = shutil.disk_usage(where).free
