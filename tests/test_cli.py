@@ -230,6 +230,16 @@ def test_mismatched_inputs_and_impossible_cuts_are_refused(cli, tmp_path, disk_m
     summary.write_text(json.dumps({k: v for k, v in meta.items() if k != "domain_hash"}))
     proc = cli("homogenize", "--mesh", small, "--trees", trees, "--out", out)
     assert proc.returncode == 1 and "active nodes lie outside the bounding box of --mesh" in proc.stderr
+    from liverstudy.io.forest_files import read_forest, write_forest
+    forest = read_forest(trees)                   # same bounding box, but terminals in the corners, off the disk
+    corner = forest.terminals()[:3]
+    pos = forest.position.copy()
+    pos[corner, :2] = [[9.5, 9.5], [-9.5, 9.5], [9.5, -9.5]]
+    moved = tmp_path / "moved" / "trees.nc"
+    write_forest(forest.replace(position=pos, attrs={k: v for k, v in forest.attrs.items() if k != "domain_hash"}),
+                 moved)
+    proc = cli("homogenize", "--mesh", disk_mesh, "--trees", moved, "--out", out)
+    assert proc.returncode == 1 and "3 terminals lie outside --mesh" in proc.stderr, proc.stderr[-800:]
     cut = tmp_path / "r" / "trees.nc"
     proc = cli("resect", "--mesh", disk_mesh, "--trees", trees, "--set",
                "resection.plane={point: [30, 0, 0], normal: [1, 0, 0]}", "--out", cut)

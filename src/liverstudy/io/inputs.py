@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh.domain import Mesh
+from ..mesh.locate import MeshLocator
 from ..trees.forest import Forest
 from .forest_files import read_forest
 from .layout import MeshOutputs
@@ -36,9 +37,26 @@ def mesh_and_forest(mesh_path: Path, trees_path: Path) -> tuple[Mesh, Forest, fl
         raise InputError(f"--trees {trees_path}: {int(out.sum())} of {len(x)} active nodes lie outside the "
                          f"bounding box of --mesh {mesh_path} ({lo.round(3).tolist()} .. "
                          f"{hi.round(3).tolist()} mm): trees of another domain")
+    far = _terminals_far_outside(mesh, forest)
+    if far:
+        raise InputError(f"--trees {trees_path}: {far} terminals lie outside --mesh {mesh_path} by more than a "
+                         "cell size: trees of another domain")
     if "eta" not in forest.trees[0].attrs:
         raise InputError(f"--trees {trees_path}: no viscosity attribute {forest.trees[0].name}_eta")
     return mesh, forest, float(forest.trees[0].attrs["eta"])
+
+
+def _terminals_far_outside(mesh: Mesh, forest: Forest) -> int:
+    """Active terminals outside every cell and farther than two cell sizes from the nearest cell centre
+    (a remnant's staircase cut leaves terminals just outside; another domain's trees lie far out)."""
+    t = forest.terminals()
+    x = forest.position[t[forest.active[t]]][:, :mesh.dim]
+    locator = MeshLocator(mesh)
+    out = ~locator.contains(x)
+    if not out.any():
+        return 0
+    dist, _ = locator.tree.query(x[out])
+    return int(np.sum(dist > 2.0 * locator.reach))
 
 
 def dolfinx_mesh_path(mesh_path: Path) -> Path:
