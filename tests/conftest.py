@@ -38,3 +38,9 @@ def cli():
 @pytest.fixture(scope="session")
 def root():
     return ROOT
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "cli" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.subprocess)

@@ -58,6 +58,30 @@ def test_no_growth_without_hyperperfusion_and_theta_bounded():
     assert law.gamma([2.0, 1.0, 0.5], [1.0, 1.0, 1.0]).tolist() == [1.0, 0.0, -0.5]
 
 
+def test_law_at_its_edges():
+    """No reference flux means no stimulus (gamma = -1, not +1 or nan); theta never leaves [1, theta+]."""
+    g = law.gamma([0.3, -2.6, 0.0], [0.0, 1.3, 0.0])
+    assert g.dtype == float and g.tolist() == [-1.0, 1.0, -1.0]
+    want = [0.0, 0.02 * (1.3 / 1.5) ** 1.5 * 0.4]
+    assert law.rate([1.2, 1.2], [0.0, 0.4], 0.02, 1.5, 2.5) == pytest.approx(want)
+    assert law.euler_step(np.array([0.93]), -0.2, 2.0, 0.01, 1.0, 1.8).tolist() == [1.0]
+    assert law.euler_step(np.array([1.79]), 9.0, 2.0, 0.5, 1.0, 1.8).tolist() == [1.8]
+    assert law.k_theta(2.1, 0.01, 1.0, 1.8) == 0.0
+
+
+def test_integrate_is_the_euler_loop_interpolated_in_time():
+    """Hand loop of euler_step (dt 2 h, m+ 1.3); t = 5 h lies halfway between steps 2 and 3; no times, no steps."""
+    th, steps = 1.0, [1.0]
+    for _ in range(4):
+        th = float(law.euler_step(th, 0.6, 2.0, 0.03, 1.3, 2.2))
+        steps.append(th)
+    got = law.integrate([8.0, 5.0, 0.0], 0.6, 0.03, 1.3, 2.2, 2.0)
+    assert got.tolist() == pytest.approx([steps[4], 0.5 * (steps[2] + steps[3]), 1.0], abs=1e-15)
+    from_1_4 = law.euler_step(law.euler_step(1.4, 0.6, 2.0, 0.03, 1.3, 2.2), 0.6, 2.0, 0.03, 1.3, 2.2)
+    assert law.integrate([4.0], 0.6, 0.03, 1.3, 2.2, 2.0, theta0=1.4)[0] == pytest.approx(from_1_4, abs=1e-15)
+    assert law.integrate([], 0.6, 0.03, 1.3, 2.2, 2.0).size == 0
+
+
 # --------------------------------------------------------------------------- calibration
 
 def test_calibration_recovers_known_parameters():

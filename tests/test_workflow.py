@@ -192,6 +192,23 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
 
 
+def _disk_permeability(forest, segs, centres, R, eta=3.6e-6):
+    """K = pi / (8 eta pi R^2 x 1 mm) sum r^4 dx (x) dx / l over ``segs``: the trees fill the 1 mm slab, so
+    l is the segment's 3D length and dx its in-plane part, both cut to t1 - t0 of the segment, where
+    [t0, t1] are the roots of |p0 + t d - c|^2 = R^2 in the plane, clamped to [0, 1]."""
+    s = np.flatnonzero(segs)
+    p0, p1 = forest.position[forest.parent[s]], forest.position[s]
+    d = p1[:, :2] - p0[:, :2]
+    length = np.linalg.norm(p1 - p0, axis=1)
+    w = (p0[None, :, :2] - centres[:, None, :])
+    a, b, c = (d * d).sum(1)[None, :], 2 * (w * d[None]).sum(2), (w * w).sum(2) - R**2
+    disc = np.maximum(b**2 - 4 * a * c, 0.0)
+    t0, t1 = (-b - np.sqrt(disc)) / (2 * a), (-b + np.sqrt(disc)) / (2 * a)
+    inside = np.clip(np.minimum(t1, 1.0) - np.maximum(t0, 0.0), 0.0, None)
+    weight = forest.radius[s][None, :] ** 4 * inside / length[None, :]
+    return np.pi / (8 * eta * np.pi * R**2) * np.einsum("cs,si,sj->cij", weight, d, d)
+
+
 def test_a_cut_runs_through_the_whole_pipeline(tmp_path):
     """Disk cut at x > 3 mm, inflow x 1.5: every number the cut should leave, read back independently."""
     from scipy.spatial import cKDTree
@@ -235,6 +252,18 @@ def test_a_cut_runs_through_the_whole_pipeline(tmp_path):
         orphans = (after.tree == i) & ~after.active & (after.parent >= 0)
         assert np.all(after.flow[orphans] == 0.0)
     assert (~after.active).any()                            # the cut left orphans to check
+    # K_supply of the remnant holds the active, flowing lower vessels only (clipped to each AV in closed form)
+    with xr.open_dataset(grow.parents[2] / "homogenized.nc") as h:
+        K = h["K_supply"].values
+    supply = np.isin(after.tree, [i for i, t in enumerate(after.trees) if t.kind == "supply"])
+    lower = supply & (after.parent >= 0) & (after.radius <= 0.3)
+    flowing = lower & after.active & (after.flow > 0)
+    orphaned = lower & ~after.active
+    assert orphaned.any()
+    cells = remnant.centroids()[:, :2]
+    K_active, K_all = _disk_permeability(after, flowing, cells, 5.0), _disk_permeability(after, lower, cells, 5.0)
+    assert np.abs(K - K_active).max() < 1e-10 * np.abs(K_active).max()
+    assert np.abs(K_all - K_active).max() > 0.01 * np.abs(K_active).max()   # orphans would have shown
     moved = read_forest(grow.parent / "remodelled-trees/trees-t4h.nc")
     assert np.array_equal(moved.active, after.active)
     assert np.all(moved.flow[~moved.active & (moved.parent >= 0)] == 0)
