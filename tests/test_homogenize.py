@@ -91,6 +91,20 @@ def test_point_sums():
     assert np.allclose(S2[0], w[inside].sum(axis=0))
 
 
+
+def test_sums_with_one_dimensional_weights_degenerate_segments_and_few_points():
+    """A zero-length segment adds nothing (no 0/0); 1-D scalar weights are one column; one point, no point."""
+    p0 = np.array([[-2.0, 0.3, 0], [0.2, 0.1, 0.0]])
+    p1 = np.array([[2.0, 0.3, 0], [0.2, 0.1, 0.0]])
+    T, S = segment_sums(np.zeros((1, 3)), p0, p1, np.array([1.5, 7.0]), np.array([4.0, 9.0]), 1.0, 3)
+    half = np.sqrt(1 - 0.3**2) / 2                                 # inside fraction of the first segment
+    assert S.shape == (1, 1) and S[0, 0] == pytest.approx(4.0 * half, rel=1e-12)
+    assert np.isfinite(T).all() and T[0, 0, 0] == pytest.approx(1.5 * half * 4.0, rel=1e-12)
+    one = point_sums(np.array([[0.0, 0, 0], [5.0, 0, 0]]), np.array([[0.3, 0.2, 0.1]]), np.array([[2.5]]), 1.0, 3)
+    assert one.tolist() == [[2.5], [0.0]]
+    assert point_sums(np.zeros((2, 3)), np.zeros((0, 3)), np.zeros((0, 2)), 1.0, 3).tolist() == [[0.0, 0.0]] * 2
+
+
 # ----------------------------------------------------------------------------- compartments, beta, sources
 
 import math  # noqa: E402
@@ -254,3 +268,207 @@ def test_a_bundle_of_parallel_tubes_has_the_poiseuille_bundle_permeability():
     want = np.pi * r**4 / (8 * ETA * a**2)
     assert np.allclose(K[:, 0, 0], want, rtol=0.02)
     assert np.abs(K[:, 1:, :]).max() < 1e-12 * want and np.abs(K[:, :, 1:]).max() < 1e-12 * want
+
+
+def _graded_rectangle(nx=40, ny=24):
+    """Triangles on [-6, 6] x [-4, 4] with x spacing growing 8-fold from left to right (cell areas vary)."""
+    from liverstudy.mesh.domain import Mesh
+    s = np.geomspace(1.0, 8.0, nx)
+    x = -6 + 12 * np.concatenate([[0.0], np.cumsum(s)]) / s.sum()
+    y = np.linspace(-4, 4, ny + 1)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel()], 1)
+    idx = np.arange(len(pts)).reshape(nx + 1, ny + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    cells = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return Mesh(pts, cells, np.zeros((0, 2), np.int64))
+
+
+def _cell_integrals_of_gaussian(mesh, x0, sigma, n=12):
+    """int_cell exp(-|x - x0|^2 / 2 sigma^2) dx by the midpoints of n^2 congruent sub-triangles per cell."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    keep = i + j < n
+    up = np.stack([(i[keep] + 1 / 3) / n, (j[keep] + 1 / 3) / n], 1)
+    down = np.stack([(i[keep & (i + j < n - 1)] + 2 / 3) / n, (j[keep & (i + j < n - 1)] + 2 / 3) / n], 1)
+    lam = np.concatenate([up, down])                     # n^2 sub-triangle centroids (barycentric 1, 2)
+    bary = np.column_stack([1 - lam.sum(1), lam])
+    x = np.einsum("qv,cvk->cqk", bary, mesh.points[mesh.cells])
+    return np.exp(-0.5 * ((x - x0[:2]) ** 2).sum(-1) / sigma**2).mean(1) * mesh.cell_volumes()
+
+
+def test_each_cell_receives_the_gaussian_integral_over_it_on_a_graded_mesh():
+    """Per-cell weight = int_cell G / sum over the cells within 4 sigma (cell areas differ 8-fold here);
+    cells farther than 4 sigma + h get nothing, every cell whose centroid is within 4 sigma gets some."""
+    mesh = _graded_rectangle(80, 48)
+    sigma, x0 = 0.83, np.array([0.4, -0.3, 0.0])
+    w = spread(mesh, x0[None], np.array([2.5]), sigma).per_cell[:, 0]
+    G = _cell_integrals_of_gaussian(mesh, x0, sigma)
+    dist = np.linalg.norm(mesh.centroids()[:, :2] - x0[:2], axis=1)
+    h = np.max(np.linalg.norm(mesh.points[mesh.cells] - mesh.centroids()[:, None], axis=2))
+    reach = dist <= 4 * sigma + h
+    big = G > 1e-3 * G.max()
+    assert np.allclose(w[big], 2.5 * G[big] / G[reach].sum(), rtol=5e-3)
+    assert np.all(w[dist > 4 * sigma + h] == 0.0) and np.all(w[dist < 4 * sigma] > 0.0)
+
+
+def test_outlets_out_of_reach_of_every_allowed_cell_go_to_the_nearest_allowed_cell():
+    mesh = meshgen.disk(10.0, 0.5)
+    xc = mesh.centroids()[:, :2]
+    allowed = xc[:, 0] < -4.0
+    pts = np.array([[5.0, 1.0, 0.0], [-7.0, 2.0, 0.0]])
+    res = spread(mesh, pts, np.array([1.7, 0.4]), 0.5, allowed=allowed)
+    nearest = np.flatnonzero(allowed)[np.argmin(np.linalg.norm(xc[allowed] - pts[0, :2], axis=1))]
+    assert res.per_cell[nearest, 0] == pytest.approx(1.7, rel=1e-12)
+    assert res.per_cell[:, 0].sum() == pytest.approx(2.1, rel=1e-12)
+    assert res.displaced.tolist() == [1.0, 0.0]
+
+
+def test_a_gaussian_narrower_than_the_cells_puts_the_flow_into_its_own_cell():
+    """sigma 1e-4 mm, cells 0.5 mm: no quadrature point sees the Gaussian; displaced is 1 exactly where the
+    outlet's own cell is not allowed."""
+    mesh = meshgen.disk(10.0, 0.5)
+    xc = mesh.centroids()[:, :2]
+    pts = np.pad(xc[[10, 200]], ((0, 0), (0, 1))) + [0.01, -0.02, 0.0]
+    allowed = np.ones(len(xc), bool)
+    allowed[200] = False
+    res = spread(mesh, pts, np.array([0.8, 1.1]), 1e-4, allowed=allowed)
+    assert res.per_cell[10, 0] == pytest.approx(0.8, rel=1e-12) and res.displaced.tolist() == [0.0, 1.0]
+    assert res.per_cell[200, 0] == 0.0 and res.per_cell[:, 0].sum() == pytest.approx(1.9, rel=1e-12)
+
+
+def test_a_narrow_gaussian_cut_by_the_compartment_reports_its_displaced_share():
+    """sigma 0.3 mm (Gaussian cell sum below 1): displaced = the part of its cell integrals on cells not
+    allowed."""
+    mesh = _graded_rectangle(60, 40)
+    x0 = np.array([0.1, 0.2, 0.0])
+    allowed = mesh.centroids()[:, 0] < 0.25
+    res = spread(mesh, x0[None], np.ones(1), 0.3, allowed=allowed)
+    G = _cell_integrals_of_gaussian(mesh, x0, 0.3)
+    assert 0.2 < res.displaced[0] < 0.8
+    assert res.displaced[0] == pytest.approx(G[~allowed].sum() / G.sum(), rel=2e-3)
+
+
+def test_spread_refuses_what_it_cannot_do():
+    mesh = meshgen.disk(10.0, 1.0)
+    with pytest.raises(ValueError, match=r"homogenization.source_sigma must be > 0, got 0"):
+        spread(mesh, np.zeros((1, 3)), np.ones(1), 0.0)
+    with pytest.raises(ValueError, match="no cell may receive the outlets' flow"):
+        spread(mesh, np.zeros((1, 3)), np.ones(1), 1.0, allowed=np.zeros(len(mesh.cells), bool))
+
+
+# --------------------------------------------------------------------------- the coefficients contract
+
+def _hand_coefficients(m=5, d=2, seed=3):
+    from liverstudy.homogenize.coefficients import Coefficients
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(m, d, d))
+    K = np.einsum("cij,ckj->cik", A, A) + 0.1 * np.eye(d)
+    centroid = np.pad(rng.uniform(-3, 7, (m, d)), ((0, 0), (0, 3 - d)))
+    return Coefficients(K_supply=K, K_drain=1.7 * K, beta_supply=rng.uniform(0.2, 2, m),
+                        beta_drain=rng.uniform(0.2, 2, m), beta_out=rng.uniform(0.1, 1, m),
+                        p_out=rng.uniform(0, 0.1, m), source_in=rng.uniform(0, 3, m), centroid=centroid,
+                        attrs={"who": "hand"})
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"beta_drain": np.array([0.3, -0.02, 0.4, -0.5, 0.1])},
+     r"src: beta_drain is negative in 2 cells \(min -0.5 at cell 3\)"),
+    ({"source_in": np.array([0.3, 0.1, np.nan, 0.4, np.inf])},
+     r"src: source_in is not finite \(NaN/inf\) in 2 cells, first cell 2"),
+    ({"beta_out": np.zeros(5)}, "src: beta_out is zero everywhere: no outflow"),
+    ({"p_out": np.zeros(4)}, r"src: p_out has shape \(4,\), expected \(5,\)"),
+])
+def test_validate_names_the_variable_the_cells_and_the_value(change, message):
+    from dataclasses import replace as dc_replace
+
+    from liverstudy.homogenize.coefficients import validate
+    c = _hand_coefficients()
+    validate(c, 5, 2, c.centroid, source="src")
+    with pytest.raises(ValueError, match=message):
+        validate(dc_replace(c, **change), 5, 2, c.centroid, source="src")
+
+
+def test_validate_tensor_checks_and_the_mesh_match():
+    from dataclasses import replace as dc_replace
+
+    from liverstudy.homogenize.coefficients import validate
+    c = _hand_coefficients()
+    K = c.K_drain.copy()
+    K[1, 0, 1] += 1e-6 * np.abs(K).max()
+    with pytest.raises(ValueError, match=r"coefficients: K_drain is not symmetric \(max \|K - K\^T\| = "):
+        validate(dc_replace(c, K_drain=K), 5, 2)
+    K = c.K_supply.copy()
+    K[2] = [[1.0, 0.0], [0.0, -1e-9]]
+    K[4] = [[1.0, 0.0], [0.0, -2e-3]]
+    with pytest.raises(ValueError, match=r"K_supply has a negative eigenvalue in 2 cells \(min -0.002 at cell 4"):
+        validate(dc_replace(c, K_supply=K), 5, 2)
+    K[4] = [[1.0, 0.0], [0.0, -1e-13]]                  # round-off below 1e-12 x max |K|: accepted
+    K[2] = [[1.0, 0.0], [0.0, 0.0]]
+    validate(dc_replace(c, K_supply=K), 5, 2)
+    with pytest.raises(ValueError, match="has 5 cells but the mesh has 6: coefficients for another mesh"):
+        validate(c, 6, 2)
+    ext = np.ptp(c.centroid, axis=0).max()
+    moved = c.centroid + [0.0, 3e-6 * ext, 0.0]
+    with pytest.raises(ValueError, match=f"cell centroids differ from the mesh's by up to {3e-6 * ext:.3g} mm"):
+        validate(c, 5, 2, moved)
+    validate(c, 5, 2, c.centroid + [0.3e-6 * ext, 0.0, 0.0])          # within 1e-6 of the extent
+    validate(c, 5, 2, c.centroid + [0.0, 0.0, 50.0])                   # 2D: z is not compared
+    validate(dc_replace(c, centroid=None), 5, 2, moved)                # nothing to compare with
+
+
+def test_beta_floor_by_hand():
+    """Median of the positive beta_supply (0.4, 0.8, 1.0, 3.0) is 0.9; floor 0.25 x 0.9 = 0.225."""
+    from dataclasses import replace as dc_replace
+
+    from liverstudy.homogenize.coefficients import with_beta_floor
+    c = dc_replace(_hand_coefficients(), beta_supply=np.array([0.4, 0.0, 0.8, 3.0, 1.0]),
+                   beta_drain=np.array([0.0, 0.225, 0.5, 0.0, 0.9]))
+    f, counts = with_beta_floor(c, 0.25)
+    assert f.beta_supply.tolist() == [0.4, 0.225, 0.8, 3.0, 1.0]
+    assert f.beta_drain.tolist() == pytest.approx([0.125, 0.225, 0.5, 0.125, 0.9])   # median 0.5
+    assert counts == {"beta_supply_floored_cells": 1, "beta_supply_floor": pytest.approx(0.225),
+                      "beta_drain_floored_cells": 2, "beta_drain_floor": pytest.approx(0.125)}
+    same, counts = with_beta_floor(c, 0.0)
+    assert np.array_equal(same.beta_drain, c.beta_drain) and counts["beta_drain_floored_cells"] == 0
+    none = dc_replace(c, beta_drain=np.zeros(5))
+    assert with_beta_floor(none, 0.25)[0].beta_drain.tolist() == [0.0] * 5
+
+
+def test_coefficients_arrays_and_scaled():
+    c = _hand_coefficients()
+    assert sorted(c.arrays()) == sorted(["K_supply", "K_drain", "beta_supply", "beta_drain", "beta_out", "p_out",
+                                         "source_in", "centroid"])
+    assert c.arrays()["p_out"] is c.p_out
+    s = c.scaled(source_in=2.5)
+    assert np.array_equal(s.source_in, 2.5 * c.source_in) and np.array_equal(s.beta_out, c.beta_out)
+    assert s.attrs == {"who": "hand"} and s.attrs is not c.attrs
+
+
+def test_compartments_of_a_hand_forest():
+    """r_thresh 0.2: 1, 2 resolved (2 a resolved terminal), 3 (r = r_thresh), 4, 5, 10 lower; 6 sealed (no flow),
+    7 -> 8 an inactive orphan piece; the drain 11 -> 12 is lower from its root on. Flows below 1 mm^3/s."""
+    x = np.array([[0, 0, 0], [1, 0, 0], [2, 1, 0], [2, -1, 0], [3, -1.5, 0], [3, -0.5, 0], [1.5, 0.8, 0],
+                  [0, 3, 0], [1, 3, 0], [0, 0, 0], [-1, 0.5, 0], [0, -3, 0], [1, -3, 0]], float)
+    parent = np.array([-1, 0, 1, 1, 3, 3, 1, -1, 7, -1, 0, -1, 11])
+    tree = np.array([0] * 11 + [1, 1])
+    radius = np.array([np.nan, 0.3, 0.25, 0.2, 0.1, 0.1, 0.15, np.nan, 0.1, np.nan, 0.1, np.nan, 0.1])
+    flow = np.array([np.nan, 0.8, 0.35, 0.45, 0.2, 0.25, 0.0, np.nan, 0.0, np.nan, 0.05, np.nan, 0.3])
+    active = np.ones(13, bool)
+    active[[7, 8, 9]] = False
+    infos = (TreeInfo("pv", "supply", 1.1, 0.3, 0.85, 4), TreeInfo("hv", "drain", 0.05, 0.02, 0.3, 1))
+    f = Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow, pressure=np.zeros(13),
+               active=active, trees=infos)
+    c = compartmentalize(f, 0.2)
+    s, d = c["supply"], c["drain"]
+    assert (s.kind, d.kind) == ("supply", "drain")
+    assert s.lower.tolist() == [3, 4, 5, 10] and s.upper.tolist() == [1, 2]
+    assert s.terminals.tolist() == [2, 4, 5, 10]
+    assert s.outlets.tolist() == [0, 1, 2] and s.outlet_flow.tolist() == [0.05, 0.45, 0.35]
+    assert (s.micro_pressure, s.flow) == (pytest.approx(0.8), 0.85)
+    assert d.lower.tolist() == [12] and d.upper.tolist() == [] and d.outlets.tolist() == []
+    assert (d.micro_pressure, d.flow) == (pytest.approx(0.07), 0.3)
+    supply_only = compartmentalize(f.replace(trees=(infos[0], infos[0]), tree=np.zeros(13, np.int64)), 0.2)
+    assert np.isnan(supply_only["drain"].micro_pressure) and supply_only["drain"].flow == 0.0
+    assert supply_only["supply"].micro_pressure == pytest.approx(0.8) and supply_only["supply"].flow == 1.7
+    with pytest.raises(ValueError, match="homogenization.r_thresh must be > 0, got 0"):
+        compartmentalize(f, 0.0)

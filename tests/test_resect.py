@@ -73,3 +73,82 @@ def test_uniform_stretch_scales_radii_by_the_fourth_root():
     assert np.allclose(g.flow[seg], f.flow[seg])
     term = [2, 4, 5]
     assert np.allclose(g.pressure[term], 0.2, atol=1e-14)
+
+
+def _two_tree_forest():
+    """Supply 0 -> 1 -> {2 -> 7, 3 -> {6, 4 -> 5}, 8}, a piece 9 -> 10 orphaned by an earlier cut, and a
+    drain 11 -> {12, 13}; radii by hand (not Murray), attrs of a generated forest."""
+    x = np.array([[0, 0, 0], [1, 0, 0], [2, 0.5, 0], [2, -0.5, 0], [3.5, -0.5, 0], [2.8, -1.2, 0],
+                  [2.9, -0.2, 0], [3.2, 0.8, 0], [1.5, 1.5, 0], [0.5, 2.5, 0], [0.9, 2.9, 0],
+                  [0, -2, 0], [1, -2.5, 0], [1.5, -1.5, 0]], float)
+    parent = np.array([-1, 0, 1, 1, 3, 4, 3, 2, 1, -1, 9, -1, 11, 11])
+    tree = np.array([0] * 11 + [1] * 3)
+    radius = np.array([np.nan, 0.2, 0.12, 0.15, 0.1, 0.08, 0.11, 0.09, 0.13, np.nan, 0.1, np.nan, 0.14, 0.12])
+    active = np.ones(14, bool)
+    active[[9, 10]] = False
+    infos = (TreeInfo("pv", "supply", 1.1, 0.3, 0.9, 4, attrs={"seed": 3}),
+             TreeInfo("hv", "drain", 0.05, 0.02, 0.5, 2))
+    flow = np.full(14, np.nan)
+    return Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow, pressure=np.zeros(14),
+                  active=active, trees=infos, attrs={"seed": 3})
+
+
+def test_two_trees_cut_by_hand():
+    f = _two_tree_forest()
+    out, rows = resect_forest(f, plane_indicator([3.0, 0, 0], [2.0, 0, 0]), inflow_factor=1.6, eta=ETA)
+    keep = [0, 1, 2, 3, 5, 6, 8, 9, 10, 11, 12, 13]                 # 4 and 7 lie beyond x = 3
+    assert np.array_equal(out.position, f.position[keep]) and out.tree.tolist() == f.tree[keep].tolist()
+    assert out.parent.tolist() == [-1, 0, 1, 1, -1, 3, 1, -1, 7, -1, 9, 9]
+    assert out.active.tolist() == [True] * 4 + [False, True, True, False, False] + [True] * 3
+    q = 1.6 * 0.9 / 2                                               # over the active terminals 6 and 8
+    want_flow = [np.nan, 2 * q, 0.0, q, np.nan, q, q, np.nan, 0.0, np.nan, 0.25, 0.25]   # orphan tops: parent -1
+    assert np.allclose(out.flow, want_flow, rtol=1e-14, equal_nan=True)
+    assert np.array_equal(out.radius, f.radius[keep], equal_nan=True)
+    seg = lambda a, b, flow, r: 8 * ETA * np.linalg.norm(f.position[b] - f.position[a]) * flow / (math.pi * r**4)
+    p1 = 1.1 - seg(0, 1, 2 * q, 0.2)
+    p3 = p1 - seg(1, 3, q, 0.15)
+    want_p = [1.1, p1, p1, p3, np.nan, p3 - seg(3, 6, q, 0.11), p1 - seg(1, 8, q, 0.13), np.nan, np.nan,
+              0.05, 0.05 + seg(11, 12, 0.25, 0.14), 0.05 + seg(11, 13, 0.25, 0.12)]
+    assert np.allclose(out.pressure, want_p, rtol=1e-13, equal_nan=True)
+    pv, hv = out.trees
+    assert (pv.flow, pv.n_terminals, pv.attrs) == (pytest.approx(1.44), 2,
+                                                   {"seed": 3, "flow_healthy": 0.9, "inflow_factor": 1.6})
+    assert (hv.flow, hv.n_terminals, hv.attrs) == (0.5, 2, {"flow_healthy": 0.5, "inflow_factor": 1.0})
+    assert out.attrs == {"seed": 3, "resected": 1, "inflow_factor": 1.6}
+    assert rows[0] == {"tree": "pv", "kind": "supply", "N_vessel_before": 9, "N_vessel": 5, "N_term_before": 5,
+                       "N_term": 2, "N_orphan": 3, "N_removed": 2, "N_sealed": 1, "Q_perf": pytest.approx(1.44)}
+    assert rows[1] == {"tree": "hv", "kind": "drain", "N_vessel_before": 2, "N_vessel": 2, "N_term_before": 2,
+                       "N_term": 2, "N_orphan": 0, "N_removed": 0, "N_sealed": 0, "Q_perf": 0.5}
+
+
+def test_plane_indicator_normalises_the_normal_and_keeps_the_plane():
+    removed = plane_indicator([1.0, 2.0, 0.0], [0.0, 4.0, 3.0], offset=0.5)      # unit normal (0, 0.8, 0.6)
+    x = np.array([[7.0, 2.0 + 0.8 * 0.5, 0.6 * 0.5], [0.0, 2.7, 0.0], [0.0, 2.6, 0.0], [-3.0, 2.0, 1.0]])
+    assert removed(x).tolist() == [False, True, False, True]       # on the offset plane: kept
+    assert removed(x[:, :2]).tolist() == [False, True, False, False]   # 2D points lie at z = 0
+    assert removed(np.array([[[0.0, 2.7]], [[0.0, 2.0]]])).tolist() == [[True], [False]]
+    from liverstudy.resect.cut import nothing_removed
+    none = nothing_removed(np.zeros((4, 3, 2)))
+    assert none.shape == (4, 3) and none.dtype == bool and not none.any()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_cut_mesh_boundary_is_closed_and_each_facet_bounds_one_kept_cell(dim):
+    mesh = meshgen.disk(10.0, 1.0) if dim == 2 else meshgen.ellipsoid([10.0, 8.0, 6.0], 2.5)
+    part, kept = cut_mesh(mesh, plane_indicator([1.7, 0, 0], [1.0, 0.3, 0.0]))
+    own = {tuple(sorted(c[np.arange(dim + 1) != i])) for c in part.cells for i in range(dim + 1)}
+    count = {}
+    for c in part.cells:
+        for i in range(dim + 1):
+            k = tuple(sorted(c[np.arange(dim + 1) != i]))
+            count[k] = count.get(k, 0) + 1
+    boundary = sorted(k for k, v in count.items() if v == 1)
+    assert sorted(tuple(sorted(f)) for f in part.facets) == boundary and set(boundary) <= own
+    if dim == 2:                                         # a closed polygon: every boundary node in two edges
+        assert np.all(np.bincount(part.facets.ravel()) [np.unique(part.facets)] == 2)
+    with pytest.raises(ResectionError, match="the cut removes the whole mesh"):
+        cut_mesh(mesh, lambda x: np.ones(len(x), bool))
+    one = np.zeros(len(mesh.cells), bool)
+    one[5] = True
+    single, kept = cut_mesh(mesh, lambda x: ~one)
+    assert kept.tolist() == [5] and len(single.cells) == 1 and len(single.facets) == dim + 1

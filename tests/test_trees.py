@@ -364,3 +364,64 @@ def test_no_intersections_by_brute_force_over_all_pairs(disk_case):
     x[moved, :2] += rng.normal(scale=0.5, size=(60, 2))
     x[moved, 2] = 0.0                                   # back into the plane: crossings
     assert len(brute(x)) > 10 and brute(x) == found(x)
+
+
+# --------------------------------------------------------------------------- hand-sized trees
+
+ETA = 3.6e-6
+X4 = np.array([[0.0, 0.0, 0.0], [1.3, 0.4, 0.0], [2.1, 1.5, 0.2], [2.4, -0.6, -0.1]])
+
+
+def _poiseuille(a, b, q, r):
+    return 8 * ETA * np.linalg.norm(X4[b] - X4[a]) * q / (math.pi * r**4)
+
+
+def test_segment_power_by_hand():
+    """l 2.3 mm, r 0.4 mm, Q 1.7 mm^3/s, m_b 0.6e-3: m_b pi l r^2 + 8 eta l Q^2 / (pi r^4)."""
+    want = 0.6e-3 * math.pi * 2.3 * 0.16 + 8 * ETA * 2.3 * 1.7**2 / (math.pi * 0.4**4)
+    assert segment_power(np.array([2.3]), np.array([0.4]), np.array([1.7]), ETA, 0.6e-3)[0] == \
+        pytest.approx(want, rel=1e-14)
+
+
+def test_check_hydraulics_reports_each_broken_law_by_its_hand_residual():
+    from liverstudy.trees.hydraulics import Hydraulics, check_hydraulics
+    parent = np.array([-1, 0, 1, 1])
+    q = np.array([np.nan, 0.7, 0.3, 0.4])
+    r = np.array([np.nan, np.cbrt(0.11**3 + 0.13**3), 0.11, 0.13])
+    p = np.zeros(4)
+    p[0] = 1.1
+    p[1] = p[0] - _poiseuille(0, 1, 0.7, r[1])
+    p[2], p[3] = p[1] - _poiseuille(1, 2, 0.3, 0.11), p[1] - _poiseuille(1, 3, 0.4, 0.13)
+    ok = check_hydraulics(X4, parent, Hydraulics(q, r, p), ETA)
+    assert max(ok.values()) < 1e-13 and set(ok) == {"kirchhoff_max_rel", "poiseuille_max_rel", "murray_max_rel"}
+    q_bad = q.copy()
+    q_bad[1] = 0.77
+    res = check_hydraulics(X4, parent, Hydraulics(q_bad, r, p), ETA)
+    assert res["kirchhoff_max_rel"] == pytest.approx(0.07 / 0.77, rel=1e-12)
+    assert res["poiseuille_max_rel"] == pytest.approx(0.07 / 0.77, rel=1e-12)   # dp(0.7) against dp(0.77)
+    r_bad = r.copy()
+    r_bad[1] *= 1.1
+    res = check_hydraulics(X4, parent, Hydraulics(q, r_bad, p), ETA)
+    assert res["murray_max_rel"] == pytest.approx(abs(1 - 1.1**3) / 1.1**3, rel=1e-12)
+    p_bad = p.copy()
+    p_bad[2] = p[1] - 1.05 * _poiseuille(1, 2, 0.3, 0.11)
+    res = check_hydraulics(X4, parent, Hydraulics(q, r, p_bad), ETA)
+    assert res["poiseuille_max_rel"] == pytest.approx(0.05, rel=1e-9) and res["kirchhoff_max_rel"] < 1e-13
+
+
+def test_fixed_radius_pressures_fall_along_supply_and_rise_along_drain_trees():
+    """Two copies of the hand tree, supply (root 1.1) and drain (root 0.05); the drain's branch 3 is sealed."""
+    from liverstudy.trees.forest import TreeInfo
+    from liverstudy.trees.hydraulics import fixed_radius_pressures
+    x = np.concatenate([X4, X4])
+    parent = np.array([-1, 0, 1, 1, -1, 4, 5, 5])
+    tree = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    flow = np.array([np.nan, 0.7, 0.3, 0.4, np.nan, 0.3, 0.3, 0.0])
+    radius = np.array([np.nan, 0.15, 0.11, 0.13, np.nan, 0.14, 0.1, 0.12])
+    infos = (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 2), TreeInfo("d", "drain", 0.05, 0.02, 0.3, 2))
+    p = fixed_radius_pressures(x, parent, flow, radius, tree, infos, ETA)
+    p1 = 1.1 - _poiseuille(0, 1, 0.7, 0.15)
+    d1 = 0.05 + _poiseuille(0, 1, 0.3, 0.14)
+    want = [1.1, p1, p1 - _poiseuille(1, 2, 0.3, 0.11), p1 - _poiseuille(1, 3, 0.4, 0.13),
+            0.05, d1, d1 + _poiseuille(1, 2, 0.3, 0.1), d1]
+    assert p == pytest.approx(want, rel=1e-13)
