@@ -8,13 +8,14 @@ export PATH := $(abspath $(VENV))/bin:$(PATH)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: setup study test test-other lint dry-run clean help
+.PHONY: setup study test test-other lint mutation dry-run clean help
 
 help:
 	@echo "make study        set up (Debian packages, .venv) and run the default study (config/config.yaml)"
 	@echo "make test         set up and run the test suite"
 	@echo "make lint         ruff check of src, tests and benchmarks (part of make test)"
 	@echo "make test-other   run the test suite in a root filesystem of the other Debian release"
+	@echo "make mutation     mutation testing of the physics kernels (mutmut; MUTATE='liverstudy.trees.*' for a subset)"
 	@echo "make dry-run      list the jobs of the default study"
 
 setup:
@@ -31,6 +32,14 @@ test: setup lint
 
 lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks
+
+# Not part of make test: about 25 min for the numpy kernels, hours with grow.mechanics and perfuse.forms
+# (every mutant of a UFL form is compiled anew). Results: mutants/ (mutmut's cache), results/mutation/score.md.
+MUTATE ?=
+mutation: setup
+	PIP_DISABLE_PIP_VERSION_CHECK=1 $(VENV)/bin/python -m pip install -q -c $(VENV)/debian-constraints.txt -e ".[test,mutation]"
+	$(VENV)/bin/mutmut run $(MUTATE)
+	$(VENV)/bin/python scripts/mutation_report.py
 
 test-other:
 	scripts/other-release.sh test

@@ -403,3 +403,27 @@ def test_mpirun_grow_equals_serial(cli, tmp_path, grow_inputs):
             xr.open_dataset(par.parent / "remodelled-trees/trees-t4h.nc") as b:
         assert np.allclose(a["position"].values, b["position"].values, atol=1e-8)
         assert np.allclose(a["radius"].values, b["radius"].values, rtol=1e-7, equal_nan=True)
+
+
+@pytest.mark.parametrize("which", ["disk", "ball"])
+def test_displacement_at_points_is_the_fe_field_inside_and_the_nearest_dof_outside(which, request):
+    """u = A x + b (P1-exact, A not symmetric): displacement_at gives A x + b at interior points (z = 0 in
+    2D) and, at points beyond the boundary, the value at the nearest mesh node (brute-force argmin)."""
+    _, mesh = request.getfixturevalue(which)
+    d = mesh.geometry.dim
+    A = np.array([[0.11, -0.23, 0.05], [0.31, 0.07, -0.12], [-0.04, 0.19, 0.13]])[:d, :d]
+    b = np.array([0.3, -0.7, 0.45])[:d]
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.0, u0=1.0)
+    mech.u.interpolate(lambda x: A @ x[:d] + b[:, None])
+    u_at = mech.displacement_at()
+    rng = np.random.default_rng(2)
+    inner = rng.uniform(-1.2, 1.2, (40, 3))
+    if d == 2:
+        inner[:, 2] = 0.4                               # off-plane coordinates are ignored
+    got = u_at(inner)
+    assert got.shape == (40, 3) and np.all(got[:, d:] == 0.0)
+    assert np.abs(got[:, :d] - inner[:, :d] @ A.T - b).max() < 1e-12
+    far = np.array([[9.0, 0.5, 0.0], [-0.3, -8.0, 0.0], [0.2, 0.1, 7.5]])[: (3 if d == 3 else 2)]
+    nodes = mesh.geometry.x[:, :d]
+    nearest = nodes[np.argmin(np.linalg.norm(nodes[None] - far[:, None, :d], axis=2), axis=1)]
+    assert np.abs(u_at(far)[:, :d] - (nearest @ A.T + b)).max() < 1e-12

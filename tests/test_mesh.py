@@ -166,3 +166,139 @@ def test_a_detached_piece_is_dropped_and_the_largest_body_meshed(tmp_path, cli):
     assert read_mesh(out).volume() == pytest.approx(big, rel=0.01)
     small = abs(enclosed_volume(1.5 * p, t))
     assert "2 separate closed pieces" in proc.stderr and f"{small:.6g}" in proc.stderr
+
+
+# ------------------------------------------------------------------------- user surfaces from segmentations
+
+def _sphere(radius=6.0, level=4):
+    p, t = icosphere(level)
+    return radius * p, t
+
+
+def _write_vtk_polydata(path, pts, tris):
+    """The file a segmentation tool writes: VTK PolyData (legacy .vtk or XML .vtp), via VTK's own writers."""
+    import vtk
+    from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
+    poly = vtk.vtkPolyData()
+    vp = vtk.vtkPoints()
+    vp.SetData(numpy_to_vtk(np.ascontiguousarray(pts, float), deep=True))
+    poly.SetPoints(vp)
+    cells = vtk.vtkCellArray()
+    cells.SetCells(len(tris), numpy_to_vtkIdTypeArray(np.hstack([np.full((len(tris), 1), 3), tris]).ravel().astype(
+        np.int64), deep=True))
+    poly.SetPolys(cells)
+    writer = vtk.vtkXMLPolyDataWriter() if str(path).endswith(".vtp") else vtk.vtkPolyDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(poly)
+    writer.Write()
+
+
+def _surface_domain(path, **extra):
+    domain = {"kind": "surface", "surface": str(path), "mesh_size": 0.8, **extra}
+    return lsconfig.resolve({"domain": domain})["domain"]
+
+
+@pytest.mark.parametrize("ext", ["vtk", "vtp"])
+def test_vtk_polydata_of_a_sphere_meshes_to_its_volume(tmp_path, ext):
+    pts, tris = _sphere()
+    path = tmp_path / f"sphere.{ext}"
+    _write_vtk_polydata(path, pts, tris)
+    assert "POLYDATA" in path.read_text()[:300] if ext == "vtk" else "PolyData" in path.read_text()[:300]
+    got_pts, got_tris = read_surface(path)
+    assert len(got_pts) == len(pts) and len(got_tris) == len(tris)
+    assert build_mesh(_surface_domain(path)).volume() == pytest.approx(4 / 3 * np.pi * 6.0**3, rel=0.01)
+
+
+def test_inverted_and_mixed_normals_are_oriented_outward(tmp_path):
+    from liverstudy.mesh.surface_clean import prepare_surface
+    pts, tris = _sphere(level=3)
+    rng = np.random.default_rng(5)
+    mixed = rng.random(len(tris)) < 0.37
+    s = prepare_surface(pts, np.where(mixed[:, None], tris[:, ::-1], tris))
+    assert s.reoriented == mixed.sum() and s.volume == pytest.approx(enclosed_volume(pts, tris), rel=1e-12)
+    assert prepare_surface(pts, tris[:, ::-1]).reoriented == len(tris)
+    path = tmp_path / "inward.stl"
+    big, faces = _sphere()
+    meshio.write(path, meshio.Mesh(big, [("triangle", faces[:, ::-1])]))
+    assert build_mesh(_surface_domain(path)).volume() == pytest.approx(4 / 3 * np.pi * 6.0**3, rel=0.01)
+
+
+def test_collapsed_triangles_are_dropped_and_a_second_body_refused_on_request():
+    from liverstudy.mesh.surface_clean import prepare_surface
+    pts, tris = _sphere(level=2)
+    s = prepare_surface(pts, np.vstack([tris, [[3, 3, 7]], [[5, 9, 9]]]))
+    assert s.degenerate_dropped == 2 and len(s.triangles) == len(tris)
+    two = np.vstack([tris, tris + len(pts)])
+    both = np.vstack([pts, 0.3 * pts + [20.0, 0, 0]])
+    kept = prepare_surface(both, two)
+    assert kept.dropped_volumes == [pytest.approx(0.3**3 * enclosed_volume(pts, tris), rel=1e-12)]
+    with pytest.raises(SurfaceError, match="2 separate closed bodies .* but domain.keep_components = one"):
+        prepare_surface(both, two, keep_components="one")
+
+
+def _triangles_cross(A, B):
+    """Brute force: some edge of one triangle meets the other at an interior point (3x3 solve per edge)."""
+    for P, Q in ((A, B), (B, A)):
+        for k in range(3):
+            p0, p1 = P[k], P[(k + 1) % 3]
+            M = np.column_stack([p1 - p0, Q[0] - Q[1], Q[0] - Q[2]])
+            if abs(np.linalg.det(M)) < 1e-12:
+                continue
+            t, u, v = np.linalg.solve(M, Q[0] - p0)
+            if 1e-9 < t < 1 - 1e-9 and u > 1e-9 and v > 1e-9 and u + v < 1 - 1e-9:
+                return True
+    return False
+
+
+def test_self_intersections_found_as_by_brute_force_over_all_pairs():
+    from liverstudy.mesh.surface_intersect import first_intersecting_pair
+    pts, tris = _sphere(1.0, level=2)
+    assert first_intersecting_pair(pts, tris) is None
+    rng = np.random.default_rng(11)
+    for trial in range(4):
+        jittered = pts * rng.uniform(0.6, 1.4, (len(pts), 1))
+        jittered[trial] *= -2.0                          # one vertex pushed through the far side
+        want = None
+        for i in range(len(tris)):
+            for j in range(i + 1, len(tris)):
+                if not set(tris[i]) & set(tris[j]) and _triangles_cross(jittered[tris[i]], jittered[tris[j]]):
+                    want = (i, j)
+                    break
+            if want:
+                break
+        assert want is not None and first_intersecting_pair(jittered, tris) == want
+
+
+def test_a_self_intersecting_surface_is_refused_and_nothing_written(tmp_path, cli):
+    pts, tris = _sphere(6.0, level=3)
+    pts[0] *= -1.4
+    path = tmp_path / "knot.stl"
+    meshio.write(path, meshio.Mesh(pts, [("triangle", tris)]))
+    out = tmp_path / "m" / "mesh.msh"
+    proc = cli("mesh", "--set", "domain.kind=surface", "--set", f"domain.surface={path}",
+               "--set", "domain.mesh_size=1.5", "--out", out)
+    assert proc.returncode == 1
+    assert f"{path}: the surface intersects itself (triangles " in proc.stderr
+    assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_surface_units_scale_to_mm_and_an_implausible_volume_is_named(tmp_path, cli):
+    pts, tris = _sphere(6.0, level=3)                      # 6 cm: 0.9 L; read as mm: 0.9 mL
+    path = tmp_path / "organ.stl"
+    meshio.write(path, meshio.Mesh(pts, [("triangle", tris)]))
+    mm, _ = read_surface(path, "cm")
+    assert np.abs(np.linalg.norm(mm, axis=1) - 60.0).max() < 1e-9
+    assert np.allclose(read_surface(path, "m")[0], 100 * mm)
+    with pytest.raises(SurfaceError, match="domain.surface_units must be one of mm, cm, m, got 'inch'"):
+        read_surface(path, "inch")
+    out = tmp_path / "cm" / "mesh.msh"
+    proc = cli("mesh", "--set", "domain.kind=surface", "--set", f"domain.surface={path}",
+               "--set", "domain.surface_units=cm", "--set", "domain.mesh_size=12", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    from liverstudy.io.mesh_files import read_mesh
+    assert read_mesh(out).volume() == pytest.approx(4 / 3 * np.pi * 60.0**3, rel=0.03)
+    assert "check the units" not in proc.stderr
+    proc = cli("mesh", "--set", "domain.kind=surface", "--set", f"domain.surface={path}",
+               "--set", "domain.mesh_size=1.2", "--out", tmp_path / "mm" / "mesh.msh")
+    assert proc.returncode == 0, proc.stderr
+    assert "encloses 0.000897 L" in proc.stderr and "domain.surface_units = mm, outside 0.5-4 L" in proc.stderr

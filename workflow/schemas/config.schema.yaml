@@ -76,7 +76,23 @@ properties:
       surface:
         type: [string, "null"]
         default: null
-        description: Closed surface file (STL, OBJ, PLY, VTK/VTU, OFF) for kind = surface; lengths in mm.
+        description: >-
+          Closed surface file for kind = surface: VTK PolyData (.vtk legacy, .vtp), STL, OBJ, PLY,
+          OFF or VTU, lengths in domain.surface_units. Collapsed triangles are dropped, normals
+          oriented outward, and a self-intersecting surface is refused.
+      surface_units:
+        enum: [mm, cm, m]
+        default: mm
+        description: >-
+          Length unit of the surface file's coordinates (the mesh is always in mm). A surface
+          enclosing less than 0.5 L or more than 4 L (outside the range of human livers) is
+          meshed with a warning that names this key.
+      keep_components:
+        enum: [largest, one]
+        default: largest
+        description: >-
+          A surface of several separate closed bodies: largest meshes the largest and logs the
+          volumes of the others; one refuses such a surface.
       mesh_size:
         type: number
         exclusiveMinimum: 0

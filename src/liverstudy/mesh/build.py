@@ -7,11 +7,13 @@ from ..logs import get_logger
 from . import generate
 from .domain import Mesh
 from .liver import LIVER_VOLUME_MM3
-from .surface import enclosed_volume
+from .surface_clean import prepare_surface
 from .surface_files import read_surface
 
 log = get_logger("mesh")
 
+#: enclosed volumes of human livers [mm^3]: a surface outside this range is probably in other units
+LIVER_VOLUME_RANGE_MM3 = (0.5e6, 4.0e6)
 #: cells per unit measure at mesh_size h: 5.0 V / h^3 tetrahedra and 2.3 A / h^2 triangles
 #: (gmsh on the built-in liver at h = 3.5 and 2.85 mm and on the disk at h = 0.125 mm)
 CELLS_PER_H3, CELLS_PER_H2 = 5.0, 2.3
@@ -51,7 +53,25 @@ def build_mesh(domain: dict) -> Mesh:
     if kind == "liver":
         return generate.liver(domain["liver_scale"], h, domain["optimize"])
     if kind == "surface":
-        points, triangles = read_surface(domain["surface"])
-        _check_size(domain, abs(enclosed_volume(points, triangles)))
-        return generate.from_surface(points, triangles, h, domain["optimize"], name=domain["surface"])
+        return _surface_mesh(domain)
     raise ValueError(f"domain.kind: unknown kind {kind!r}")
+
+
+def _surface_mesh(domain: dict) -> Mesh:
+    name = domain["surface"]
+    points, triangles = read_surface(name, domain["surface_units"])
+    s = prepare_surface(points, triangles, domain["keep_components"], name=name)
+    if s.degenerate_dropped:
+        log.info("%s: dropped %d collapsed triangles (a repeated vertex)", name, s.degenerate_dropped)
+    if s.reoriented:
+        log.info("%s: reoriented %d of %d triangles so that all normals point outward", name, s.reoriented,
+                 len(s.triangles))
+    if s.dropped_volumes:
+        log.warning("%s: %d separate closed pieces; meshing the largest (%.6g mm^3), dropping %s mm^3", name,
+                    len(s.dropped_volumes) + 1, s.volume, ", ".join(f"{v:.6g}" for v in s.dropped_volumes))
+    lo, hi = LIVER_VOLUME_RANGE_MM3
+    if not lo <= s.volume <= hi:
+        log.warning("%s encloses %.4g L with domain.surface_units = %s, outside %g-%g L (human livers): "
+                    "check the units", name, s.volume * 1e-6, domain["surface_units"], lo * 1e-6, hi * 1e-6)
+    _check_size(domain, s.volume)
+    return generate.from_surface(s.points, s.triangles, domain["mesh_size"], domain["optimize"], name=name)

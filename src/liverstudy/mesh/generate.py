@@ -11,7 +11,7 @@ import numpy as np
 from ..logs import get_logger
 from .domain import Mesh
 from .liver import liver_surface
-from .surface import SurfaceError, check_closed_manifold, enclosed_volume, split_components
+from .surface import SurfaceError, check_closed_manifold, split_components
 
 log = get_logger(__name__)
 
@@ -112,21 +112,16 @@ def ellipsoid(semi_axes, mesh_size: float, optimize: bool = True) -> Mesh:
 
 def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,
                  optimize: bool = True, name: str = "surface") -> Mesh:
-    """Tetrahedra inside a closed triangulated surface, its boundary remeshed to ``mesh_size``.
+    """Tetrahedra inside one closed triangulated body, its boundary remeshed to ``mesh_size``.
 
-    Raises SurfaceError for an open, non-manifold or inconsistently oriented surface.
+    Raises SurfaceError for an open, non-manifold or multi-piece surface; a user's file goes through
+    :func:`liverstudy.mesh.surface_clean.prepare_surface` first.
     """
     points = np.asarray(points, dtype=float)
     triangles = np.asarray(triangles, dtype=np.int64)
     check_closed_manifold(points, triangles, name)
-    parts = split_components(points, triangles)
-    if len(parts) > 1:
-        dropped = [abs(enclosed_volume(points, triangles[t])) for t in parts[1:]]
-        log.warning("%s: %d separate closed pieces; meshing the largest (%.6g mm^3), dropping %s mm^3", name,
-                    len(parts), abs(enclosed_volume(points, triangles[parts[0]])),
-                    ", ".join(f"{v:.6g}" for v in dropped))
-        used, inverse = np.unique(triangles[parts[0]], return_inverse=True)
-        points, triangles = points[used], inverse.reshape(-1, 3)
+    if len(split_components(points, triangles)) > 1:
+        raise SurfaceError(f"{name}: several separate closed pieces")
     with _gmsh(name, mesh_size):
         surf = gmsh.model.addDiscreteEntity(2)
         tags = np.arange(1, len(points) + 1)
