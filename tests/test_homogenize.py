@@ -348,11 +348,24 @@ def test_a_narrow_gaussian_cut_by_the_compartment_reports_its_displaced_share():
     assert res.displaced[0] == pytest.approx(G[~allowed].sum() / G.sum(), rel=2e-3)
 
 
+def test_an_outlet_beyond_the_mesh_goes_to_the_nearest_cell():
+    """Outlet 30 mm outside a 10 mm disk, last of its chunk: no cell within 4 sigma, all of it to the nearest."""
+    mesh = meshgen.disk(10.0, 1.0)
+    pts = np.array([[2.0, 1.0, 0.0], [40.0, 0.0, 0.0]])
+    res = spread(mesh, pts, np.array([0.6, 1.3]), 0.8)
+    nearest = int(np.argmin(np.linalg.norm(mesh.centroids()[:, :2] - [40.0, 0.0], axis=1)))
+    alone = spread(mesh, pts[:1], np.array([0.6]), 0.8).per_cell[:, 0]
+    assert res.per_cell[nearest, 0] == pytest.approx(1.3 + alone[nearest], rel=1e-12)
+    assert res.per_cell[:, 0].sum() == pytest.approx(1.9, rel=1e-12) and res.displaced.tolist() == [0.0, 0.0]
+    only = spread(mesh, pts[1:], np.array([1.3]), 0.8)
+    assert only.per_cell[nearest, 0] == pytest.approx(1.3, rel=1e-12)
+
+
 def test_spread_refuses_what_it_cannot_do():
     mesh = meshgen.disk(10.0, 1.0)
     with pytest.raises(ValueError, match=r"homogenization.source_sigma must be > 0, got 0"):
         spread(mesh, np.zeros((1, 3)), np.ones(1), 0.0)
-    with pytest.raises(ValueError, match="no cell may receive the outlets' flow"):
+    with pytest.raises(ValueError, match="^no cell may receive the outlets' flow$"):
         spread(mesh, np.zeros((1, 3)), np.ones(1), 1.0, allowed=np.zeros(len(mesh.cells), bool))
 
 
@@ -371,8 +384,10 @@ def _hand_coefficients(m=5, d=2, seed=3):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"beta_drain": np.array([0.3, -0.02, 0.4, -0.5, 0.1])},
+    ({"beta_drain": np.array([0.3, -0.02, 0.0, -0.5, 0.1])},
      r"src: beta_drain is negative in 2 cells \(min -0.5 at cell 3\)"),
+    ({"K_drain": np.where(np.arange(5)[:, None, None] == 1, np.nan, np.ones((5, 2, 2)))},
+     r"src: K_drain is not finite \(NaN/inf\) in 1 cells, first cell 1"),
     ({"source_in": np.array([0.3, 0.1, np.nan, 0.4, np.inf])},
      r"src: source_in is not finite \(NaN/inf\) in 2 cells, first cell 2"),
     ({"beta_out": np.zeros(5)}, "src: beta_out is zero everywhere: no outflow"),
@@ -405,7 +420,7 @@ def test_validate_tensor_checks_and_the_mesh_match():
     K[4] = [[1.0, 0.0], [0.0, -1e-13]]                  # round-off below 1e-12 x max |K|: accepted
     K[2] = [[1.0, 0.0], [0.0, 0.0]]
     validate(dc_replace(c, K_supply=K), 5, 2)
-    with pytest.raises(ValueError, match="has 5 cells but the mesh has 6: coefficients for another mesh"):
+    with pytest.raises(ValueError, match="has 5 cells but the mesh has 6: coefficients for another mesh$"):
         validate(c, 6, 2)
     ext = np.ptp(c.centroid, axis=0).max()
     moved = c.centroid + [0.0, 3e-6 * ext, 0.0]
@@ -414,6 +429,13 @@ def test_validate_tensor_checks_and_the_mesh_match():
     validate(c, 5, 2, c.centroid + [0.3e-6 * ext, 0.0, 0.0])          # within 1e-6 of the extent
     validate(c, 5, 2, c.centroid + [0.0, 0.0, 50.0])                   # 2D: z is not compared
     validate(dc_replace(c, centroid=None), 5, 2, moved)                # nothing to compare with
+    far = dc_replace(c, centroid=c.centroid * [0.1, 0.1, 0.0] + [100.0, 0.0, 0.0])   # extent 1 mm, at x = 100
+    with pytest.raises(ValueError, match="differ from the mesh's by up to 2e-06 mm: coefficients for another mesh$"):
+        validate(far, 5, 2, far.centroid + [2e-6, 0.0, 0.0])
+    big = dc_replace(c, K_supply=1e3 * c.K_supply)                    # round-off asymmetry relative to max |K|
+    K = big.K_supply.copy()
+    K[0, 0, 1] += 1e-12 * np.abs(K).max()
+    validate(dc_replace(big, K_supply=K), 5, 2)
 
 
 def test_beta_floor_by_hand():
@@ -431,7 +453,8 @@ def test_beta_floor_by_hand():
     same, counts = with_beta_floor(c, 0.0)
     assert np.array_equal(same.beta_drain, c.beta_drain) and counts["beta_drain_floored_cells"] == 0
     none = dc_replace(c, beta_drain=np.zeros(5))
-    assert with_beta_floor(none, 0.25)[0].beta_drain.tolist() == [0.0] * 5
+    floored, counts = with_beta_floor(none, 0.25)
+    assert floored.beta_drain.tolist() == [0.0] * 5 and counts["beta_drain_floor"] == 0.0
 
 
 def test_coefficients_arrays_and_scaled():
@@ -472,3 +495,9 @@ def test_compartments_of_a_hand_forest():
     assert supply_only["supply"].micro_pressure == pytest.approx(0.8) and supply_only["supply"].flow == 1.7
     with pytest.raises(ValueError, match="homogenization.r_thresh must be > 0, got 0"):
         compartmentalize(f, 0.0)
+    # a root with a resolved child 1 and a lower terminal 2: the root itself is the outlet of 2
+    g = Forest(position=x[:3], parent=np.array([-1, 0, 0]), tree=np.zeros(3, np.int64),
+               radius=np.array([np.nan, 0.3, 0.1]), flow=np.array([np.nan, 0.6, 0.2]), pressure=np.zeros(3),
+               active=np.ones(3, bool), trees=(infos[0],))
+    root_out = compartmentalize(g, 0.2)["supply"]
+    assert root_out.outlets.tolist() == [0, 1] and root_out.outlet_flow.tolist() == [0.2, 0.6]

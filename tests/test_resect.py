@@ -122,6 +122,8 @@ def test_two_trees_cut_by_hand():
 
 
 def test_plane_indicator_normalises_the_normal_and_keeps_the_plane():
+    on_plane = plane_indicator([1.0, 2.0, 0.0], [0.0, 2.0, 0.0], offset=0.5)
+    assert on_plane(np.array([[3.0, 2.5, 1.0], [3.0, 2.5000001, 1.0]])).tolist() == [False, True]
     removed = plane_indicator([1.0, 2.0, 0.0], [0.0, 4.0, 3.0], offset=0.5)      # unit normal (0, 0.8, 0.6)
     x = np.array([[7.0, 2.0 + 0.8 * 0.5, 0.6 * 0.5], [0.0, 2.7, 0.0], [0.0, 2.6, 0.0], [-3.0, 2.0, 1.0]])
     assert removed(x).tolist() == [False, True, False, True]       # on the offset plane: kept
@@ -146,9 +148,27 @@ def test_the_cut_mesh_boundary_is_closed_and_each_facet_bounds_one_kept_cell(dim
     assert sorted(tuple(sorted(f)) for f in part.facets) == boundary and set(boundary) <= own
     if dim == 2:                                         # a closed polygon: every boundary node in two edges
         assert np.all(np.bincount(part.facets.ravel()) [np.unique(part.facets)] == 2)
-    with pytest.raises(ResectionError, match="the cut removes the whole mesh"):
+    with pytest.raises(ResectionError, match="^the cut removes the whole mesh$"):
         cut_mesh(mesh, lambda x: np.ones(len(x), bool))
     one = np.zeros(len(mesh.cells), bool)
     one[5] = True
     single, kept = cut_mesh(mesh, lambda x: ~one)
     assert kept.tolist() == [5] and len(single.cells) == 1 and len(single.facets) == dim + 1
+
+
+def test_terminals_and_sealed_ends_next_to_the_root():
+    """Root 0 -> {1 (terminal), 2 -> {3, 4}}: cutting 3 and 4 seals 2, a child of node 0; cutting only node 1
+    of the first forest is not a root removal."""
+    x = np.array([[0, 0, 0], [1, 1, 0], [1, -1, 0], [3, -1, 0], [3, -2, 0]], float)
+    parent = np.array([-1, 0, 0, 2, 2])
+    info = TreeInfo("pv", "supply", root_pressure=0.4, pressure_drop=0.2, flow=3.0, n_terminals=3)
+    flow, radius, pressure = forest_hydraulics(x, parent, np.zeros(5, np.int64), [info], ETA)
+    f = Forest(position=x, parent=parent, tree=np.zeros(5, np.int64), radius=radius, flow=flow, pressure=pressure,
+               active=np.ones(5, bool), trees=(info,))
+    out, (row,) = resect_forest(f, plane_indicator([2.0, 0, 0], [1.0, 0, 0]), inflow_factor=1.5, eta=ETA)
+    assert (row["N_term_before"], row["N_term"], row["N_sealed"], row["N_vessel"]) == (3, 1, 1, 2)
+    assert out.flow[1:].tolist() == [4.5, 0.0] and out.pressure[2] == out.pressure[0]
+    g = _two_tree_forest()
+    node1 = lambda p: np.all(np.isclose(np.asarray(p), [1.0, 0.0, 0.0]), axis=-1)
+    with pytest.raises(ResectionError, match="^the cut leaves tree pv without an active terminal$"):
+        resect_forest(g, node1, 1.0, ETA)

@@ -425,3 +425,59 @@ def test_fixed_radius_pressures_fall_along_supply_and_rise_along_drain_trees():
     want = [1.1, p1, p1 - _poiseuille(1, 2, 0.3, 0.11), p1 - _poiseuille(1, 3, 0.4, 0.13),
             0.05, d1, d1 + _poiseuille(1, 2, 0.3, 0.1), d1]
     assert p == pytest.approx(want, rel=1e-13)
+
+
+def test_weighted_length_smoothing_and_the_geometry_iteration_record():
+    """f_delta = sum w sqrt(l^2 + delta^2) by hand; the result records f before/after, the iteration count and
+    the relative decrease of the last iteration; the caller's positions are not touched."""
+    x = np.array([[0.0, 0, 0], [1.9, 0.7, 0], [3.1, 1.6, 0], [3.4, -0.8, 0.2]])
+    parent = np.array([-1, 0, 1, 1])
+    w = np.array([0.0, 0.09, 0.05, 0.06])                       # small: f below 1
+    ell = np.linalg.norm(x[1:] - x[parent[1:]], axis=1)
+    assert weighted_length(x, parent, w, 0.3) == pytest.approx(np.sum(w[1:] * np.sqrt(ell**2 + 0.09)), rel=1e-14)
+    fixed = np.array([True, False, True, True])
+    x0 = x.copy()
+    three = optimize_geometry(x, parent, w, fixed, tol=0.0, max_iter=3, min_length=0.3)
+    assert np.array_equal(x, x0)
+    assert three.iterations == 3 and not three.converged
+    assert three.f_before == weighted_length(x0, parent, w, 0.3)
+    two = optimize_geometry(x, parent, w, fixed, tol=0.0, max_iter=2, min_length=0.3)
+    assert three.rel_change == pytest.approx((two.f_after - three.f_after) / two.f_after, rel=1e-9)
+    assert 0 < three.f_after < two.f_after < three.f_before < 1
+    done = optimize_geometry(x, parent, w, fixed, tol=1e-3, max_iter=300, min_length=0.3)
+    assert done.converged and 0 <= done.rel_change < 1e-3 and isinstance(done.iterations, int)
+
+
+def test_solve_hydraulics_gives_a_flowless_branch_no_radius_and_its_parent_s_pressure():
+    """Terminal 3 draws nothing: its segment gets radius 0 and node 3 the pressure of node 1; the rest is the
+    two-segment tree 0 -> 1 -> 2 (Poiseuille with the Murray radius of the root segment from the pressure drop)."""
+    from liverstudy.trees.hydraulics import solve_hydraulics
+    parent = np.array([-1, 0, 1, 1])
+    q = np.array([0.0, 0.0, 0.45, 0.0])
+    for kind, sign in (("supply", -1.0), ("drain", 1.0)):
+        h = solve_hydraulics(X4, parent, q, ETA, 0.9, 0.25, kind)
+        assert h.flow[1:].tolist() == [0.45, 0.45, 0.0] and np.isnan(h.flow[0]) and np.isnan(h.radius[0])
+        assert h.radius[3] == 0.0 and h.pressure[3] == h.pressure[1]
+        assert h.radius[2] == pytest.approx(h.radius[1], rel=1e-14)        # one child: Murray r_c = r_p
+        assert h.pressure[2] == pytest.approx(0.9 + sign * 0.25, rel=1e-12)
+        assert h.pressure[1] == pytest.approx(0.9 + sign * _poiseuille(0, 1, 0.45, h.radius[1]), rel=1e-12)
+    with pytest.raises(ValueError, match="unknown tree kind 'artery'"):
+        solve_hydraulics(X4, parent, q, ETA, 0.9, 0.25, "artery")
+
+
+def test_forest_hydraulics_shares_the_flow_among_the_active_terminals_of_each_tree():
+    """Two trees; tree 0's terminal 3 is inactive, tree 1 (root 4, not node 0) has a terminal right at its root."""
+    from liverstudy.trees.forest import TreeInfo
+    from liverstudy.trees.hydraulics import forest_hydraulics
+    x = np.concatenate([X4, X4 + [0.0, 5.0, 0.0]])
+    parent = np.array([-1, 0, 1, 1, -1, 4, 4, 6])
+    tree = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    infos = (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 2), TreeInfo("d", "drain", 0.05, 0.02, 0.3, 2))
+    active = np.ones(8, bool)
+    active[3] = False
+    flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, ETA, active)
+    assert np.allclose(flow, [np.nan, 0.7, 0.7, 0.0, np.nan, 0.15, 0.15, 0.15], equal_nan=True)
+    assert pressure[2] == pytest.approx(1.1 - 0.3) and pressure[5] == pytest.approx(0.07)
+    assert pressure[7] == pytest.approx(0.07) and radius[3] == 0.0
+    all_on = forest_hydraulics(x, parent, tree, infos, ETA)[0]
+    assert np.allclose(all_on[1:4], [0.7, 0.35, 0.35])
