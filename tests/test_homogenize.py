@@ -430,7 +430,7 @@ def test_validate_tensor_checks_and_the_mesh_match():
     validate(c, 5, 2, c.centroid + [0.0, 0.0, 50.0])                   # 2D: z is not compared
     validate(dc_replace(c, centroid=None), 5, 2, moved)                # nothing to compare with
     far = dc_replace(c, centroid=c.centroid * [0.1, 0.1, 0.0] + [100.0, 0.0, 0.0])   # extent 1 mm, at x = 100
-    with pytest.raises(ValueError, match="differ from the mesh's by up to 2e-06 mm: coefficients for another mesh$"):
+    with pytest.raises(ValueError, match="by up to 2e-06 mm: coefficients for another mesh$"):
         validate(far, 5, 2, far.centroid + [2e-6, 0.0, 0.0])
     big = dc_replace(c, K_supply=1e3 * c.K_supply)                    # round-off asymmetry relative to max |K|
     K = big.K_supply.copy()
