@@ -71,7 +71,7 @@ def main() -> None:
             c["equivalent"] += 1
             if st == "killed":
                 c["equivalent but killed"] += 1
-        elif st in ("killed", "timeout", "caught by type check"):
+        elif st in ("killed", "timeout", "segfault", "caught by type check"):      # a crash fails the tests too
             c["killed"] += 1
         else:
             c["survived" if st == "survived" else "no tests" if st == "no tests" else "other"] += 1

@@ -501,3 +501,9 @@ def test_compartments_of_a_hand_forest():
                active=np.ones(3, bool), trees=(infos[0],))
     root_out = compartmentalize(g, 0.2)["supply"]
     assert root_out.outlets.tolist() == [0, 1] and root_out.outlet_flow.tolist() == [0.2, 0.6]
+
+
+def test_point_sums_for_a_single_centre():
+    pts = np.array([[0.3, 0.2, 0.1], [2.0, 0.0, 0.0], [-0.5, 0.4, 0.0]])
+    S = point_sums(np.array([[0.1, 0.1, 0.0]]), pts, np.array([[1.5], [4.0], [0.25]]), 1.0, 3)
+    assert S.tolist() == [[1.75]]

@@ -481,3 +481,43 @@ def test_forest_hydraulics_shares_the_flow_among_the_active_terminals_of_each_tr
     assert pressure[7] == pytest.approx(0.07) and radius[3] == 0.0
     all_on = forest_hydraulics(x, parent, tree, infos, ETA)[0]
     assert np.allclose(all_on[1:4], [0.7, 0.35, 0.35])
+
+
+def test_check_hydraulics_on_single_children_flowless_branches_and_a_lone_segment():
+    from liverstudy.trees.hydraulics import Hydraulics, check_hydraulics
+    # 0 -> 1 -> 2 -> {3, 4}; 4 carries nothing (radius 0); node 1 has one child
+    x = np.vstack([X4, [[2.6, 2.2, 0.0]]])
+    x[3] = [3.3, 2.0, 0.4]
+    parent = np.array([-1, 0, 1, 2, 2])
+    q = np.array([np.nan, 0.5, 0.5, 0.5, 0.0])
+    r = np.array([np.nan, 0.14, 0.14, 0.14, 0.0])
+    p = np.zeros(5)
+    p[0] = 1.0
+    for child in (1, 2, 3):
+        p[child] = p[parent[child]] - 8 * ETA * np.linalg.norm(x[child] - x[parent[child]]) * q[child] / (
+            math.pi * r[child] ** 4)
+    p[4] = p[2]
+    ok = check_hydraulics(x, parent, Hydraulics(q, r, p), ETA)
+    assert max(ok.values()) < 1e-13
+    q_bad = q.copy()
+    q_bad[2] = 0.55                                      # node 2: one flowing child, Kirchhoff broken
+    assert check_hydraulics(x, parent, Hydraulics(q_bad, r, p), ETA)["kirchhoff_max_rel"] >= 0.05 / 0.55 - 1e-12
+    r_bad = r.copy()
+    r_bad[2] = 0.15                                      # single child at node 1: Murray is not asked there
+    res = check_hydraulics(x, parent, Hydraulics(q, r_bad, p), ETA)
+    assert res["murray_max_rel"] == pytest.approx(abs(0.14**3 - 0.15**3) / 0.15**3, rel=1e-12)
+    one = Hydraulics(np.array([np.nan, 0.3]), np.array([np.nan, 0.1]),
+                     np.array([1.0, 1.0 - _poiseuille(0, 1, 0.3, 0.1)]))
+    lone = check_hydraulics(X4[:2], np.array([-1, 0]), one, ETA)
+    assert lone == {"kirchhoff_max_rel": 0.0, "poiseuille_max_rel": pytest.approx(0.0, abs=1e-13),
+                    "murray_max_rel": 0.0}
+
+
+def test_one_active_terminal_draws_the_whole_flow():
+    from liverstudy.trees.forest import TreeInfo
+    from liverstudy.trees.hydraulics import forest_hydraulics
+    parent = np.array([-1, 0, 1, 1])
+    active = np.array([True, True, True, False])
+    flow = forest_hydraulics(X4, parent, np.zeros(4, np.int64), (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 1),), ETA,
+                             active)[0]
+    assert flow[1:].tolist() == [0.7, 0.7, 0.0]
