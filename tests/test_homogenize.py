@@ -33,13 +33,13 @@ def test_in_plane_average_for_2d():
     assert np.allclose(S[0], [[0.36 / 1.0, 0.0], [0.0, 0.0]])
 
 
-def test_matches_brute_force_clipping():
+@pytest.mark.parametrize("R, spread_", [(1.7, 1.5), (6.3, 5.0)])       # long segments: cut into pieces
+def test_matches_brute_force_clipping(R, spread_):
     rng = np.random.default_rng(2)
     p0 = rng.uniform(-5, 5, (300, 3))
-    p1 = p0 + rng.normal(scale=1.5, size=(300, 3))
+    p1 = p0 + rng.normal(scale=spread_, size=(300, 3))
     w = rng.uniform(0.1, 2.0, 300)
     centres = rng.uniform(-5, 5, (40, 3))
-    R = 1.7
     S = tensor_sums(centres, p0, p1, w, R, 3)
     d = p1 - p0
     ell = np.linalg.norm(d, axis=1)

@@ -444,6 +444,14 @@ def test_weighted_length_smoothing_and_the_geometry_iteration_record():
     two = optimize_geometry(x, parent, w, fixed, tol=0.0, max_iter=2, min_length=0.3)
     assert three.rel_change == pytest.approx((two.f_after - three.f_after) / two.f_after, rel=1e-9)
     assert 0 < three.f_after < two.f_after < three.f_before < 1
+    y, f = x0, None
+    for _ in range(3):                                  # three single iterations are three iterations
+        one = optimize_geometry(y, parent, w, fixed, tol=0.0, max_iter=1, min_length=0.3)
+        y, f = one.position, one.f_after
+        assert one.iterations == 1
+    assert f == pytest.approx(three.f_after, rel=1e-12) and np.allclose(y, three.position, atol=1e-12)
+    none = optimize_geometry(x, parent, w, fixed, tol=0.0, max_iter=0, min_length=0.3)
+    assert none.iterations == 0 and np.array_equal(none.position, x0) and none.f_after == none.f_before
     done = optimize_geometry(x, parent, w, fixed, tol=1e-3, max_iter=300, min_length=0.3)
     assert done.converged and 0 <= done.rel_change < 1e-3 and isinstance(done.iterations, int)
 
@@ -461,6 +469,11 @@ def test_solve_hydraulics_gives_a_flowless_branch_no_radius_and_its_parent_s_pre
         assert h.radius[2] == pytest.approx(h.radius[1], rel=1e-14)        # one child: Murray r_c = r_p
         assert h.pressure[2] == pytest.approx(0.9 + sign * 0.25, rel=1e-12)
         assert h.pressure[1] == pytest.approx(0.9 + sign * _poiseuille(0, 1, 0.45, h.radius[1]), rel=1e-12)
+    # a whole branch without flow: 0 -> 1 -> {2, 3}, 3 -> {4, 5}, only 2 draws
+    x6 = np.vstack([X4, [[3.0, -1.5, 0.3], [3.2, 0.1, -0.4]]])
+    h = solve_hydraulics(x6, np.array([-1, 0, 1, 1, 3, 3]), np.array([0, 0, 0.45, 0, 0, 0.0]), ETA, 0.9, 0.25,
+                         "supply")
+    assert h.radius[3:].tolist() == [0.0, 0.0, 0.0] and h.pressure[3:].tolist() == [h.pressure[1]] * 3
     with pytest.raises(ValueError, match="unknown tree kind 'artery'"):
         solve_hydraulics(X4, parent, q, ETA, 0.9, 0.25, "artery")
 
@@ -498,10 +511,11 @@ def test_check_hydraulics_on_single_children_flowless_branches_and_a_lone_segmen
             math.pi * r[child] ** 4)
     p[4] = p[2]
     ok = check_hydraulics(x, parent, Hydraulics(q, r, p), ETA)
-    assert max(ok.values()) < 1e-13
+    assert all(v < 1e-13 for v in ok.values())          # the radius-0 branch is left out of Poiseuille
     q_bad = q.copy()
-    q_bad[2] = 0.55                                      # node 2: one flowing child, Kirchhoff broken
-    assert check_hydraulics(x, parent, Hydraulics(q_bad, r, p), ETA)["kirchhoff_max_rel"] >= 0.05 / 0.55 - 1e-12
+    q_bad[1] = 0.55                                      # node 1 has a single child: Kirchhoff broken there
+    assert check_hydraulics(x, parent, Hydraulics(q_bad, r, p), ETA)["kirchhoff_max_rel"] == \
+        pytest.approx(0.05 / 0.55, rel=1e-12)
     r_bad = r.copy()
     r_bad[2] = 0.15                                      # single child at node 1: Murray is not asked there
     res = check_hydraulics(x, parent, Hydraulics(q, r_bad, p), ETA)
@@ -511,6 +525,8 @@ def test_check_hydraulics_on_single_children_flowless_branches_and_a_lone_segmen
     lone = check_hydraulics(X4[:2], np.array([-1, 0]), one, ETA)
     assert lone == {"kirchhoff_max_rel": 0.0, "poiseuille_max_rel": pytest.approx(0.0, abs=1e-13),
                     "murray_max_rel": 0.0}
+    dry = Hydraulics(np.array([np.nan, 0.0]), np.array([np.nan, 0.0]), np.array([1.0, 1.0]))
+    assert check_hydraulics(X4[:2], np.array([-1, 0]), dry, ETA)["poiseuille_max_rel"] == 0.0
 
 
 def test_one_active_terminal_draws_the_whole_flow():
@@ -521,3 +537,6 @@ def test_one_active_terminal_draws_the_whole_flow():
     flow = forest_hydraulics(X4, parent, np.zeros(4, np.int64), (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 1),), ETA,
                              active)[0]
     assert flow[1:].tolist() == [0.7, 0.7, 0.0]
+    fork = forest_hydraulics(X4[:3], np.array([-1, 0, 0]), np.zeros(3, np.int64),
+                             (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 2),), ETA)[0]
+    assert fork[1:].tolist() == [0.35, 0.35]                 # both terminals hang on the root
