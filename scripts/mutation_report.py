@@ -5,8 +5,8 @@
 
 Reads mutants/**/*.py.meta, subtracts the equivalent mutants listed in
 tests/mutation/equivalent.txt (name, tab, one-line reason), and writes score.json and
-score.md: per module the killed, surviving, untested and equivalent counts and the score
-killed / (checked - equivalent). Surviving mutants not listed as equivalent are listed by
+score.md: per module the killed, surviving, untested and equivalent counts, the raw score
+killed / checked and the score killed / (checked - equivalent). Surviving mutants not listed as equivalent are listed by
 name with their diff line, to be killed by a test or recorded as equivalent. Stale entries of
 the equivalent list (no such mutant, or one a test now kills) are reported too.
 """
@@ -82,12 +82,13 @@ def main() -> None:
         checked = c["mutants"] - c["not checked"]
         denom = checked - c["equivalent"]
         table[module] = {**{k: int(v) for k, v in c.items()},
+                         "raw": round(c["killed"] / checked, 4) if checked else None,
                          "score": round(c["killed"] / denom, 4) if denom else None}
     args.out.mkdir(parents=True, exist_ok=True)
     report = {"machine": {"node": platform.node(), "python": platform.python_version()},
               "modules": table, "open": {n: diff_line(n) for n in open_mutants}, "stale_equivalent": stale}
     (args.out / "score.json").write_text(json.dumps(report, indent=1, ensure_ascii=False))
-    cols = ["mutants", "killed", "survived", "no tests", "equivalent", "not checked", "score"]
+    cols = ["mutants", "killed", "survived", "no tests", "equivalent", "not checked", "raw", "score"]
     lines = ["| module | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for module, c in table.items():
         lines.append(f"| {module} | " + " | ".join(str(c.get(k, 0)) for k in cols) + " |")
