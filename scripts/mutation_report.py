@@ -6,10 +6,10 @@
 Reads mutants/**/*.py.meta, subtracts the equivalent mutants listed in
 tests/mutation/equivalent.txt (name, tab, one-line reason), and writes score.json and
 score.md: per module the killed, surviving, untested and equivalent counts, the raw score
-killed / checked and the score killed / (checked - equivalent). Surviving mutants not listed as
-equivalent are listed by
-name with their diff line, to be killed by a test or recorded as equivalent. Stale entries of
-the equivalent list (no such mutant, or one a test now kills) are reported too.
+killed / checked and the score killed / (checked - equivalent). Surviving mutants not listed
+as equivalent are listed by name with their diff line, to be killed by a test or recorded as
+equivalent. Stale entries of the equivalent list (no such mutant, or one a test now kills) are
+reported too.
 """
 from __future__ import annotations
 
