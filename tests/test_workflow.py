@@ -192,6 +192,13 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
 
 
+def _has_file(root: Path, name: str) -> bool:
+    """A file ``name`` somewhere below ``root``, while a running study creates and removes folders there
+    (os.walk skips a folder that vanishes; Path.glob raises)."""
+    import os
+    return any(name in files for _, _, files in os.walk(root))
+
+
 def _disk_permeability(forest, segs, centres, R, eta=3.6e-6):
     """K = pi / (8 eta pi R^2 x 1 mm) sum r^4 dx (x) dx / l over ``segs``: the trees fill the 1 mm slab, so
     l is the segment's 3D length and dx its in-plane part, both cut to t1 - t0 of the segment, where
@@ -321,7 +328,7 @@ def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_pa
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
     results = wd / "results/default"                 # logs/<run folders>/<rule>.log, study/logs/<rule>.log
-    while time.time() < deadline and proc.poll() is None and not list(results.glob(f"**/{rule}.log")):
+    while time.time() < deadline and proc.poll() is None and not _has_file(results, f"{rule}.log"):
         time.sleep(0.05)
     time.sleep(0.3)                                # inside the job
     assert proc.poll() is None, "Snakemake ended before the job could be killed"
