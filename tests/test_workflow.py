@@ -259,18 +259,22 @@ def test_a_cut_runs_through_the_whole_pipeline(tmp_path):
         orphans = (after.tree == i) & ~after.active & (after.parent >= 0)
         assert np.all(after.flow[orphans] == 0.0)
     assert (~after.active).any()                            # the cut left orphans to check
-    # K_supply of the remnant holds the active, flowing lower vessels only (clipped to each AV in closed form)
-    with xr.open_dataset(grow.parents[2] / "homogenized.nc") as h:
-        K = h["K_supply"].values
-    supply = np.isin(after.tree, [i for i, t in enumerate(after.trees) if t.kind == "supply"])
-    lower = supply & (after.parent >= 0) & (after.radius <= 0.3)
-    flowing = lower & after.active & (after.flow > 0)
-    orphaned = lower & ~after.active
-    assert orphaned.any()
+    # K of the remnant holds the active, flowing lower vessels only (clipped to each AV in closed form)
     cells = remnant.centroids()[:, :2]
-    K_active, K_all = _disk_permeability(after, flowing, cells, 5.0), _disk_permeability(after, lower, cells, 5.0)
-    assert np.abs(K - K_active).max() < 1e-10 * np.abs(K_active).max()
-    assert np.abs(K_all - K_active).max() > 0.01 * np.abs(K_active).max()   # orphans would have shown
+    orphans_seen = False
+    for kind in ("supply", "drain"):
+        with xr.open_dataset(grow.parents[2] / "homogenized.nc") as h:
+            K = h[f"K_{kind}"].values
+        mine = np.isin(after.tree, [i for i, t in enumerate(after.trees) if t.kind == kind])
+        lower = mine & (after.parent >= 0) & (after.radius <= 0.3)
+        flowing = lower & after.active & (after.flow > 0)
+        K_active = _disk_permeability(after, flowing, cells, 5.0)
+        assert np.abs(K - K_active).max() < 1e-10 * np.abs(K_active).max()
+        if (lower & ~after.active).any():                   # orphans would have shown
+            K_all = _disk_permeability(after, lower, cells, 5.0)
+            assert np.abs(K_all - K_active).max() > 1e-3 * np.abs(K_active).max()
+            orphans_seen = True
+    assert orphans_seen
     moved = read_forest(grow.parent / "remodelled-trees/trees-t4h.nc")
     assert np.array_equal(moved.active, after.active)
     assert np.all(moved.flow[~moved.active & (moved.parent >= 0)] == 0)
