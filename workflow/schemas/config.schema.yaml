@@ -152,6 +152,15 @@ properties:
         description: >-
           Lower length bound l- of segments; also the smoothing length of the geometry
           optimisation.
+      initial_topology:
+        type: string
+        enum: [auto, euclidean, geodesic]
+        default: auto
+        description: >-
+          How terminals are grouped into the initial topology: by straight distances
+          (euclidean), or by distances through the organ (geodesic: landmark MDS of shortest
+          paths along the mesh edges), so that no subtree spans a gap between lobes. auto takes
+          geodesic for a 3D domain whose convex hull exceeds its volume by more than 1 %.
       annealing:
         type: object
         additionalProperties: false

@@ -99,15 +99,24 @@ def disk(radius: float, mesh_size: float) -> Mesh:
         return _mesh(2, optimize=True)
 
 
-def ellipsoid(semi_axes, mesh_size: float, optimize: bool = True) -> Mesh:
-    """Ellipsoid with semi-axes (a, b, c) [mm] along x, y, z, centred at the origin."""
-    a, b, c = map(float, semi_axes)
-    with _gmsh("ellipsoid", mesh_size):
-        tag = gmsh.model.occ.addSphere(0, 0, 0, 1.0)
-        gmsh.model.occ.dilate([(3, tag)], 0, 0, 0, a, b, c)
+def occ_solid(name: str, build, mesh_size: float, optimize: bool = True) -> Mesh:
+    """Tetrahedra of the solid that ``build(gmsh.model.occ)`` creates and returns the volume tag of."""
+    with _gmsh(name, mesh_size):
+        tag = build(gmsh.model.occ)
         gmsh.model.occ.synchronize()
         gmsh.model.addPhysicalGroup(3, [tag], 1)
         return _mesh(3, optimize)
+
+
+def ellipsoid(semi_axes, mesh_size: float, optimize: bool = True) -> Mesh:
+    """Ellipsoid with semi-axes (a, b, c) [mm] along x, y, z, centred at the origin."""
+    a, b, c = map(float, semi_axes)
+
+    def build(occ):
+        tag = occ.addSphere(0, 0, 0, 1.0)
+        occ.dilate([(3, tag)], 0, 0, 0, a, b, c)
+        return tag
+    return occ_solid("ellipsoid", build, mesh_size, optimize)
 
 
 def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,

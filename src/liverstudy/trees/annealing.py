@@ -18,6 +18,8 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from ..mesh.cell_grid import CellGrid, segment_inside
+
 
 @dataclass(frozen=True)
 class AnnealResult:
@@ -105,7 +107,21 @@ def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
 
 
 @njit(cache=True)
-def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_end, relocate, seed):
+def _moved_segments_inside(g, x, parent, children, pu, pv):
+    """After a swap: the segments that end in or leave pu and pv (u and v among them) are inside."""
+    for b in (pu, pv):
+        if parent[b] >= 0 and not segment_inside(g, x, parent[b], b):
+            return False
+        for j in range(children.shape[1]):
+            c = children[b, j]
+            if c >= 0 and not segment_inside(g, x, b, c):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_end, relocate, seed,
+            g, check):
     np.random.seed(seed)
     n = parent.shape[0]
     k = cand.shape[1]
@@ -207,7 +223,8 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
             if free[pv]:
                 _relocate(x, pv, parent, children, p23, relocate)
         df = scale * (_cost(x, parent, p23, aff, mm) - f_old)
-        if df < 0.0 or np.random.random() < np.exp(-df / T):
+        accept = df < 0.0 or np.random.random() < np.exp(-df / T)
+        if accept and (not check or _moved_segments_inside(g, x, parent, children, pu, pv)):
             accepted += 1
             total += df
             continue
@@ -217,6 +234,11 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
             x[pv, q] = old_pv[q]
         _swap(parent, children, nterm, p23, u, v, pv, pu, path1, n1, path2, n2, -d1)
     return valid, accepted, total
+
+
+_NO_GRID = CellGrid((np.zeros(3), 1.0, np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64),
+                     np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(1, np.int64), np.zeros(0, np.int64),
+                     np.zeros((0, 3, 3))), 1.0)
 
 
 def children_table(parent: np.ndarray) -> np.ndarray:
@@ -250,12 +272,13 @@ def neighbour_candidates(x: np.ndarray, nodes: np.ndarray, k: int) -> np.ndarray
 
 def anneal(x: np.ndarray, parent: np.ndarray, nterm: np.ndarray, free: np.ndarray, scale: float,
            n_swaps: int, t_start: float, t_end: float, neighbours: int, seed: int,
-           relocate: int = 2) -> AnnealResult:
+           relocate: int = 2, grid: CellGrid | None = None) -> AnnealResult:
     """Run ``n_swaps`` proposals on copies of the tree; ``scale`` = kappa Q_term^(2/3).
 
     ``relocate`` Weiszfeld steps move the two affected branch nodes towards their new
     local optimum before the change of f is judged (0: positions fixed).
-    Temperatures are in the units of f (power).
+    Temperatures are in the units of f (power). With a ``grid``, a swap that takes one of the
+    segments it moves outside the domain is rejected.
     """
     x = np.array(x, dtype=float, copy=True)
     parent = np.array(parent, dtype=np.int64, copy=True)
@@ -265,5 +288,5 @@ def anneal(x: np.ndarray, parent: np.ndarray, nterm: np.ndarray, free: np.ndarra
     valid, accepted, total = _anneal(x, parent, children_table(parent), nterm,
                                      np.asarray(free, dtype=np.bool_), cand, float(scale),
                                      int(n_swaps), float(t_start), float(t_end), int(relocate),
-                                     int(seed) % (2**32))
+                                     int(seed) % (2**32), (grid or _NO_GRID).arrays, grid is not None)
     return AnnealResult(x, parent, nterm, int(n_swaps), int(valid), int(accepted), float(total))

@@ -2,10 +2,16 @@
 
 Per tree (paper, Algorithmic framework): N terminals sampled uniformly in the mesh ->
 hierarchical initial topology -> global geometry -> rounds of simulated-annealing
-swaps, each followed by the global geometry -> minimum lengths and domain containment.
+swaps, each followed by the global geometry -> minimum lengths.
 Then, for all trees together: final hydraulics, and check-and-repair of inter-tree
 intersections (excursion nodes; for a 2D domain the trees first move apart in z) until
 none is left, recomputing the hydraulics after every repair.
+
+In a 3D domain every step keeps the segments inside the organ (:mod:`.containment`): the
+initial topology groups terminals by in-organ distance when the organ is not convex, and no
+step takes a segment outside; segments outside from the start are routed through the tissue.
+A final check with the mesh locator, independent of the grid the steps use, samples every
+segment at mesh_size / 4; a forest that fails it is never returned.
 """
 from __future__ import annotations
 
@@ -16,12 +22,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..logs import get_logger
+from ..mesh.cell_grid import CellGrid
 from ..mesh.domain import Mesh
 from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM
 from ..mesh.locate import MeshLocator
 from ..seeding import rng as seeded_rng, stream_seed
 from .annealing import anneal
+from .containment import TissueGraph, contained_geometry, outside_segments, route_segments, undo_outside
 from .forest import Forest, TreeError, TreeInfo, levels, subtree_terminal_counts
+from .geodesic import hull_ratio, organ_coordinates
 from .geometry import optimize_geometry, weighted_length
 from .hydraulics import Hydraulics, check_hydraulics, forest_hydraulics
 from .power import murray_radius, segment_power, weight_coefficient
@@ -127,18 +136,32 @@ def _weights(parent, lv, scale):
 
 
 def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: float, m_b: float,
-                  cfg: dict, seed: int, name: str) -> TreeBuild:
-    """Topology and geometry of one tree (power-optimal at Murray radii), positions in mm."""
+                  cfg: dict, seed: int, name: str, grid: CellGrid | None = None,
+                  split_coords: np.ndarray | None = None) -> TreeBuild:
+    """Topology and geometry of one tree (power-optimal at Murray radii), positions in mm.
+
+    With a ``grid`` no step takes a segment outside the domain;
+    ``split_coords`` are the terminals' coordinates for the initial grouping.
+    """
     t0 = time.perf_counter()
-    x, parent, fixed = hierarchical_tree(root, terminals)
+    x, parent, fixed = hierarchical_tree(root, terminals, split_coords,
+                                         inside=None if grid is None else grid.contains)
     n_term = len(terminals)
     scale = weight_coefficient(eta, m_b) * (flow / n_term) ** (2.0 / 3.0)
     gcfg, acfg = cfg["geometry"], cfg["annealing"]
     delta = cfg["min_length"]
     lv = levels(parent)
     nt, w = _weights(parent, lv, scale)
-    report = {"f_initial": weighted_length(x, parent, w)}
-    g = optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
+    report = {"f_initial": weighted_length(x, parent, w), "geometry_nodes_held": []}
+
+    def geometry(x, parent, w, lv):
+        if grid is None:
+            return optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
+        g, held = contained_geometry(x, parent, w, fixed, grid, gcfg["tol"], gcfg["max_iter"], delta, lv)
+        report["geometry_nodes_held"].append(held)
+        return g
+
+    g = geometry(x, parent, w, lv)
     x = g.position
     report["f_initial_topology_optimal_geometry"] = weighted_length(x, parent, w)
     report["geometry_iterations"] = [g.iterations]
@@ -152,12 +175,13 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
         factor = acfg["cooling"] ** k
         a = anneal(x, parent, nt, ~fixed, scale, int(acfg["swaps_per_node"] * len(parent)),
                    acfg["t_start"] * mean_seg * factor, acfg["t_end"] * mean_seg * factor,
-                   acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"])
+                   acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"],
+                   grid=grid)
         parent, x = a.parent, a.position
         lv = levels(parent)
         nt, w = _weights(parent, lv, scale)
         f_swapped = weighted_length(x, parent, w)
-        g = optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
+        g = geometry(x, parent, w, lv)
         x = g.position
         accepted += a.accepted
         report["geometry_iterations"].append(g.iterations)
@@ -206,26 +230,6 @@ def enforce_min_length(x, parent, fixed, min_length, passes: int = 10) -> int:
     return int(np.sum(ell < min_length))
 
 
-def pull_inside(x, parent, fixed, locator: MeshLocator, spacing: float, rounds: int = 30) -> int:
-    """Move free nodes of segments that leave the domain towards their subtree's terminals (in place)."""
-    seg = np.flatnonzero(parent >= 0)
-    anchor = np.arange(len(parent))          # a terminal below every node
-    for nodes in levels(parent)[:0:-1]:
-        up = parent[nodes]
-        anchor[up] = np.where(fixed[up], up, anchor[nodes])
-    for _ in range(rounds):
-        ok = locator.segments_inside(x[parent[seg]], x[seg], spacing)
-        bad = seg[~ok]
-        if len(bad) == 0:
-            return 0
-        nodes = np.unique(np.concatenate([bad, parent[bad]]))
-        nodes = nodes[~fixed[nodes] & (parent[nodes] >= 0)]
-        if len(nodes) == 0:
-            break
-        x[nodes] += 0.5 * (x[anchor[nodes]] - x[nodes])
-    return int(np.sum(~locator.segments_inside(x[parent[seg]], x[seg], spacing)))
-
-
 # ----------------------------------------------------------------------------- forest
 
 def _assemble(builds: list[TreeBuild]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -238,6 +242,15 @@ def _assemble(builds: list[TreeBuild]) -> tuple[np.ndarray, np.ndarray, np.ndarr
         fixed.append(b.fixed)
         offset += len(b.parent)
     return np.concatenate(xs), np.concatenate(parents), np.concatenate(trees), np.concatenate(fixed)
+
+
+FINAL_CHECKS = 4     # rounds of final containment check, routing and intersection repair
+
+
+def _geodesic_topology(mesh: Mesh, choice: str) -> bool:
+    if choice == "auto":
+        return mesh.dim == 3 and hull_ratio(mesh) > 1.01
+    return choice == "geodesic"
 
 
 def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
@@ -267,16 +280,28 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
     terminals = sample_terminals(locator, [t.n_terminals for t in infos], min_sep, rng,
                                  roots, root_clear)
 
+    grid = CellGrid.from_mesh(mesh) if mesh.dim == 3 else None
+    spacing = 0.25 * domain["mesh_size"]       # of the final, sampled check
+    tissue = None
+    geodesic = _geodesic_topology(mesh, cfg["initial_topology"])
     builds = []
     for i, (info, root, term) in enumerate(zip(infos, roots, terminals)):
-        b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"], name=info.name)
+        coords = organ_coordinates(mesh, grid, term) if geodesic else None
+        b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"], name=info.name,
+                          grid=grid, split_coords=coords)
+        before = b.x.copy()
         b.report["short_segments_left"] = enforce_min_length(b.x, b.parent, b.fixed, cfg["min_length"])
-        if mesh.dim == 3:
-            b.report["outside_segments_left"] = pull_inside(b.x, b.parent, b.fixed, locator,
-                                                            spacing=0.5 * domain["mesh_size"])
-            if b.report["outside_segments_left"]:
-                raise TreeError(f"tree {info.name}: {b.report['outside_segments_left']} segments "
-                                "leave the domain after repair")
+        if grid is not None:
+            undo_outside(b.x, before, b.parent, grid)
+            out = outside_segments(b.x, b.parent, grid)
+            if len(out):
+                tissue = tissue or TissueGraph.from_mesh(mesh)
+                b.x, b.parent, src = route_segments(b.x, b.parent, out, tissue, grid)
+                b.fixed = np.concatenate([b.fixed, np.zeros(len(src), bool)])
+            b.report["segments_routed"] = int(len(out))
+            log.info("%s: topology %s, %d segments routed through the tissue, %s nodes held by the "
+                     "organ wall in the geometry passes", info.name, "geodesic" if geodesic else "euclidean",
+                     len(out), b.report["geometry_nodes_held"])
         builds.append(b)
     x, parent, tree, fixed = _assemble(builds)
     planar = mesh.dim == 2
@@ -284,9 +309,28 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
         _, radius, _ = forest_hydraulics(x, parent, tree, infos, eta)
         x = separate_planar(x, parent, fixed, tree, radius, infos, eps)
     t_repair = time.perf_counter()
-    rep = repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator, cfg["repair_rounds"],
-                               seeded_rng(cfg["seed"], "repair"))
-    x, parent, tree, flow, radius, pressure = rep.x, rep.parent, rep.tree, rep.flow, rep.radius, rep.pressure
+    repair_rng = seeded_rng(cfg["seed"], "repair")
+    for attempt in range(FINAL_CHECKS):
+        rep = repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator, cfg["repair_rounds"],
+                                   repair_rng, grid=grid)
+        x, parent, tree, fixed = rep.x, rep.parent, rep.tree, rep.fixed
+        if grid is None:
+            break
+        seg = np.flatnonzero(parent >= 0)
+        out = seg[~(grid.segments_inside(x[parent[seg]], x[seg])
+                    & locator.segments_inside(x[parent[seg]], x[seg], spacing))]
+        if len(out) == 0:
+            break
+        if attempt == FINAL_CHECKS - 1:
+            raise TreeError(f"{len(out)} segments leave the domain (trees "
+                            f"{sorted({infos[t].name for t in tree[out]})}) after {FINAL_CHECKS} rounds of "
+                            "routing and intersection repair; the forest is not written")
+        log.info("final check: %d segments outside, routed through the tissue", len(out))
+        tissue = tissue or TissueGraph.from_mesh(mesh)
+        x, parent, src = route_segments(x, parent, out, tissue, grid)
+        tree = np.concatenate([tree, tree[src]])
+        fixed = np.concatenate([fixed, np.zeros(len(src), bool)])
+    flow, radius, pressure = rep.flow, rep.radius, rep.pressure
 
     checks = check_hydraulics(x, parent, Hydraulics(flow, radius, pressure), eta)
     seg = parent >= 0

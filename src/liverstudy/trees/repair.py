@@ -11,7 +11,8 @@ trees (distance > r_a + r_b + clearance), and one repair per violating segment:
   the other tree): move its node nearest the contact, step by step, to the clearest spot.
 
 After the first round only the pairs that a repair may have changed are checked again
-(radii padded by NEAR_SLACK); the last round is always a full check.
+(radii padded by NEAR_SLACK); the last round is always a full check. In 3D no repair takes a
+segment outside the domain (:class:`Room`).
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from ..logs import get_logger
+from ..mesh.cell_grid import CellGrid
 from ..mesh.locate import MeshLocator
 from .annealing import children_table
 from .forest import Forest, TreeError, TreeInfo
@@ -61,6 +63,29 @@ class RepairResult:
     history: list[int]          # violations found in each round
 
 
+class Room:
+    """Where a moved node may go: inside the domain and, with a ``grid`` (3D), with all its segments inside."""
+
+    def __init__(self, locator: MeshLocator, grid: CellGrid | None):
+        self.locator, self.grid = locator, grid
+
+    def spots(self, x, parent, kids, node, cand: np.ndarray) -> np.ndarray:
+        """Which candidate positions (k, 3) of ``node`` keep it and its segments inside."""
+        if self.grid is None:
+            return self.locator.contains(cand)
+        ends = [x[parent[node]]] + [x[c] for c in kids[node] if c >= 0]
+        ok = np.ones(len(cand), bool)
+        for end in ends:
+            ok &= self.grid.segments_inside(np.broadcast_to(end, cand.shape), cand)
+        return ok
+
+    def between(self, a: np.ndarray, b: np.ndarray, pos: np.ndarray) -> bool:
+        """Whether a new node at ``pos`` on the way from a to b is inside with both its segments."""
+        if self.grid is None:
+            return bool(self.locator.contains(pos[None])[0])
+        return bool(self.grid.segments_inside(np.array([a, pos]), np.array([pos, b])).all())
+
+
 class Mover(NamedTuple):
     """One side of a violating pair, as a candidate to be moved."""
 
@@ -86,7 +111,7 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
-def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, locator: MeshLocator, rng,
+def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
                   index: Callable[[int], SegmentIndex], reach: float = RELOCATION_REACH,
                   improve_only: bool = False) -> bool:
     """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
@@ -106,7 +131,7 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
         step = rng.normal(size=(N_CANDIDATES, 3))
         step /= np.linalg.norm(step, axis=1, keepdims=True)
     cand = x[node] + rho[:, None] * step
-    cand = np.vstack([x[node], cand[locator.contains(cand)]])
+    cand = np.vstack([x[node], cand[room.spots(x, parent, kids, node, cand)]])
     if len(cand) == 1:
         return False
     far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
@@ -155,8 +180,12 @@ def _movers(viol, i, x, parent, fixed, radius, ca, cb) -> list[Mover]:
 
 def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], eta: float, epsilon: float,
                          planar: bool, locator: MeshLocator, max_rounds: int,
-                         rng: np.random.Generator) -> RepairResult:
-    """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps."""
+                         rng: np.random.Generator, grid: CellGrid | None = None) -> RepairResult:
+    """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps.
+
+    With a ``grid`` (3D) no repair takes a segment outside the domain.
+    """
+    room = Room(locator, grid)
     n_repaired = n_terminals_moved = 0
     history = []
     seen: dict[tuple[int, int], int] = {}   # how often a pair was found
@@ -226,7 +255,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 ends = [e for e in ends if not fixed[e] and parent[e] >= 0]
                 reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
                 if ends and relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
-                                          planar, locator, rng, other_trees, reach=reach, improve_only=True):
+                                          planar, room, rng, other_trees, reach=reach, improve_only=True):
                     touch(ends[0])
                     n_repaired += 1
                     continue
@@ -234,7 +263,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 terms = [c for c in movers if c.pinned and c.node >= 0 and parent[c.node] >= 0]
                 if terms and relocated.get(terms[0].node, 0) < MAX_RELOCATIONS and relocate_node(
                         x, parent, kids, tree, radius, terms[0].node, viol.required[i], epsilon,
-                        planar, locator, rng, other_trees):
+                        planar, room, rng, other_trees):
                     relocated[terms[0].node] = relocated.get(terms[0].node, 0) + 1
                     touch(terms[0].node)
                     n_repaired += 1
@@ -248,7 +277,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     # a terminal too close to the other vessel: move the terminal itself
                     push = (deficit[i] + extra * viol.required[i]) / np.linalg.norm(lateral)
                     target = x[at_node] + push * lateral
-                    if locator.contains(target[None])[0]:
+                    if room.spots(x, parent, kids, at_node, target[None])[0]:
                         x[at_node] = target
                         touch(at_node)
                         n_repaired += 1
@@ -273,18 +302,27 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                         direction /= max(np.linalg.norm(direction), 1e-300)
                 amount = (deficit[i] + extra * viol.required[i]) * direction
                 base = x[at_node] if at_node >= 0 else x[parent[m]] + sm * (x[m] - x[parent[m]])
-                if not planar and not locator.contains((base + amount)[None])[0]:
-                    continue
                 if at_node >= 0:
+                    if not planar and not room.spots(x, parent, kids, at_node, (base + amount)[None])[0]:
+                        continue
                     x[at_node] = base + amount
                     touch(at_node)
                 else:
+                    if not planar and not room.between(x[parent[m]], x[m], base + amount):
+                        continue
                     split_seg.append(m)
                     split_s.append(sm)
                     split_off.append(amount)
                     dirty[m] = True
                 n_repaired += 1
                 break
+        if split_seg and not planar:
+            # an end of a split segment may have moved later in the round: check where the node lands
+            seg_, s_, off_ = np.array(split_seg), np.array(split_s), np.reshape(split_off, (-1, 3))
+            p_ = x[parent[seg_]]
+            pos = p_ + s_[:, None] * (x[seg_] - p_) + off_
+            fits = [room.between(p_[k], x[seg_[k]], pos[k]) for k in range(len(seg_))]
+            split_seg, split_s, split_off = seg_[fits].tolist(), s_[fits].tolist(), off_[fits]
         x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s,
                                                 np.reshape(split_off, (-1, 3)))
         dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
