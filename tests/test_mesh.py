@@ -4,13 +4,15 @@ import math
 import meshio
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 
 from liverstudy.io.mesh_files import read_mesh, write_mesh
 from liverstudy.mesh.surface_files import read_surface
 from liverstudy.mesh import generate
 from liverstudy import config as lsconfig
 from liverstudy.mesh.build import build_mesh
-from liverstudy.mesh.liver import HEPATIC_VEIN_OUTLET, HILUM, liver_sdf, liver_surface
+from liverstudy.mesh.liver import (HEPATIC_VEIN_OUTLET, HILUM, LANDMARKS, LIVER_VOLUME_MM3, couinaud_segments,
+                                   liver_sdf)
 from liverstudy.mesh.surface import SurfaceError, check_closed_manifold, enclosed_volume, icosphere
 
 
@@ -61,38 +63,71 @@ def test_ellipsoid_boundary_nodes_on_the_surface():
 
 @pytest.fixture(scope="module")
 def liver_mesh():
-    return generate.liver(1.0, 10.0)
+    return generate.liver(1.0, 6.0)
 
 
-def test_liver_volume_and_size(liver_mesh):
-    s = liver_mesh.summary()
-    assert 2.3e6 < s["measure"] < 2.5e6                      # about 2.4 L
-    assert 150 <= max(s["extent"]) <= 200                    # 15-20 cm across
-    pts, tris = liver_surface(1.0, level=5)
-    assert liver_mesh.volume() == pytest.approx(enclosed_volume(pts, tris), rel=0.02)
+def _vertical_thickness(labels_wanted, h=3.0, dz=0.5):
+    """Largest extent in z [mm] of the organ's part with Couinaud labels ``labels_wanted``, over vertical lines."""
+    x, y = np.meshgrid(np.arange(-130, 130, h), np.arange(-100, 100, h), indexing="ij")
+    z = np.arange(-110, 110, dz)
+    p = np.stack(np.broadcast_arrays(x[..., None], y[..., None], z[None, None, :]), -1)
+    keep = (liver_sdf(p) < 0) & np.isin(couinaud_segments(p.reshape(-1, 3)).reshape(p.shape[:-1]), labels_wanted)
+    return keep.sum(axis=-1).max() * dz
 
 
-def test_liver_right_lobe_larger_than_left(liver_mesh):
-    vol, x = liver_mesh.cell_volumes(), liver_mesh.centroids()[:, 0]
-    assert vol[x < 0].sum() > 1.5 * vol[x > 0].sum()
+def test_liver_meets_the_anatomical_targets(liver_mesh):
+    """The anatomy issue's targets: the paper's 2.40 L, human hull/volume and spans, a thin left lateral part."""
+    vol = liver_mesh.volume()
+    assert vol == pytest.approx(2_403_749, rel=0.05)
+    assert ConvexHull(liver_mesh.points).volume / vol >= 1.20          # segmented livers: 1.20-1.27
+    lo, hi = liver_mesh.bounding_box()
+    span = hi - lo
+    assert 180 <= span[0] <= 220 and 130 <= span[1] <= 170 and 120 <= span[2] <= 160
+    seg = couinaud_segments(liver_mesh.centroids())
+    cv = liver_mesh.cell_volumes()
+    share = np.array([cv[seg == k].sum() for k in range(1, 9)]) / vol
+    assert np.all(share > 0.005)                                       # all eight segments present
+    assert 0.15 <= share[1] + share[2] <= 0.25                          # II + III
+    assert _vertical_thickness([2, 3]) <= _vertical_thickness([5, 6, 7, 8]) / 3
+    assert share[4:].sum() > 0.5                                       # the right liver is the larger part
+
+
+def test_liver_segments_follow_the_textbook_layout(liver_mesh):
+    """Couinaud's numbering runs clockwise seen from the front: II/III leftmost, VI/VII rightmost; superior
+    segments (II, VII, VIII) above the inferior ones (III, VI, V); I posterior."""
+    c = liver_mesh.centroids()
+    seg = couinaud_segments(c)
+    mean = {k: c[seg == k].mean(axis=0) for k in range(1, 9)}
+    assert min(mean[2][0], mean[3][0]) > mean[4][0] > max(mean[k][0] for k in (5, 6, 7, 8))
+    assert mean[8][2] > mean[5][2] and mean[7][2] > mean[6][2]
+    assert mean[1][1] < min(mean[k][1] for k in (4, 5, 8))            # caudate: posterior
+    assert mean[6][1] < mean[5][1] and mean[7][1] < mean[8][1]         # right posterior behind right anterior
 
 
 def test_liver_is_non_convex_with_a_concave_visceral_side():
     rng = np.random.default_rng(0)
-    p = rng.uniform([-100, -85, -85], [95, 85, 90], size=(200_000, 3))
+    p = rng.uniform([-120, -95, -90], [125, 95, 90], size=(200_000, 3))
     inside = p[liver_sdf(p) < 0]
     a, b = inside[:5000], inside[5000:10000]
     mid = 0.5 * (a + b)
     outside = liver_sdf(mid) > 0
-    assert outside.sum() > 0                                 # not convex
-    # the dents sit on the inferior (visceral) side
-    assert np.median(mid[outside, 2]) < np.median(inside[:, 2])
-    assert liver_sdf(HILUM) < 0 and liver_sdf(HEPATIC_VEIN_OUTLET) < 0
+    assert outside.mean() > 0.02                             # chords leave the organ
+    assert np.median(mid[outside, 2]) < np.median(inside[:, 2])   # the dents sit on the visceral side
+
+
+def test_liver_landmarks_lie_just_inside_where_the_vessels_enter(liver_mesh):
+    from liverstudy.mesh.locate import MeshLocator
+    loc = MeshLocator(liver_mesh)
+    for name, p in LANDMARKS.items():
+        assert -6.0 < liver_sdf(p) < 0, name                 # within 6 mm of the surface
+        assert loc.contains(p[None])[0], name
+    # the hilum opens downwards (visceral side), the hepatic-vein outlet backwards to the IVC
+    assert liver_sdf(HILUM - [0, 0, 8]) > 0 and liver_sdf(HEPATIC_VEIN_OUTLET - [0, 8, 0]) > 0
 
 
 def test_liver_scale():
     small = generate.liver(0.5, 6.0)
-    assert small.volume() == pytest.approx(2.44e6 / 8, rel=0.04)
+    assert small.volume() == pytest.approx(LIVER_VOLUME_MM3 / 8, rel=0.02)
 
 
 def _ellipsoid_surface(level=3, axes=(10.0, 8.0, 6.0)):

@@ -187,7 +187,7 @@ def test_staying_inside_costs_less_than_ten_percent_power_over_the_convex_hull(m
     inside = optimise_tree(*args, seed=1, name="inside", grid=grid,
                            split_coords=organ_coordinates(mesh, grid, terminals))
     seg = np.flatnonzero(hull.parent >= 0)
-    assert not grid.segments_inside(hull.x[hull.parent[seg]], hull.x[seg]).all()    # the hull tree crosses the slot
+    assert not grid.segments_inside(hull.x[hull.parent[seg]], hull.x[seg]).all()    # the hull tree crosses
     cost = inside.report["f_annealed"] / hull.report["f_annealed"] - 1
     assert 0 < cost < 0.10
 

@@ -28,14 +28,17 @@ def _meshio(mesh: Mesh) -> meshio.Mesh:
     )
 
 
-def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict | None = None) -> MeshOutputs:
-    """Write mesh.msh, mesh.xdmf/.h5 (cells only, same order) and mesh.json (summary, provenance, extra)."""
+def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict | None = None,
+               cell_labels: dict[str, np.ndarray] | None = None) -> MeshOutputs:
+    """Write mesh.msh, mesh.xdmf/.h5 (cells in the same order, with ``cell_labels`` such as the
+    Couinaud segment of every cell) and mesh.json (summary, provenance, extra)."""
     out = MeshOutputs.at(msh_path)
     if out.msh.suffix != ".msh":
         raise MeshFileError(f"mesh output must end in .msh: {out.msh}")
+    labels = {k: [np.asarray(v, np.int32)] for k, v in (cell_labels or {}).items()}
     with atomic_outputs(*out.paths()) as (msh, xdmf, _h5, js):
         meshio.write(msh, _meshio(mesh), file_format="gmsh22", binary=False)
-        meshio.write(xdmf, meshio.Mesh(mesh.points, [(mesh.cell_type, mesh.cells)]))
+        meshio.write(xdmf, meshio.Mesh(mesh.points, [(mesh.cell_type, mesh.cells)], cell_data=labels))
         js.write_text(json.dumps({"summary": mesh.summary(), "provenance": attributes, **(extra or {})}))
     return out
 
@@ -58,6 +61,16 @@ def read_mesh(path: str | Path) -> Mesh:
             return Mesh(points=np.ascontiguousarray(m.points[:, :dim], dtype=float),
                         cells=cells, facets=facets)
     raise MeshFileError(f"{path}: no triangle or tetrahedron cells (found {sorted(blocks)})")
+
+
+def read_cell_labels(path: str | Path) -> dict[str, np.ndarray]:
+    """The per-cell labels of a mesh's .xdmf (e.g. ``couinaud_segment``), in cell order."""
+    xdmf = MeshOutputs.at(Path(path).with_suffix(".msh")).xdmf
+    try:
+        m = meshio.read(xdmf)
+    except Exception as exc:  # meshio raises many types
+        raise MeshFileError(f"cannot read mesh file {xdmf}: {exc}") from None
+    return {k: np.concatenate(v).astype(np.int64) for k, v in m.cell_data.items()}
 
 
 def read_summary(msh_path: str | Path) -> dict:

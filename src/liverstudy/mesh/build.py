@@ -14,9 +14,9 @@ log = get_logger("mesh")
 
 #: enclosed volumes of human livers [mm^3]: a surface outside this range is probably in other units
 LIVER_VOLUME_RANGE_MM3 = (0.5e6, 4.0e6)
-#: cells per unit measure at mesh_size h: 5.0 V / h^3 tetrahedra and 2.3 A / h^2 triangles
-#: (gmsh on the built-in liver at h = 3.5 and 2.85 mm and on the disk at h = 0.125 mm)
-CELLS_PER_H3, CELLS_PER_H2 = 5.0, 2.3
+#: cells per unit measure at mesh_size h: 6.0 V / h^3 tetrahedra and 2.3 A / h^2 triangles
+#: (gmsh on the built-in liver at h = 3.5, 6 and 10 mm: 5.8-6.2; on the disk at h = 0.125 mm)
+CELLS_PER_H3, CELLS_PER_H2 = 6.0, 2.3
 
 
 def estimated_cells(domain: dict, surface_volume: float | None = None) -> int:

@@ -147,8 +147,10 @@ def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,
 
 
 def liver(scale: float, mesh_size: float, optimize: bool = True) -> Mesh:
-    """The liver-like organ of :mod:`liverstudy.mesh.liver`, surface resolution tied to mesh_size."""
-    # icosphere level so that the input surface is finer than the requested mesh
-    level = int(np.clip(np.ceil(np.log2(150.0 * scale / mesh_size / 1.1)), 3, 7))
-    pts, tris = liver_surface(scale, level=level)
-    return from_surface(pts, tris, mesh_size, optimize, name="liver")
+    """The anatomical organ of :mod:`liverstudy.mesh.liver`, its level set sampled finer than mesh_size."""
+    from .surface_clean import prepare_surface
+
+    spacing = float(np.clip(mesh_size / 3.0, 1.0, 2.0)) * scale
+    pts, tris = liver_surface(scale, spacing=spacing, edge=0.75 * mesh_size)
+    s = prepare_surface(pts, tris, "largest", name="liver")
+    return from_surface(s.points, s.triangles, mesh_size, optimize, name="liver")

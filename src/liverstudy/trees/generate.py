@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from ..logs import get_logger
 from ..mesh.cell_grid import CellGrid
 from ..mesh.domain import Mesh
-from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM
+from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM, ROOT_STEP
 from ..mesh.locate import MeshLocator
 from ..seeding import rng as seeded_rng, stream_seed
 from .annealing import anneal
@@ -51,7 +51,7 @@ def default_root(domain: dict, kind: str, index: int) -> np.ndarray:
         base = np.array([0.0, domain["semi_axes"][1], 0.0])
     elif k == "liver":
         base = (HILUM if kind == "supply" else HEPATIC_VEIN_OUTLET) * domain["liver_scale"]
-        return base + np.array([6.0, 0.0, 0.0]) * index * domain["liver_scale"]
+        return base + ROOT_STEP[kind] * index * domain["liver_scale"]
     else:
         raise TreeError(f"trees.networks.*.root is required for domain.kind = {k}")
     if kind == "drain":
