@@ -1,7 +1,11 @@
-"""Tree generation: the paper's 2D disk benchmark and scaling in the 3D liver-like organ.
+"""Tree generation: the paper's 2D disk benchmark and scaling in the 3D built-in liver.
 
-    .venv/bin/python benchmarks/trees.py [--sizes 1000 4000 16000 64000 256000] [--skip-disk]
+    .venv/bin/python benchmarks/trees.py [--sizes 16000 64000 256000] [--trees 3] [--skip-disk]
         -> results/benchmarks/trees.json
+
+--trees 3: the paper's hepatic artery, portal vein and hepatic vein (Table "Parameters for synthetic
+tree generation of the full liver example"); --trees 2: one supplying and one draining tree of 1,000 mm^3/s.
+Every forest is checked for segments outside the organ (exact test and the locator's sampling).
 
 Every case runs in its own process so that its peak memory is its own.
 """
@@ -29,7 +33,17 @@ t0 = time.perf_counter()
 forest = build_forest(mesh, cfg["domain"], cfg["trees"])
 wall = time.perf_counter() - t0
 import resource
-out = {"wall_s": wall, "mesh_cells": len(mesh.cells), "n_nodes": forest.n_nodes,
+import numpy as np
+outside = None
+if mesh.dim == 3:
+    from liverstudy.mesh.cell_grid import CellGrid
+    from liverstudy.mesh.locate import MeshLocator
+    seg = np.flatnonzero(forest.parent >= 0)
+    a, b = forest.position[forest.parent[seg]], forest.position[seg]
+    outside = {"exact": int(np.sum(~CellGrid.from_mesh(mesh).segments_inside(a, b))),
+               "sampled_quarter_mesh_size": int(np.sum(~MeshLocator(mesh).segments_inside(
+                   a, b, 0.25 * cfg["domain"]["mesh_size"])))}
+out = {"wall_s": wall, "segments_outside": outside, "mesh_cells": len(mesh.cells), "n_nodes": forest.n_nodes,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        "attrs": {k: (v if not hasattr(v, "tolist") else v.tolist()) for k, v in forest.attrs.items()},
        "trees": [{"name": t.name, **{k: (v if not hasattr(v, "tolist") else v.tolist())
@@ -37,6 +51,21 @@ out = {"wall_s": wall, "mesh_cells": len(mesh.cells), "n_nodes": forest.n_nodes,
        "statistics": statistics_table(forest)}
 print("RESULT" + json.dumps(out))
 """
+
+
+def liver_networks(n_trees: int, n: int) -> dict:
+    if n_trees == 2:
+        return {"supply": {"kind": "supply", "terminals": n, "flow": 1000.0, "root_pressure": 1.0,
+                           "pressure_drop": 0.9},
+                "drain": {"kind": "drain", "terminals": n, "flow": 1000.0, "root_pressure": 0.0,
+                          "pressure_drop": 0.02}}
+    # the paper's pressure drops; roots chosen so that artery and portal terminals meet at 0.1 kPa
+    return {"hepatic_artery": {"kind": "supply", "terminals": n, "flow": 4000.0, "root_pressure": 1.276,
+                               "pressure_drop": 1.176},
+            "portal_vein": {"kind": "supply", "terminals": n, "flow": 16000.0, "root_pressure": 0.317,
+                            "pressure_drop": 0.217},
+            "hepatic_vein": {"kind": "drain", "terminals": n, "flow": 20000.0, "root_pressure": 0.0,
+                             "pressure_drop": 0.045}}
 
 
 def run_case(label, sets):
@@ -49,6 +78,7 @@ def run_case(label, sets):
     for t in res["trees"]:
         t["quality_ratio"] = t["f_annealed"] / t["f_initial_topology_optimal_geometry"]
     print(f"{label}: {res['wall_s']:.1f} s, peak {res['peak_rss_mib']:.0f} MiB, "
+          f"outside {res['segments_outside']}, "
           f"repairs {res['attrs']['intersections_repaired']} in {res['attrs']['time_repair_s']:.1f} s, "
           f"quality {[round(t['quality_ratio'], 4) for t in res['trees']]}", flush=True)
     return res
@@ -56,12 +86,13 @@ def run_case(label, sets):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 64000])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[16000, 64000, 256000])
+    ap.add_argument("--trees", type=int, choices=[2, 3], default=3)
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--liver-mesh-size", type=float, default=5.0)
     ap.add_argument("--name", default="trees", help="results/benchmarks/<name>.json")
     args = ap.parse_args()
-    results = {"targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3}}
+    results = {"targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3, "liver_segments_outside": 0}}
     if not args.skip_disk:
         results["disk_paper"] = run_case("disk r=10, 21,991 + 21,929 terminals (paper)", [
             "domain.kind=disk", "domain.radius=10", "domain.mesh_size=0.125",
@@ -70,10 +101,9 @@ def main():
             "trees.networks.drain.root_pressure=0.0", "trees.networks.drain.flow=80"])
     scaling = []
     for n in args.sizes:
-        scaling.append(run_case(f"liver, {n} terminals per tree", [
-            "domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
-            f"trees.networks.supply.terminals={n}", "trees.networks.supply.flow=1000",
-            f"trees.networks.drain.terminals={n}", "trees.networks.drain.flow=1000"]))
+        scaling.append(run_case(f"liver, {args.trees} trees of {n} terminals",
+                                ["domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
+                                 f"trees.networks={json.dumps(liver_networks(args.trees, n))}"]))
         results["liver_scaling"] = scaling
         if len(scaling) >= 2:
             N = np.array(args.sizes[:len(scaling)], float)

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 TINY_LIVER = ["--liver-mesh-size", "14"]
 CASES = {
     "mesh": ["--disk-mesh-size", "1.0", "--ellipsoid-mesh-size", "2.0", *TINY_LIVER],
-    "trees": ["--skip-disk", "--sizes", "150", "300", "--liver-mesh-size", "14"],
+    "trees": ["--skip-disk", "--sizes", "150", "300", "--trees", "3", "--liver-mesh-size", "14"],
     "homogenize": ["--skip-disk", "--skip-brute-force", "--liver-terminals", "200", *TINY_LIVER],
     "perfuse": ["--skip-disk", "--liver-terminals", "1000", "--liver-mesh-size", "16", "14",
                 "--liver-av-radius", "25"],
@@ -39,6 +39,9 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
     elif script == "trees":
         assert [c["statistics"][0]["n_terminals"] for c in res["liver_scaling"]] == [150, 300]
         assert all(c["attrs"]["violation_history"][-1] == 0 for c in res["liver_scaling"])
+        none_outside = {"exact": 0, "sampled_quarter_mesh_size": 0}
+        assert all(c["segments_outside"] == none_outside for c in res["liver_scaling"])
+        assert [len(c["trees"]) for c in res["liver_scaling"]] == [3, 3]
     elif script == "homogenize":
         assert abs(res["liver"][0]["mass_balance_in_relative"]) < 1e-12
     else:

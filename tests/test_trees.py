@@ -540,3 +540,25 @@ def test_one_active_terminal_draws_the_whole_flow():
     fork = forest_hydraulics(X4[:3], np.array([-1, 0, 0]), np.zeros(3, np.int64),
                              (TreeInfo("s", "supply", 1.1, 0.3, 0.7, 2),), ETA)[0]
     assert fork[1:].tolist() == [0.35, 0.35]                 # both terminals hang on the root
+
+
+def test_paper_trees_in_the_full_size_organ_stay_inside_and_reach_every_segment():
+    """Hepatic artery, portal vein and hepatic vein (the paper's flows and pressure drops), 1,000 terminals each,
+    in the anatomical organ at scale 1: no segment leaves the mesh (the mesh locator every 0.1 mm, independent
+    of the grid the build uses), no two trees touch, and every Couinaud segment holds terminals of every tree."""
+    from liverstudy.mesh.liver import couinaud_segments
+    nets = {"hepatic_artery": {"kind": "supply", "flow": 4000.0, "root_pressure": 1.276, "pressure_drop": 1.176},
+            "portal_vein": {"kind": "supply", "flow": 16000.0, "root_pressure": 0.317, "pressure_drop": 0.217},
+            "hepatic_vein": {"kind": "drain", "flow": 20000.0, "root_pressure": 0.0, "pressure_drop": 0.045}}
+    for net in nets.values():
+        net["terminals"] = 1000
+    cfg = _cfg({"kind": "liver", "mesh_size": 8.0}, n=1000, networks=nets)
+    mesh = meshgen.liver(1.0, 8.0)
+    f = build_forest(mesh, cfg["domain"], cfg["trees"])
+    seg = f.segments()
+    assert MeshLocator(mesh).segments_inside(f.position[f.parent[seg]], f.position[seg], 0.1).all()
+    assert len(find_violations(f.position, f.parent, f.radius, f.tree, cfg["trees"]["clearance"])) == 0
+    label = couinaud_segments(f.position[f.terminals()])
+    for i in range(3):
+        mine = f.tree[f.terminals()] == i
+        assert np.all(np.bincount(label[mine], minlength=9)[2:] > 0)      # II..VIII (I, the caudate, is 1 %)
