@@ -49,9 +49,9 @@ properties:
         enum: [disk, ellipsoid, liver, surface]
         default: disk
         description: >-
-          disk (2D, radius), ellipsoid (3D, semi_axes), liver (3D liver-like organ built
-          from blended ellipsoids, scaled by liver_scale), surface (3D, a closed
-          user surface file).
+          disk (2D, radius), ellipsoid (3D, semi_axes), liver (3D anatomical organ with
+          Couinaud segments, scaled by liver_scale), surface (3D, a closed user surface
+          file, e.g. a segmented liver).
       radius:
         type: number
         exclusiveMinimum: 0
@@ -71,8 +71,8 @@ properties:
         exclusiveMinimum: 0
         default: 1.0
         description: >-
-          Uniform scale of the liver-like organ; 1 gives about 2.4 L and 19 cm across
-          (lengths scale linearly, the volume with its cube).
+          Uniform scale of the built-in liver; 1 gives the paper's 2.40 L in a
+          218 x 167 x 157 mm box (lengths scale linearly, the volume with its cube).
       surface:
         type: [string, "null"]
         default: null
