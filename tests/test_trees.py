@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from segment_oracles import closest_distance
 import xarray as xr
 from scipy.optimize import minimize
 
@@ -325,21 +326,6 @@ def test_min_length_is_enforced():
     assert np.linalg.norm(x[seg] - x[parent[seg]], axis=1).min() >= 0.05 - 1e-12
 
 
-def _closest_distance(p1, q1, p2, q2):
-    """Segment-segment distances by the clamped closed form (Ericson, Real-Time Collision Detection 5.1.9),
-    vectorised over pairs; independent of trees.intersect."""
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e, f = (d1 * d1).sum(-1), (d2 * d2).sum(-1), (d2 * r).sum(-1)
-    c, b = (d1 * r).sum(-1), (d1 * d2).sum(-1)
-    denom = a * e - b * b
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
-        t = (b * s + f) / e
-        s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
-    t = np.clip(t, 0, 1)
-    return np.linalg.norm(p1 + d1 * s[..., None] - p2 - d2 * t[..., None], axis=-1)
-
-
 def test_no_intersections_by_brute_force_over_all_pairs(disk_case):
     """Every pair of segments of different trees (~1,600 x 1,600), exact distances: the forest has no violation,
     and a perturbed copy's violations are exactly the pairs find_violations reports."""
@@ -348,7 +334,7 @@ def test_no_intersections_by_brute_force_over_all_pairs(disk_case):
 
     def brute(x):
         sa, sb = f.segments(0), f.segments(1)
-        d = _closest_distance(x[f.parent[sa]][:, None], x[sa][:, None], x[f.parent[sb]][None], x[sb][None])
+        d = closest_distance(x[f.parent[sa]][:, None], x[sa][:, None], x[f.parent[sb]][None], x[sb][None])
         bad = d <= f.radius[sa][:, None] + f.radius[sb][None] + eps
         return {(int(sa[i]), int(sb[j])) for i, j in zip(*np.nonzero(bad))}
 

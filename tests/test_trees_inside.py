@@ -13,6 +13,7 @@ import gmsh
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from segment_oracles import closest_distance
 
 from liverstudy import config as lsconfig
 from liverstudy.mesh.cell_grid import CellGrid, boundary_faces
@@ -100,20 +101,6 @@ def _mesh_deviation(mesh, depth):
     return float(depth(np.einsum("sk,fkd->fsd", lam, tri).reshape(-1, 3)).max())
 
 
-def _closest_distance(p1, q1, p2, q2):
-    """Segment-segment distances by the clamped closed form (Ericson 5.1.9), vectorised over pairs."""
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e, f = (d1 * d1).sum(-1), (d2 * d2).sum(-1), (d2 * r).sum(-1)
-    c, b = (d1 * r).sum(-1), (d1 * d2).sum(-1)
-    denom = a * e - b * b
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
-        t = (b * s + f) / e
-        s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
-    t = np.clip(t, 0, 1)
-    return np.linalg.norm(p1 + d1 * s[..., None] - p2 - d2 * t[..., None], axis=-1)
-
-
 def _inter_tree_violations(f, eps, piece=2.0):
     """Pairs of segments of different trees closer than r_a + r_b + eps.
 
@@ -129,7 +116,7 @@ def _inter_tree_violations(f, eps, piece=2.0):
     pi, pj = cKDTree(mid).query_pairs(reach, output_type="ndarray").T
     pairs = np.unique(np.sort(np.stack([owner[pi], owner[pj]], axis=1), axis=1), axis=0)
     i, j = pairs[f.tree[seg[pairs[:, 0]]] != f.tree[seg[pairs[:, 1]]]].T
-    d = _closest_distance(a[i], b[i], a[j], b[j])
+    d = closest_distance(a[i], b[i], a[j], b[j])
     return int(np.sum(d <= f.radius[seg[i]] + f.radius[seg[j]] + eps))
 
 
