@@ -125,6 +125,39 @@ def test_liver_landmarks_lie_just_inside_where_the_vessels_enter(liver_mesh):
     assert liver_sdf(HILUM - [0, 0, 8]) > 0 and liver_sdf(HEPATIC_VEIN_OUTLET - [0, 8, 0]) > 0
 
 
+def test_default_roots_of_three_paper_trees_lie_inside_near_the_surface_and_apart(liver_mesh):
+    """Artery and portal vein at the hilum, hepatic veins at the outlet: each inside, within 10 mm of the
+    surface, and farther apart than the paper trees' root radii (4.2 + 2.6 mm at 4,000 terminals) + 2 mm."""
+    from liverstudy.mesh.locate import MeshLocator
+    from liverstudy.trees.generate import default_root
+    domain = {"kind": "liver", "liver_scale": 1.0}
+    roots = {(kind, k): default_root(domain, kind, k) for kind in ("supply", "drain") for k in (0, 1)}
+    loc = MeshLocator(liver_mesh)
+    for key, p in roots.items():
+        assert loc.contains(p[None])[0] and -10.0 < liver_sdf(p) < 0, key
+    for kind in ("supply", "drain"):
+        assert np.linalg.norm(roots[kind, 1] - roots[kind, 0]) > 4.2 + 2.6 + 2.0
+
+
+def test_meshing_leaves_the_caller_s_ctrl_c_handler_in_place():
+    """gmsh's module swaps SIGINT to SIG_DFL and back to what it saw at import: a study run from a notebook or
+    a test runner must keep its own handler, and children must not inherit an ignored SIGINT."""
+    import signal
+
+    def mine(signum, frame):
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGINT, mine)
+    try:
+        generate.disk(3.0, 1.0)
+        assert signal.getsignal(signal.SIGINT) is mine
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        generate.disk(3.0, 1.0)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def test_liver_scale():
     small = generate.liver(0.5, 6.0)
     assert small.volume() == pytest.approx(LIVER_VOLUME_MM3 / 8, rel=0.02)

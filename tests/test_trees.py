@@ -1,5 +1,6 @@
 """Vascular trees: optimality of the pieces, hydraulic invariants, non-intersection, files."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -300,6 +301,25 @@ def test_root_outside_the_domain_is_refused():
     cfg["trees"]["networks"]["supply"]["root"] = [0.0, 15.0, 0.0]
     with pytest.raises(TreeError, match=r"trees.networks.supply.root = \[0.0, 15.0, 0.0\] lies outside"):
         build_forest(meshgen.disk(10.0, 1.0), cfg["domain"], cfg["trees"])
+
+
+def test_roots_closer_than_their_vessels_are_refused_at_once_naming_both_keys():
+    """Two supply roots 0.8 mm apart whose root vessels need r_a + r_b + eps > 0.8 mm: no repair can part
+    them (both ends are fixed), so the build stops in its first repair round with the radii it found."""
+    cfg = _cfg({"kind": "ellipsoid", "semi_axes": [10.0, 8.0, 6.0], "mesh_size": 1.5}, n=60,
+               networks={"artery": {"kind": "supply", "terminals": 60, "flow": 40.0, "root_pressure": 1.0, "pressure_drop": 0.9,
+                                    "root": [0.0, 7.0, 0.0]},
+                         "portal": {"kind": "supply", "terminals": 60, "flow": 160.0, "root_pressure": 1.0, "pressure_drop": 0.2,
+                                    "root": [0.8, 7.0, 0.0]},
+                         "vein": {"kind": "drain", "terminals": 60, "flow": 200.0, "root_pressure": 0.0, "pressure_drop": 0.05}})
+    with pytest.raises(TreeError) as err:
+        build_forest(meshgen.ellipsoid((10.0, 8.0, 6.0), 1.5), cfg["domain"], cfg["trees"])
+    msg = str(err.value)
+    assert "roots of trees artery and portal are 0.80 mm apart" in msg
+    assert "trees.networks.portal.root" in msg and "trees.networks.artery.root" in msg
+    r_a, r_b = (float(v) for v in re.search(r"radii ([\d.]+) and ([\d.]+) mm", msg).groups())
+    need = float(re.search(r"need ([\d.]+) mm", msg).group(1))
+    assert need == pytest.approx(r_a + r_b + cfg["trees"]["clearance"], abs=0.011) and need > 0.8
 
 
 def test_same_seed_same_forest_other_seed_other_forest():

@@ -170,8 +170,10 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
 
     wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
                                  growth={"t_end_h": 100.0, "output_times_h": [0.0, 100.0]}))
+    # Ctrl-C in a shell: Snakemake starts with the default SIGINT action, whatever this process inherited
     proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "1"], cwd=wd, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+                            stderr=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
         if list((wd / "results").glob("**/grow-*/growth.nc")):      # one growth run done ...

@@ -3,15 +3,34 @@ from __future__ import annotations
 
 import contextlib
 import math
+import signal
+import threading
 import time
 
-import gmsh
 import numpy as np
 
 from ..logs import get_logger
 from .domain import Mesh
 from .liver import liver_surface
 from .surface import SurfaceError, check_closed_manifold, split_components
+
+
+@contextlib.contextmanager
+def _keep_sigint():
+    """Leave the caller's Ctrl-C handler as it was: gmsh's Python module sets SIGINT to SIG_DFL when imported
+    and, at finalize, puts back whatever it found at import time."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+
+
+with _keep_sigint():
+    import gmsh
 
 log = get_logger(__name__)
 
@@ -22,7 +41,8 @@ class MeshingError(RuntimeError):
 
 @contextlib.contextmanager
 def _gmsh(name: str, mesh_size: float):
-    gmsh.initialize([], False)
+    with _keep_sigint():
+        gmsh.initialize([], False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.NumThreads", 1)  # deterministic
@@ -37,7 +57,8 @@ def _gmsh(name: str, mesh_size: float):
             raise
         raise MeshingError(f"gmsh failed to mesh {name}: {exc}") from exc
     finally:
-        gmsh.finalize()
+        with _keep_sigint():
+            gmsh.finalize()
 
 
 def _extract(dim: int) -> Mesh:

@@ -65,7 +65,10 @@ HEPATIC_VEIN_OUTLET = np.array([-6.0, -54.0, 42.0])  # the hepatic veins join th
 LANDMARKS = {"hilum": HILUM, "hepatic_vein_outlet": HEPATIC_VEIN_OUTLET}
 #: default roots [mm, scale 1]: the k-th supplying tree's at HILUM + k ROOT_STEP["supply"] (hepatic
 #: artery, portal vein), the k-th draining tree's at HEPATIC_VEIN_OUTLET + k ROOT_STEP["drain"]
-ROOT_STEP = {"supply": np.array([0.0, -6.0, 0.0]), "drain": np.array([6.0, 0.0, 0.0])}
+#: artery and portal vein side by side (the portal vein posterior), hepatic veins along the IVC. The steps
+#: (11.4 and 14 mm) exceed the two root vessels' radii plus clearance with the paper's flows: portal vein
+#: 4.2 mm + artery 2.6 mm at 4,000 terminals per tree, growing like the number of levels^(1/4).
+ROOT_STEP = {"supply": np.array([0.0, -11.0, 3.0]), "drain": np.array([-14.0, 0.0, 0.0])}
 
 
 def _ellipsoid(p, center, axes):

@@ -178,6 +178,19 @@ def _movers(viol, i, x, parent, fixed, radius, ca, cb) -> list[Mover]:
     return sorted(out, key=lambda c: (c.pinned, c.radius))
 
 
+def _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon):
+    """Two roots closer than their root vessels' r_a + r_b + eps: no repair can separate them."""
+    at_root_a = (viol.s <= AT_END) & (parent[parent[viol.a]] < 0)
+    at_root_b = (viol.t <= AT_END) & (parent[parent[viol.b]] < 0)
+    for i in np.flatnonzero(at_root_a & at_root_b)[:1]:
+        a, b = int(viol.a[i]), int(viol.b[i])
+        na, nb = infos[tree[a]].name, infos[tree[b]].name
+        raise TreeError(f"the roots of trees {na} and {nb} are {np.linalg.norm(x[parent[a]] - x[parent[b]]):.2f} mm "
+                        f"apart, but their root vessels (radii {radius[a]:.2f} and {radius[b]:.2f} mm with "
+                        f"epsilon {epsilon:g} mm) need {viol.required[i]:.2f} mm: move trees.networks.{nb}.root "
+                        f"or trees.networks.{na}.root farther apart")
+
+
 def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], eta: float, epsilon: float,
                          planar: bool, locator: MeshLocator, max_rounds: int,
                          rng: np.random.Generator, grid: CellGrid | None = None) -> RepairResult:
@@ -211,6 +224,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
         viol = near.violated()
         history.append(len(viol))
+        _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon)
         if len(viol) == 0:
             log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
                      n_repaired, n_terminals_moved, rnd)
