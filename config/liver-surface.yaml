@@ -16,7 +16,7 @@ trees:
   networks:                        # the paper's full-liver trees; roots in the surface's frame, in mm
     hepatic_artery:
       kind: supply
-      root: [0.0, 0.0, 0.0]        # SET ME: the hilum, beside the portal vein
+      root: [0.0, 0.0, 0.0]        # SET ME: the hilum, ~10 mm beside the portal vein (root radii ~4.5 + 2.7 mm)
       terminals: 2000
       flow: 4000.0                 # mm^3/s
       root_pressure: 1.276         # kPa: artery and portal terminals meet at 0.1 kPa
