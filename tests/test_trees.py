@@ -306,12 +306,14 @@ def test_root_outside_the_domain_is_refused():
 def test_roots_closer_than_their_vessels_are_refused_at_once_naming_both_keys():
     """Two supply roots 0.8 mm apart whose root vessels need r_a + r_b + eps > 0.8 mm: no repair can part
     them (both ends are fixed), so the build stops in its first repair round with the radii it found."""
-    cfg = _cfg({"kind": "ellipsoid", "semi_axes": [10.0, 8.0, 6.0], "mesh_size": 1.5}, n=60,
-               networks={"artery": {"kind": "supply", "terminals": 60, "flow": 40.0, "root_pressure": 1.0, "pressure_drop": 0.9,
-                                    "root": [0.0, 7.0, 0.0]},
-                         "portal": {"kind": "supply", "terminals": 60, "flow": 160.0, "root_pressure": 1.0, "pressure_drop": 0.2,
-                                    "root": [0.8, 7.0, 0.0]},
-                         "vein": {"kind": "drain", "terminals": 60, "flow": 200.0, "root_pressure": 0.0, "pressure_drop": 0.05}})
+    nets = {"artery": {"kind": "supply", "flow": 40.0, "root_pressure": 1.0, "pressure_drop": 0.9,
+                       "root": [0.0, 7.0, 0.0]},
+            "portal": {"kind": "supply", "flow": 160.0, "root_pressure": 1.0, "pressure_drop": 0.2,
+                       "root": [0.8, 7.0, 0.0]},
+            "vein": {"kind": "drain", "flow": 200.0, "root_pressure": 0.0, "pressure_drop": 0.05}}
+    for net in nets.values():
+        net["terminals"] = 60
+    cfg = _cfg({"kind": "ellipsoid", "semi_axes": [10.0, 8.0, 6.0], "mesh_size": 1.5}, n=60, networks=nets)
     with pytest.raises(TreeError) as err:
         build_forest(meshgen.ellipsoid((10.0, 8.0, 6.0), 1.5), cfg["domain"], cfg["trees"])
     msg = str(err.value)

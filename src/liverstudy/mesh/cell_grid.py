@@ -57,10 +57,17 @@ class CellGrid:
         return _segments_inside_many(self.arrays, a, b)
 
 
+def cell_faces(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct faces of simplices (n, d): sorted node indices (k, d - 1); for face j of cell c (face j
+    leaves out node j), its index ``inverse[j * n + c]``; and how many cells share each face (1: boundary)."""
+    faces = np.sort(np.concatenate([np.delete(cells, i, axis=1) for i in range(cells.shape[1])]), axis=1)
+    key, inverse, counts = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
+    return key, inverse.ravel(), counts
+
+
 def boundary_faces(cells: np.ndarray) -> np.ndarray:
     """(k, 3) node indices of the tetrahedra's faces that belong to one cell only."""
-    faces = np.sort(np.concatenate([np.delete(cells, i, axis=1) for i in range(4)]), axis=1)
-    key, counts = np.unique(faces, axis=0, return_counts=True)
+    key, _, counts = cell_faces(cells)
     return key[counts == 1]
 
 

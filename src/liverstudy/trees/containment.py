@@ -22,9 +22,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ..mesh.cell_grid import CellGrid
+from ..mesh.cell_grid import CellGrid, cell_faces
 from ..mesh.domain import Mesh
-from .geometry import GeometryResult, optimize_geometry
+from .geometry import GeometryResult, optimize_geometry, weighted_length
 
 
 def outside_segments(x, parent, grid: CellGrid) -> np.ndarray:
@@ -54,7 +54,7 @@ def contained_geometry(x, parent, w, fixed, grid: CellGrid, tol: float, max_iter
         held[nodes] = True
         start = g.position.copy()
         start[nodes] = x[nodes]
-    f = g.f_before
+    f = weighted_length(x, parent, w, min_length)         # no step taken: the cost where it started
     return GeometryResult(np.array(x, float, copy=True), f, f, g.iterations, False, 0.0), int(np.sum(~fixed))
 
 
@@ -85,11 +85,8 @@ class TissueGraph:
     @classmethod
     def from_mesh(cls, mesh: Mesh) -> "TissueGraph":
         c = mesh.cells
-        d = c.shape[1]
-        faces = np.sort(np.concatenate([np.delete(c, i, axis=1) for i in range(d)]), axis=1)
-        owner = np.tile(np.arange(len(c)), d)
-        key, inverse, counts = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
-        inverse = inverse.ravel()
+        key, inverse, counts = cell_faces(c)
+        owner = np.tile(np.arange(len(c)), c.shape[1])
         interior = counts[inverse] == 2
         face_id = np.cumsum(counts == 2) - 1                       # interior faces numbered 0..
         centroids = mesh.points[c].mean(axis=1)

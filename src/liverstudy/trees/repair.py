@@ -6,7 +6,8 @@ trees (distance > r_a + r_b + clearance), and one repair per violating segment:
 - push the thinner vessel away from the other (a branch node, or an excursion node inserted
   on the segment; on a 2D domain the trees move apart in z, as in the paper);
 - a terminal beside a much thicker vessel, or a pair that pushing did not separate twice:
-  relocate the terminal to the clearest spot nearby;
+  relocate the terminal to the clearest spot nearby; in 3D a much thicker vessel is never the
+  one pushed (a trunk pushed aside for a twig sweeps into the vessels around it);
 - a thin vessel that stays in a violation for several rounds (threaded between two vessels of
   the other tree): move its node nearest the contact, step by step, to the clearest spot.
 
@@ -185,9 +186,10 @@ def _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon):
     for i in np.flatnonzero(at_root_a & at_root_b)[:1]:
         a, b = int(viol.a[i]), int(viol.b[i])
         na, nb = infos[tree[a]].name, infos[tree[b]].name
-        raise TreeError(f"the roots of trees {na} and {nb} are {np.linalg.norm(x[parent[a]] - x[parent[b]]):.2f} mm "
-                        f"apart, but their root vessels (radii {radius[a]:.2f} and {radius[b]:.2f} mm with "
-                        f"epsilon {epsilon:g} mm) need {viol.required[i]:.2f} mm: move trees.networks.{nb}.root "
+        apart = np.linalg.norm(x[parent[a]] - x[parent[b]])
+        raise TreeError(f"the roots of trees {na} and {nb} are {apart:.2f} mm apart, but their root vessels "
+                        f"(radii {radius[a]:.2f} and {radius[b]:.2f} mm with epsilon {epsilon:g} mm) "
+                        f"need {viol.required[i]:.2f} mm: move trees.networks.{nb}.root "
                         f"or trees.networks.{na}.root farther apart")
 
 
@@ -266,16 +268,19 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             if not planar and max(stuck[a], stuck[b]) > STUCK_ROUNDS:
                 m, sm = (a, viol.s[i]) if radius[a] <= radius[b] else (b, viol.t[i])
                 ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
-                ends = [e for e in ends if not fixed[e] and parent[e] >= 0]
+                at_terminal = sm >= 1 - AT_END and fixed[m]       # only the terminal itself can leave
+                ends = [m] if at_terminal else [e for e in ends if not fixed[e] and parent[e] >= 0]
                 reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
                 if ends and relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
                                           planar, room, rng, other_trees, reach=reach, improve_only=True):
                     touch(ends[0])
                     n_repaired += 1
+                    n_terminals_moved += int(at_terminal)
                     continue
             if seen[key] > PUSHES_BEFORE_RELOCATION or thick:
                 terms = [c for c in movers if c.pinned and c.node >= 0 and parent[c.node] >= 0]
-                if terms and relocated.get(terms[0].node, 0) < MAX_RELOCATIONS and relocate_node(
+                # beside a much thicker vessel a terminal may always move: it sits in that vessel's wall
+                if terms and (thick or relocated.get(terms[0].node, 0) < MAX_RELOCATIONS) and relocate_node(
                         x, parent, kids, tree, radius, terms[0].node, viol.required[i], epsilon,
                         planar, room, rng, other_trees):
                     relocated[terms[0].node] = relocated.get(terms[0].node, 0) + 1
@@ -285,6 +290,8 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     continue
             extra = margin * (1 + seen[key] // ESCALATE_EVERY)
             for c in movers:
+                if thick and c.radius > THICK_RATIO * min(radius[a], radius[b]):
+                    break      # a trunk pushed aside for a twig sweeps into the vessels around it
                 at_node, sm, m = c.node, c.s, c.segment
                 lateral = c.away * np.array([1.0, 1.0, 0.0]) if planar else c.away   # terminals stay in the plane
                 if c.pinned and parent[at_node] >= 0 and np.linalg.norm(lateral) > 1e-12:
