@@ -139,7 +139,9 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
     others = index(tree[node])
     r_own = max(r for _, r in far)
-    wall_reach = r_own + epsilon + 3 * required        # ranks up to 3 more r_a + r_b + eps
+    # spots are ranked by their margin up to three of the moved vessel's own r + r + eps: beyond that any
+    # spot is clear enough, and the query stays local beside a trunk (required ~ the trunk's radius)
+    wall_reach = r_own + epsilon + 3 * min(required, 2 * r_own + epsilon)
     # the spot's own clearance bounds its segments' margin: score the segments of the clearest spots
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
@@ -268,8 +270,8 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             if not planar and max(stuck[a], stuck[b]) > STUCK_ROUNDS:
                 m, sm = (a, viol.s[i]) if radius[a] <= radius[b] else (b, viol.t[i])
                 ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
-                at_terminal = sm >= 1 - AT_END and fixed[m]       # only the terminal itself can leave
-                ends = [m] if at_terminal else [e for e in ends if not fixed[e] and parent[e] >= 0]
+                ends = [e for e in ends if parent[e] >= 0]         # the end nearer the contact; a terminal too
+                at_terminal = bool(ends) and bool(fixed[ends[0]])
                 reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
                 if ends and relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
                                           planar, room, rng, other_trees, reach=reach, improve_only=True):
