@@ -370,3 +370,51 @@ def test_surface_units_scale_to_mm_and_an_implausible_volume_is_named(tmp_path, 
                "--set", "domain.mesh_size=1.2", "--out", tmp_path / "mm" / "mesh.msh")
     assert proc.returncode == 0, proc.stderr
     assert "encloses 0.000897 L" in proc.stderr and "domain.surface_units = mm, outside 0.5-4 L" in proc.stderr
+
+
+def _creased_liver():
+    """A segmented-looking liver: the built-in shape at 90 %, sheared and bent (the warp once made gmsh 4.8
+    fail at its first feature angle with "Wrong topology of boundary mesh for parametrization")."""
+    from liverstudy.mesh.liver import liver_surface
+    from liverstudy.mesh.surface_clean import prepare_surface
+    v, t = liver_surface(1.0, 2.0, 4.0)
+    p = 0.9 * v
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    w = np.stack([x + 0.002 * z**2, 0.95 * y + 0.08 * x - 0.001 * x * z, 0.95 * z + 0.0012 * x**2 - 10], axis=1)
+    return prepare_surface(w, t, name="creased")
+
+
+def test_a_creased_segmented_liver_meshes_to_its_enclosed_volume():
+    s = _creased_liver()
+    mesh = generate.from_surface(s.points, s.triangles, 6.0, name="creased")
+    assert mesh.volume() == pytest.approx(s.volume, rel=0.01)
+    assert 1.4e6 < s.volume < 1.8e6
+
+
+def test_a_feature_angle_that_gmsh_cannot_parametrise_is_retried_at_the_next(monkeypatch, caplog):
+    """The first attempt fails as gmsh does on a creased surface; the body is meshed at the second angle, and
+    when every angle fails the error lists each of them."""
+    import logging
+    p, t = _sphere()
+    real, angles = generate._remesh_body, []
+
+    def flaky(*args):
+        angles.append(args[-1])
+        if len(angles) == 1:
+            raise generate.MeshingError("gmsh failed to mesh sphere: Wrong topology of boundary mesh")
+        return real(*args)
+
+    monkeypatch.setattr(generate, "_remesh_body", flaky)
+    with caplog.at_level(logging.WARNING):
+        mesh = generate.from_surface(p, t, 1.0, name="sphere")
+    assert angles == list(generate.FEATURE_ANGLES_DEG[:2])
+    assert "feature angle 40 deg failed" in caplog.text
+    assert mesh.volume() == pytest.approx(enclosed_volume(p, t), rel=0.01)
+
+    def broken(*args):
+        raise generate.MeshingError(f"no luck at {args[-1]:g}")
+
+    monkeypatch.setattr(generate, "_remesh_body", broken)
+    with pytest.raises(generate.MeshingError, match="any feature angle") as err:
+        generate.from_surface(p, t, 1.0, name="sphere")
+    assert all(f"no luck at {a:g}" in str(err.value) for a in generate.FEATURE_ANGLES_DEG)

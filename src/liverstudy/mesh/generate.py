@@ -140,24 +140,44 @@ def ellipsoid(semi_axes, mesh_size: float, optimize: bool = True) -> Mesh:
     return occ_solid("ellipsoid", build, mesh_size, optimize)
 
 
+#: feature angles [deg] tried in turn to split a surface into patches gmsh can parametrise and remesh: a
+#: segmented liver with creases can leave a patch that is not a disk at one angle ("Wrong topology of
+#: boundary mesh for parametrization") and mesh at another
+FEATURE_ANGLES_DEG = (40.0, 60.0, 80.0, 20.0)
+
+
 def from_surface(points: np.ndarray, triangles: np.ndarray, mesh_size: float,
                  optimize: bool = True, name: str = "surface") -> Mesh:
     """Tetrahedra inside one closed triangulated body, its boundary remeshed to ``mesh_size``.
 
     Raises SurfaceError for an open, non-manifold or multi-piece surface; a user's file goes through
-    :func:`liverstudy.mesh.surface_clean.prepare_surface` first.
+    :func:`liverstudy.mesh.surface_clean.prepare_surface` first. MeshingError when gmsh fails at every
+    angle of FEATURE_ANGLES_DEG.
     """
     points = np.asarray(points, dtype=float)
     triangles = np.asarray(triangles, dtype=np.int64)
     check_closed_manifold(points, triangles, name)
     if len(split_components(points, triangles)) > 1:
         raise SurfaceError(f"{name}: several separate closed pieces")
+    failures = []
+    for angle in FEATURE_ANGLES_DEG:
+        try:
+            return _remesh_body(points, triangles, mesh_size, optimize, name, angle)
+        except MeshingError as exc:
+            failures.append(f"{angle:g} deg: {exc}")
+            log.warning("%s: surface patches at feature angle %g deg failed (%s); trying the next angle",
+                        name, angle, exc)
+    raise MeshingError(f"gmsh could not mesh {name} at any feature angle: " + "; ".join(failures))
+
+
+def _remesh_body(points, triangles, mesh_size, optimize, name, angle_deg) -> Mesh:
+    """One gmsh attempt: patches split at ``angle_deg``, reparametrised, remeshed, filled with tetrahedra."""
     with _gmsh(name, mesh_size):
         surf = gmsh.model.addDiscreteEntity(2)
         tags = np.arange(1, len(points) + 1)
         gmsh.model.mesh.addNodes(2, surf, tags.tolist(), points.ravel().tolist())
         gmsh.model.mesh.addElementsByType(surf, 2, [], (triangles.ravel() + 1).tolist())
-        gmsh.model.mesh.classifySurfaces(math.radians(40), True, True, math.pi)
+        gmsh.model.mesh.classifySurfaces(math.radians(angle_deg), True, True, math.pi)
         gmsh.model.mesh.createGeometry()
         surfaces = [t for _, t in gmsh.model.getEntities(2)]
         loop = gmsh.model.geo.addSurfaceLoop(surfaces)
