@@ -13,7 +13,7 @@ from liverstudy.fem import cellwise, compat
 from liverstudy.grow import law
 from liverstudy.grow.calibrate import RegenerationData, fit, read_data, shipped_data_path
 from liverstudy.grow.loop import run_growth
-from liverstudy.grow.mechanics import Mechanics, spring_force, zeta
+from liverstudy.grow.mechanics import Mechanics, MechanicsError, spring_force, zeta
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate
 from liverstudy.homogenize.coefficients import Coefficients
@@ -160,6 +160,61 @@ def test_spring_reaction_balances_the_interior_stress(disk):
     assert np.allclose(zeta(u, 0.5, 1.0), 0.5 * np.tanh(u))
     f = spring_force(u, 0.5, 1.0)
     assert np.allclose(f, -f[::-1]) and f[2] == 0 and f[3] == pytest.approx(2 * 0.5 * 0.1, rel=0.01)
+
+
+def _nonuniform_theta(mesh_np):
+    x = mesh_np.centroids()
+    return 1.0 + 0.45 * np.exp(-((x[:, 0] - 1.3) ** 2 + 2 * (x[:, 1] + 0.7) ** 2) / 4.0)
+
+
+def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the_same_equilibrium(
+        disk, monkeypatch, caplog):
+    """Newton made to fail on any piece larger than 0.3 of the increment: the pieces halve after a failure and
+    grow after a success, and the equilibrium reached is the one a direct solve finds (it is unique)."""
+    import logging
+    mesh_np, mesh = disk
+    theta = _nonuniform_theta(mesh_np)
+    full = float(theta.max() - 1.0)
+    direct = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=1.0)
+    direct.set_theta(theta)
+    direct.solve(0)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=1.0)
+    real, tried = Mechanics.solve, []
+
+    def fussy(self, step="-"):
+        jump = float(np.abs(self.theta.x.array - self._last_theta).max()) / full
+        tried.append(round(jump, 6))
+        if jump > 0.3 + 1e-9:
+            self.u.x.array[:] += 0.1                  # a failed Newton leaves u somewhere else
+            raise MechanicsError(f"mechanics Newton did not converge at time step {step}")
+        info = real(self, step)
+        self._last_theta = self.theta.x.array.copy()
+        return info
+
+    mech._last_theta = mech.theta.x.array.copy()
+    monkeypatch.setattr(Mechanics, "solve", fussy)
+    with caplog.at_level(logging.WARNING):
+        info = mech.solve_growth(theta, step=7)
+    # 1 and 0.5 fail, 0.25 passes; 0.5 more fails, 0.25 passes; then 0.5 (fails), 0.25, and the last 0.25
+    assert tried == [1.0, 0.5, 0.25, 0.5, 0.25, 0.5, 0.25, 0.25]
+    assert info.increments == 4
+    assert "time step 7: Newton failed from 0 to 1 of the growth increment" in caplog.text
+    assert np.abs(mech.u.x.array - direct.u.x.array).max() < 1e-8
+    assert np.array_equal(mech.theta.x.array, direct.theta.x.array)
+
+
+def test_a_growth_increment_that_fails_even_in_tiny_pieces_is_an_error_naming_the_step(disk, monkeypatch):
+    mesh_np, mesh = disk
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=1.0)
+
+    def hopeless(self, step="-"):
+        self.u.x.array[:] += 0.1
+        raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual 1e-3")
+
+    monkeypatch.setattr(Mechanics, "solve", hopeless)
+    with pytest.raises(MechanicsError, match=r"time step 3: .*split into pieces of 0.0156"):
+        mech.solve_growth(_nonuniform_theta(mesh_np), step=3)
+    assert np.all(mech.u.x.array == 0.0)                 # left at the last equilibrium
 
 
 def test_hyperelastic_operator_converges_on_a_manufactured_solution():

@@ -21,6 +21,7 @@ class GrowthHistory:
     volume: list = field(default_factory=list)
     theta_stats: list = field(default_factory=list)     # (min, mean, max, std), volume weighted
     newton_iterations: list = field(default_factory=list)
+    load_increments: list = field(default_factory=list)  # pieces the growth increment was applied in
     perfusion_iterations: list = field(default_factory=list)
     step_seconds: list = field(default_factory=list)
     mass_balance: list = field(default_factory=list)
@@ -66,6 +67,8 @@ def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarra
         data[f"step_theta_{name}"] = ("step", th[:, k],
                                       {"units": "1", "long_name": f"theta {name} (volume weighted)"})
     for name, vals, ln in (("step_newton_iterations", h.newton_iterations, "mechanics Newton iterations"),
+                           ("step_load_increments", h.load_increments,
+                            "load increments the step's growth increment was applied in"),
                            ("step_perfusion_iterations", h.perfusion_iterations, "perfusion solver iterations"),
                            ("step_seconds", h.step_seconds, "wall time of the step [s]"),
                            ("step_mass_balance", h.mass_balance, "relative perfusion mass-balance error")):

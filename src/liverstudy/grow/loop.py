@@ -81,8 +81,7 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
             pinfo = perf.solve()
         except (SolverError, PerfusionError) as exc:
             raise type(exc)(f"perfusion at growth step {n} (t = {t:g} h): {exc}") from None
-        mech.set_theta(theta)
-        ninfo = mech.solve(step=f"{n} (t = {t:g} h)")
+        ninfo = mech.solve_growth(theta, step=f"{n} (t = {t:g} h)")
         q_cells = cellwise.cell_means(mesh, q_current, g["quadrature_degree"])
         q = comm.bcast(compat.function_to_cell_values(q_cells),
                        root=0)
@@ -91,6 +90,7 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
         hist.volume.append(vol)
         hist.theta_stats.append(weighted_stats(theta, cell_volume))
         hist.newton_iterations.append(ninfo.iterations)
+        hist.load_increments.append(ninfo.increments)
         hist.perfusion_iterations.append(pinfo.iterations)
         hist.mass_balance.append(perf.mass_balance()["mass_balance_relative"])
         if any(abs(t - ot) < 1e-9 for ot in out_times):

@@ -14,7 +14,10 @@ p is the microcirculation pressure driving the skeleton (see loop.py for its ref
 A weak tangential spring (growth.tangential_stiffness, relative to the normal stiffness)
 restrains rigid rotations, which normal springs leave free on a round body; without
 springs the rigid modes are a null space of the Krylov solver. Newton with a backtracking
-line search.
+line search; GMRES preconditioned on the right, so that its tolerance bounds the true linear
+residual (left preconditioning stopped on the preconditioned one, and Newton then stalled at
+1e-4 of its start: paper disk, t = 38 h). Where Newton fails on a step's growth increment, the
+increment is applied in load increments (:meth:`Mechanics.solve_growth`).
 """
 from __future__ import annotations
 
@@ -33,6 +36,11 @@ import dolfinx.mesh
 
 from ..fem import cellwise, compat
 from ..fem.ksp import reason_name
+from ..logs import get_logger
+
+log = get_logger("grow")
+
+MIN_LOAD_FRACTION = 1.0 / 64     # the smallest piece of a growth increment tried before giving up
 
 
 class MechanicsError(RuntimeError):
@@ -45,6 +53,7 @@ class NewtonInfo:
     residual: float
     seconds: float
     null_modes: int
+    increments: int = 1           # load increments the growth increment was applied in
 
 
 def lame(E: float, nu: float) -> tuple[float, float]:
@@ -224,7 +233,7 @@ class Mechanics:
         self.ksp.setOptionsPrefix(pre)
         for k, v in {"ksp_type": "gmres", "ksp_rtol": 1e-12, "ksp_atol": 1e-14, "ksp_max_it": 2000,
                      "pc_type": "gamg", "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi",
-                     "ksp_gmres_restart": 200}.items():
+                     "ksp_gmres_restart": 200, "ksp_pc_side": "right"}.items():
             opts[pre + k] = v
         self.A.setBlockSize(self.mesh.geometry.dim)
         self.A.setNearNullSpace(PETSc.NullSpace().create(vectors=self.rigid_modes(), comm=self.mesh.comm))
@@ -266,6 +275,39 @@ class Mechanics:
             raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual {r:.3e} "
                                  f"(start {r0:.3e}) after {it} iterations")
         return NewtonInfo(it, float(r), time.perf_counter() - t0, len(self._null or []))
+
+    def solve_growth(self, theta_cells: np.ndarray, step: int | str = "-",
+                     min_fraction: float = MIN_LOAD_FRACTION) -> NewtonInfo:
+        """Equilibrium at the growth factor ``theta_cells`` (mesh-file order) from the last equilibrium.
+
+        Where Newton fails on the whole growth increment, the increment is applied in load increments: the
+        piece is halved after a failure (u back at the last equilibrium) and doubled after a success. A
+        failure on a piece smaller than ``min_fraction`` of the increment is the error.
+        """
+        t0 = time.perf_counter()
+        start = self.theta.x.array.copy()
+        target = compat.cell_values_to_function(self.theta.function_space, theta_cells).x.array.copy()
+        u_good = self.u.x.array.copy()
+        done, width, iterations, pieces = 0.0, 1.0, 0, 0
+        while done < 1.0:
+            s = min(1.0, done + width)
+            self.theta.x.array[:] = target if s == 1.0 else start + s * (target - start)
+            try:
+                info = self.solve(step)
+            except MechanicsError as exc:
+                self.u.x.array[:] = u_good
+                width /= 2
+                if width < min_fraction:
+                    raise MechanicsError(f"{exc}; also with the growth increment split into pieces of "
+                                         f"{2 * width:.3g}") from None
+                log.warning("mechanics at time step %s: Newton failed from %.3g to %.3g of the growth "
+                            "increment (%s); trying pieces of %.3g", step, done, s, exc, width)
+                continue
+            iterations += info.iterations
+            pieces += 1
+            done, u_good = s, self.u.x.array.copy()
+            width = min(2 * width, 1.0)
+        return NewtonInfo(iterations, info.residual, time.perf_counter() - t0, info.null_modes, pieces)
 
     # ---------------------------------------------------------------- post-processing
     def J_cells(self) -> np.ndarray | None:
