@@ -45,7 +45,7 @@ class CellGrid:
     def locate(self, points: np.ndarray) -> np.ndarray:
         """Index of a containing cell per point (m, 3), -1 outside."""
         points = np.ascontiguousarray(np.atleast_2d(points), dtype=float)
-        return _locate_many(self.arrays, points)
+        return _locate_flat(*self.arrays, points)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         return self.locate(points) >= 0
@@ -54,7 +54,7 @@ class CellGrid:
         """Whether each segment a-b (rows of (m, 3) arrays) lies inside the mesh."""
         a = np.ascontiguousarray(np.atleast_2d(a), dtype=float)
         b = np.ascontiguousarray(np.atleast_2d(b), dtype=float)
-        return _segments_inside_many(self.arrays, a, b)
+        return _segments_inside_flat(*self.arrays, a, b)
 
 
 def cell_faces(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -194,3 +194,15 @@ def _segments_inside_many(g, a, b):
             pair[1, c] = b[n, c]
         out[n] = segment_inside(g, pair, 0, 1)
     return out
+
+
+# Entry points from Python take the grid's arrays one by one: numba types a tuple argument in Python on every
+# call (~180 us for the ten arrays), single arrays in C, and the repair calls these once per candidate move.
+@njit(cache=True)
+def _locate_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, p):
+    return _locate_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), p)
+
+
+@njit(cache=True)
+def _segments_inside_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
+    return _segments_inside_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), a, b)

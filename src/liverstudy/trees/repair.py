@@ -80,11 +80,12 @@ class Room:
             ok &= self.grid.segments_inside(np.broadcast_to(end, cand.shape), cand)
         return ok
 
-    def between(self, a: np.ndarray, b: np.ndarray, pos: np.ndarray) -> bool:
-        """Whether a new node at ``pos`` on the way from a to b is inside with both its segments."""
+    def between(self, a: np.ndarray, b: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Whether new nodes at ``pos`` (k, 3) on the way from a to b (rows) are inside with both segments."""
+        a, b, pos = (np.atleast_2d(v) for v in (a, b, pos))
         if self.grid is None:
-            return bool(self.locator.contains(pos[None])[0])
-        return bool(self.grid.segments_inside(np.array([a, pos]), np.array([pos, b])).all())
+            return self.locator.contains(pos)
+        return self.grid.segments_inside(np.vstack([a, pos]), np.vstack([pos, b])).reshape(2, -1).all(axis=0)
 
 
 class Mover(NamedTuple):
@@ -331,7 +332,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     x[at_node] = base + amount
                     touch(at_node)
                 else:
-                    if not planar and not room.between(x[parent[m]], x[m], base + amount):
+                    if not planar and not room.between(x[parent[m]], x[m], base + amount)[0]:
                         continue
                     split_seg.append(m)
                     split_s.append(sm)
@@ -344,7 +345,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             seg_, s_, off_ = np.array(split_seg), np.array(split_s), np.reshape(split_off, (-1, 3))
             p_ = x[parent[seg_]]
             pos = p_ + s_[:, None] * (x[seg_] - p_) + off_
-            fits = [room.between(p_[k], x[seg_[k]], pos[k]) for k in range(len(seg_))]
+            fits = room.between(p_, x[seg_], pos)
             split_seg, split_s, split_off = seg_[fits].tolist(), s_[fits].tolist(), off_[fits]
         x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s,
                                                 np.reshape(split_off, (-1, 3)))
