@@ -191,9 +191,7 @@ def _within_reach(x, parent, kids, radius, viol, segs, reach, epsilon) -> np.nda
     where it is, and scores its segments (to its parent and children) by the clearance of the other trees up
     to relocate_node's wall reach, r + eps + 3 min(required, 2 r + eps) <= 7 r + 4 eps with r the largest
     radius of those segments: every point it looks at lies in a ball around the nodes' bounding box widened by
-    both. A segment matters when some point of its wall is within that ball. (A neighbour pushed earlier in
-    the same round may lie a little outside; relocations only score spots, and the next round's exact check
-    sees every pair.)
+    both. A segment matters when some point of its wall is within that ball.
     """
     own = np.concatenate([viol.a, viol.b])
     up = parent[own]
