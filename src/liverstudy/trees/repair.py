@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..logs import get_logger
 from ..mesh.cell_grid import CellGrid
@@ -44,7 +43,6 @@ MARGIN_3D = 0.5
 RELOCATION_REACH = 4.0     # candidate spots within this many r_a + r_b + eps of the node ...
 REACH_GROWS_EVERY = 10     # ... growing by that much for every this many rounds a segment is stuck
 N_CANDIDATES = 48          # random candidate spots per relocation
-LOCAL_INDEX_MAX = 500      # violations in a round up to which relocations use a local index
 N_SCORED = 8               # the clearest spots whose segments are scored in full
 N_ALONG = 8                # samples along each segment of a scored spot
 AT_END = 1e-6              # a closest point within this segment parameter of an end is at the node
@@ -184,34 +182,6 @@ def _movers(viol, i, x, parent, fixed, radius, ca, cb) -> list[Mover]:
     return sorted(out, key=lambda c: (c.pinned, c.radius))
 
 
-def _within_reach(x, parent, kids, radius, viol, segs, reach, epsilon) -> np.ndarray:
-    """Which of ``segs`` a relocation for one of the violations ``viol`` can come near.
-
-    A relocation moves a node of a violating segment, or its parent, to within ``reach`` x required of
-    where it is, and scores its segments (to its parent and children) by the clearance of the other trees up
-    to relocate_node's wall reach, r + eps + 3 min(required, 2 r + eps) <= 7 r + 4 eps with r the largest
-    radius of those segments: every point it looks at lies in a ball around the nodes' bounding box widened by
-    both. A segment matters when some point of its wall is within that ball.
-    """
-    own = np.concatenate([viol.a, viol.b])
-    up = parent[own]
-    nodes = np.concatenate([np.stack([own, up, np.where(up >= 0, parent[np.maximum(up, 0)], -1)], axis=1),
-                            kids[own], kids[np.maximum(up, 0)]], axis=1)
-    ok = nodes >= 0
-    pts = np.where(ok[:, :, None], x[np.maximum(nodes, 0)], x[own][:, None, :])
-    r_local = np.where(ok & (parent[np.maximum(nodes, 0)] >= 0), radius[np.maximum(nodes, 0)], 0.0).max(axis=1)
-    lo, hi = pts.min(axis=1), pts.max(axis=1)
-    pad = reach * np.concatenate([viol.required, viol.required]) + 7 * r_local + 4 * epsilon
-    centre, ball = 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo, axis=1) + pad
-    a, b = x[parent[segs]], x[segs]
-    mid, extent = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1) + radius[segs]
-    near = np.zeros(len(segs), bool)
-    for c, r, j in zip(centre, ball, cKDTree(mid).query_ball_point(centre, ball + float(extent.max(initial=0)))):
-        j = np.asarray(j, dtype=np.int64)
-        near[j[np.linalg.norm(mid[j] - c, axis=1) <= r + extent[j]]] = True
-    return near
-
-
 def _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon):
     """Two roots closer than their root vessels' r_a + r_b + eps: no repair can separate them."""
     at_root_a = (viol.s <= AT_END) & (parent[parent[viol.a]] < 0)
@@ -275,13 +245,9 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             dirty[kids[node][kids[node] >= 0]] = True
 
         def other_trees(i, x=x, parent=parent, radius=radius):
-            """Segments of all trees but i (built once per round at first use); with few violations only
-            those a relocation this round can reach."""
+            """Segments of all trees but i at the start of this round (built once per round)."""
             if i not in indices:
                 segs = np.flatnonzero((parent >= 0) & (tree != i))
-                if len(viol) <= LOCAL_INDEX_MAX:
-                    reach = RELOCATION_REACH * (1 + max(stuck.values()) // REACH_GROWS_EVERY)
-                    segs = segs[_within_reach(x, parent, kids, radius, viol, segs, reach, epsilon)]
                 indices[i] = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs])
             return indices[i]
 
