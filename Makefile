@@ -38,6 +38,7 @@ lint: setup
 MUTATE ?=
 mutation: setup
 	PIP_DISABLE_PIP_VERSION_CHECK=1 $(VENV)/bin/python -m pip install -q -c $(VENV)/debian-constraints.txt -e ".[test,mutation]"
+	rm -rf mutants/src/liverstudy/data     # mutmut copies non-Python files only where missing: never stale
 	$(VENV)/bin/mutmut run $(MUTATE)
 	$(VENV)/bin/python scripts/mutation_report.py
 

@@ -142,7 +142,7 @@ def test_uniform_growth_without_springs_is_stress_free_with_J_equal_theta(which,
 def test_spring_reaction_balances_the_interior_stress(disk):
     """Discrete equilibrium tested with v = X (in the P1 space): int tr(P) dX = -int f(u_N) X.N dA."""
     mesh_np, mesh = disk
-    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.5, u0=1.0, k_tangential=0.0)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.5, u0=0.35, k_tangential=0.0)
     mech.set_theta(np.full(len(mesh_np.cells), 1.5))
     mech.solve(0)
     X = ufl.SpatialCoordinate(mesh)
@@ -151,15 +151,32 @@ def test_spring_reaction_balances_the_interior_stress(disk):
     interior = cellwise.integral(mesh, ufl.tr(P), 4)
     ds = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": 4})
     reaction = mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(
-        spring_force(ufl.dot(mech.u, N), 0.5, 1.0) * ufl.dot(X, N) * ds)), op=MPI.SUM)
+        spring_force(ufl.dot(mech.u, N), 0.5, 0.35) * ufl.dot(X, N) * ds)), op=MPI.SUM)
     assert interior < -0.1                      # the springs hold the growth back (compression) ...
     assert abs(interior + reaction) < 1e-8 * abs(interior)
     assert mech.current_volume() < 1.5 * mesh_np.volume()      # ... so J < theta
-    # the spring law itself: zeta = alpha tanh(u/u0), f = d(zeta u)/du restores both ways
-    u = np.array([-2.0, -0.1, 0.0, 0.1, 2.0])
-    assert np.allclose(zeta(u, 0.5, 1.0), 0.5 * np.tanh(u))
-    f = spring_force(u, 0.5, 1.0)
-    assert np.allclose(f, -f[::-1]) and f[2] == 0 and f[3] == pytest.approx(2 * 0.5 * 0.1, rel=0.01)
+
+
+def test_spring_law_is_the_derivative_of_alpha_tanh_u_over_u0_times_u(disk):
+    """zeta = alpha tanh(u_N / u0) (paper, eq. stiffnesscontact); the force dW_c/du_N of W_c = zeta u_N against
+    a central difference of that closed form, for numbers and for the UFL expression the weak form uses."""
+    _, mesh = disk
+    alpha, u0 = 0.7, 0.35
+    u = np.array([-1.3, -0.2, -0.05, 0.0, 0.03, 0.4, 2.1])
+    assert np.allclose(zeta(u, alpha, u0), alpha * np.tanh(u / u0), rtol=1e-13, atol=1e-15)
+    h = 1e-6
+    W = lambda x: alpha * np.tanh(x / u0) * x                           # noqa: E731
+    expected = (W(u + h) - W(u - h)) / (2 * h)
+    assert np.allclose(spring_force(u, alpha, u0), expected, rtol=1e-7, atol=1e-9)
+    assert spring_force(0.1, alpha, u0) == pytest.approx((W(0.1 + h) - W(0.1 - h)) / (2 * h), rel=1e-7)
+    ds = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": 2})
+    perimeter = mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+        dolfinx.fem.Constant(mesh, 1.0) * ds)), op=MPI.SUM)
+    for value, want in zip(u, expected):
+        uN = dolfinx.fem.Constant(mesh, float(value))
+        got = mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+            spring_force(uN, alpha, u0) * ds)), op=MPI.SUM) / perimeter
+        assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
 
 
 def _nonuniform_theta(mesh_np):

@@ -26,21 +26,39 @@ def _hand_forest():
 
 
 def test_known_cut_gives_known_counts_and_flows():
+    """x > 2.5 removes 3 and 5: vessel 1 -> 3 ends at (2.5, -0.75) (sealed), 3 -> 4 restarts at (2.5, -1.5)."""
     f = _hand_forest()
-    out, rows = resect_forest(f, plane_indicator([2.5, 0, 0], [1, 0, 0]), inflow_factor=2.0, eta=ETA)
+    out, rows = resect_forest(f, plane_indicator([2.5, 0, 0], [1, 0, 0]), inflow_factor=2.0, eta=ETA,
+                              vessel_response="fixed_radius")
     (row,) = rows
-    assert row == {"tree": "supply", "kind": "supply", "N_vessel_before": 5, "N_vessel": 2,
-                   "N_term_before": 3, "N_term": 1, "N_orphan": 1, "N_removed": 2, "N_sealed": 0,
+    assert row == {"tree": "supply", "kind": "supply", "N_vessel_before": 5, "N_vessel": 3,
+                   "N_term_before": 3, "N_term": 1, "N_orphan": 1, "N_removed": 2, "N_sealed": 1,
                    "Q_perf": 6.0}
-    # kept nodes 0, 1, 2, 4 in order; 4 lost its parent 3: an orphan
-    assert out.parent.tolist() == [-1, 0, 1, -1]
-    assert out.active.tolist() == [True, True, True, False]
-    assert out.flow[1] == pytest.approx(6.0) and out.flow[2] == pytest.approx(6.0)
-    # same radii, Poiseuille with the new flow
-    assert np.array_equal(out.radius[:3], f.radius[:3], equal_nan=True)
+    # kept nodes 0, 1, 2, 4 in order, then the sealed end 4 and the orphan top 5 on the plane
+    assert out.parent.tolist() == [-1, 0, 1, 5, 1, -1]
+    assert out.active.tolist() == [True, True, True, False, True, False]
+    assert np.allclose(out.position[4:], [[2.5, -0.75, 0], [2.5, -1.5, 0]], rtol=0, atol=1e-14)
+    assert np.allclose(out.flow, [np.nan, 6.0, 6.0, 0.0, 0.0, np.nan], rtol=1e-14, equal_nan=True)
+    # fixed radii (the stump keeps the radius of the vessel it ends), Poiseuille with the new flow
+    assert np.array_equal(out.radius, f.radius[[0, 1, 2, 4, 3, 0]], equal_nan=True)
     dp = 8 * ETA * 1.0 * 6.0 / (math.pi * f.radius[1] ** 4)
-    assert out.pressure[1] == pytest.approx(0.4 - dp, rel=1e-12)
-    assert np.isnan(out.pressure[3])
+    assert out.pressure[1] == pytest.approx(0.4 - dp, rel=1e-12) and out.pressure[4] == out.pressure[1]
+    assert np.isnan(out.pressure[[3, 5]]).all()
+
+
+def test_vasodilation_brings_the_remaining_terminal_back_to_the_tree_pressure_drop():
+    """The flowing path 0 -> 1 -> 2 takes Q = 6 with Delta p = 0.2: Poiseuille along it with one radius
+    (Murray at node 1, whose other child is a flowless stump) gives r^4 = 6 (8 eta / pi) (1 + sqrt 2) / 0.2."""
+    f = _hand_forest()
+    out, _ = resect_forest(f, plane_indicator([2.5, 0, 0], [1, 0, 0]), inflow_factor=2.0, eta=ETA)
+    r = (6.0 * 8 * ETA / math.pi * (1 + math.sqrt(2)) / 0.2) ** 0.25
+    assert out.radius[1] == pytest.approx(r, rel=1e-12) and out.radius[2] == pytest.approx(r, rel=1e-12)
+    assert out.radius[4] == f.radius[3]                          # the sealed stump keeps its radius
+    assert out.pressure[2] == pytest.approx(0.4 - 0.2, rel=1e-12)
+    assert out.pressure[1] == pytest.approx(0.4 - 0.2 / (1 + math.sqrt(2)), rel=1e-12)
+    assert out.pressure[4] == out.pressure[1] and out.attrs["vessel_response"] == "vasodilation"
+    with pytest.raises(ValueError, match="resection.vessel_response = 'dilate'"):
+        resect_forest(f, plane_indicator([2.5, 0, 0], [1, 0, 0]), 2.0, ETA, vessel_response="dilate")
 
 
 def test_sealed_end():
@@ -94,31 +112,80 @@ def _two_tree_forest():
 
 
 def test_two_trees_cut_by_hand():
+    """x > 3 removes 4 and 7. Vessels 3 -> 4 and 2 -> 7 end on the plane at (3, -0.5) and (3, 0.75) (sealed);
+    4 -> 5 restarts at (3, -1) on top of the orphan 5."""
     f = _two_tree_forest()
-    out, rows = resect_forest(f, plane_indicator([3.0, 0, 0], [2.0, 0, 0]), inflow_factor=1.6, eta=ETA)
-    keep = [0, 1, 2, 3, 5, 6, 8, 9, 10, 11, 12, 13]                 # 4 and 7 lie beyond x = 3
-    assert np.array_equal(out.position, f.position[keep]) and out.tree.tolist() == f.tree[keep].tolist()
-    assert out.parent.tolist() == [-1, 0, 1, 1, -1, 3, 1, -1, 7, -1, 9, 9]
-    assert out.active.tolist() == [True] * 4 + [False, True, True, False, False] + [True] * 3
+    out, rows = resect_forest(f, plane_indicator([3.0, 0, 0], [2.0, 0, 0]), inflow_factor=1.6, eta=ETA,
+                              vessel_response="fixed_radius")
+    keep = [0, 1, 2, 3, 5, 6, 8, 9, 10, 11, 12, 13]
+    on_cut = [[3.0, -0.5, 0.0], [3.0, 0.75, 0.0], [3.0, -1.0, 0.0]]
+    assert np.array_equal(out.position[:12], f.position[keep])
+    assert np.allclose(out.position[12:], on_cut, rtol=0, atol=1e-14)
+    assert out.tree.tolist() == f.tree[keep].tolist() + [0, 0, 0]
+    assert out.parent.tolist() == [-1, 0, 1, 1, 14, 3, 1, -1, 7, -1, 9, 9, 3, 2, -1]
+    assert out.active.tolist() == [True] * 4 + [False, True, True, False, False] + [True] * 5 + [False]
     q = 1.6 * 0.9 / 2                                               # over the active terminals 6 and 8
-    want_flow = [np.nan, 2 * q, 0.0, q, np.nan, q, q, np.nan, 0.0, np.nan, 0.25, 0.25]   # orphan tops: parent -1
+    want_flow = [np.nan, 2 * q, 0.0, q, 0.0, q, q, np.nan, 0.0, np.nan, 0.25, 0.25, 0.0, 0.0, np.nan]
     assert np.allclose(out.flow, want_flow, rtol=1e-14, equal_nan=True)
-    assert np.array_equal(out.radius, f.radius[keep], equal_nan=True)
+    assert np.array_equal(out.radius, np.r_[f.radius[keep], 0.1, 0.09, np.nan], equal_nan=True)
     seg = lambda a, b, flow, r: 8 * ETA * np.linalg.norm(f.position[b] - f.position[a]) * flow / (math.pi * r**4)
     p1 = 1.1 - seg(0, 1, 2 * q, 0.2)
     p3 = p1 - seg(1, 3, q, 0.15)
     want_p = [1.1, p1, p1, p3, np.nan, p3 - seg(3, 6, q, 0.11), p1 - seg(1, 8, q, 0.13), np.nan, np.nan,
-              0.05, 0.05 + seg(11, 12, 0.25, 0.14), 0.05 + seg(11, 13, 0.25, 0.12)]
+              0.05, 0.05 + seg(11, 12, 0.25, 0.14), 0.05 + seg(11, 13, 0.25, 0.12), p3, p1, np.nan]
     assert np.allclose(out.pressure, want_p, rtol=1e-13, equal_nan=True)
     pv, hv = out.trees
     assert (pv.flow, pv.n_terminals, pv.attrs) == (pytest.approx(1.44), 2,
                                                    {"seed": 3, "flow_healthy": 0.9, "inflow_factor": 1.6})
     assert (hv.flow, hv.n_terminals, hv.attrs) == (0.5, 2, {"flow_healthy": 0.5, "inflow_factor": 1.0})
-    assert out.attrs == {"seed": 3, "resected": 1, "inflow_factor": 1.6}
-    assert rows[0] == {"tree": "pv", "kind": "supply", "N_vessel_before": 9, "N_vessel": 5, "N_term_before": 5,
-                       "N_term": 2, "N_orphan": 3, "N_removed": 2, "N_sealed": 1, "Q_perf": pytest.approx(1.44)}
+    assert out.attrs == {"seed": 3, "resected": 1, "inflow_factor": 1.6, "vessel_response": "fixed_radius"}
+    assert rows[0] == {"tree": "pv", "kind": "supply", "N_vessel_before": 9, "N_vessel": 7, "N_term_before": 5,
+                       "N_term": 2, "N_orphan": 3, "N_removed": 2, "N_sealed": 2, "Q_perf": pytest.approx(1.44)}
     assert rows[1] == {"tree": "hv", "kind": "drain", "N_vessel_before": 2, "N_vessel": 2, "N_term_before": 2,
                        "N_term": 2, "N_orphan": 0, "N_removed": 0, "N_sealed": 0, "Q_perf": 0.5}
+
+
+def _path_pressure(f: Forest, node: int, eta: float) -> float:
+    """Root pressure -+ the Poiseuille drops 8 eta l Q / (pi r^4) down the path to ``node`` (by hand)."""
+    info = f.trees[f.tree[node]]
+    sign = -1.0 if info.kind == "supply" else 1.0
+    p = 0.0
+    while f.parent[node] >= 0:
+        up = f.parent[node]
+        ell = np.linalg.norm(f.position[node] - f.position[up])
+        p += sign * 8 * eta * ell * f.flow[node] / (math.pi * f.radius[node] ** 4)
+        node = up
+    return info.root_pressure + p
+
+
+def test_with_vasodilation_every_active_terminal_is_at_the_tree_pressure_drop():
+    """Oblique cut through both trees: Poiseuille by hand along every path ends at p_root -+ Delta p; flowing
+    branchings obey Murray among their flowing children; the cut vessels end on the plane, on their segment."""
+    f = _two_tree_forest()
+    point, normal = np.array([3.0, -0.1, 0.0]), np.array([1.0, 0.45, 0.2])
+    out, rows = resect_forest(f, plane_indicator(point, normal), inflow_factor=1.3, eta=ETA)
+    n_hat = normal / np.linalg.norm(normal)
+    new = np.arange(len(keep := np.flatnonzero(~plane_indicator(point, normal)(f.position))), out.n_nodes)
+    assert len(new) >= 2
+    assert np.abs((out.position[new] - point) @ n_hat).max() < 1e-13
+    for k in new:                                # on the old vessel: the stump's parent or the top's child
+        a = out.position[out.parent[k]] if out.parent[k] >= 0 else out.position[np.flatnonzero(out.parent == k)[0]]
+        old = [f.position[i] for i in range(f.n_nodes) if f.parent[i] >= 0 and
+               np.linalg.norm(np.cross(f.position[i] - f.position[f.parent[i]], out.position[k] - a)) < 1e-12
+               and (np.allclose(f.position[i], a) or np.allclose(f.position[f.parent[i]], a))]
+        assert old, k
+    leaves = (out.n_children() == 0) & (out.parent >= 0) & out.active & (np.nan_to_num(out.flow) > 0)
+    for t, info in enumerate(out.trees):
+        for node in np.flatnonzero(leaves & (out.tree == t)):
+            want = info.root_pressure + (-info.pressure_drop if info.kind == "supply" else info.pressure_drop)
+            assert _path_pressure(out, node, ETA) == pytest.approx(want, rel=1e-12)
+    flowing = (out.parent >= 0) & (np.nan_to_num(out.flow) > 0)
+    for node in np.flatnonzero(flowing):
+        kids = np.flatnonzero((out.parent == node) & flowing)
+        if len(kids) > 1:
+            assert out.radius[node] ** 3 == pytest.approx(np.sum(out.radius[kids] ** 3), rel=1e-12)
+    assert sum(out.flow[(out.parent >= 0) & (out.tree == 0) & (out.parent == 0)]) == pytest.approx(1.3 * 0.9)
+    assert rows[0]["N_term"] >= 1 and len(keep) < f.n_nodes
 
 
 def test_plane_indicator_normalises_the_normal_and_keeps_the_plane():
@@ -157,7 +224,8 @@ def test_the_cut_mesh_boundary_is_closed_and_each_facet_bounds_one_kept_cell(dim
 
 
 def test_terminals_and_sealed_ends_next_to_the_root():
-    """Root 0 -> {1 (terminal), 2 -> {3, 4}}: cutting 3 and 4 seals 2, a child of node 0; cutting only node 1
+    """Root 0 -> {1 (terminal), 2 -> {3, 4}}: cutting 3 and 4 leaves 2, a child of node 0, with two sealed
+    stumps and no flow; the root vessel dilates to carry 4.5 with Delta p 0.2; cutting only node 1
     of the first forest is not a root removal."""
     x = np.array([[0, 0, 0], [1, 1, 0], [1, -1, 0], [3, -1, 0], [3, -2, 0]], float)
     parent = np.array([-1, 0, 0, 2, 2])
@@ -166,8 +234,11 @@ def test_terminals_and_sealed_ends_next_to_the_root():
     f = Forest(position=x, parent=parent, tree=np.zeros(5, np.int64), radius=radius, flow=flow, pressure=pressure,
                active=np.ones(5, bool), trees=(info,))
     out, (row,) = resect_forest(f, plane_indicator([2.0, 0, 0], [1.0, 0, 0]), inflow_factor=1.5, eta=ETA)
-    assert (row["N_term_before"], row["N_term"], row["N_sealed"], row["N_vessel"]) == (3, 1, 1, 2)
-    assert out.flow[1:].tolist() == [4.5, 0.0] and out.pressure[2] == out.pressure[0]
+    assert (row["N_term_before"], row["N_term"], row["N_sealed"], row["N_vessel"]) == (3, 1, 2, 4)
+    assert out.parent.tolist() == [-1, 0, 0, 2, 2]                  # 2 ends in two stumps on the plane
+    assert np.allclose(out.position[3:], [[2.0, -1.0, 0.0], [2.0, -1.5, 0.0]], rtol=0, atol=1e-14)
+    assert out.flow[1:].tolist() == [4.5, 0.0, 0.0, 0.0] and out.pressure[2] == out.pressure[0]
+    assert out.radius[1] == pytest.approx((4.5 * 8 * ETA / math.pi * math.sqrt(2) / 0.2) ** 0.25, rel=1e-12)
     g = _two_tree_forest()
     node1 = lambda p: np.all(np.isclose(np.asarray(p), [1.0, 0.0, 0.0]), axis=-1)
     with pytest.raises(ResectionError, match="^the cut leaves tree pv without an active terminal$"):

@@ -44,6 +44,7 @@ BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
                   "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0, "root_pressure": 0.4},
                                "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}},
         "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},   # 60 terminals: coarse trees, wide AVs
+        "resection": {"inflow_factor": 2.0},
         "growth": {"t_end_h": 4.0, "output_times_h": [0.0, 4.0]},
         "perfusion": {"degree": 1}}
 
@@ -260,7 +261,10 @@ def test_a_cut_runs_through_the_whole_pipeline(tmp_path):
         assert np.allclose(after.flow[inner], child_sum[inner], rtol=1e-12)   # Kirchhoff on the active part
         orphans = (after.tree == i) & ~after.active & (after.parent >= 0)
         assert np.all(after.flow[orphans] == 0.0)
+        sign = -1.0 if t.kind == "supply" else 1.0            # vasodilation: back at the tree's pressure drop
+        assert np.allclose(after.pressure[leaves][terminal], t.root_pressure + sign * t.pressure_drop, rtol=1e-10)
     assert (~after.active).any()                            # the cut left orphans to check
+    assert np.sum(np.abs(after.position[:, 0] - 3.0) < 1e-12) >= 2     # cut vessels end on the plane
     # K of the remnant holds the active, flowing lower vessels only (clipped to each AV in closed form)
     cells = remnant.centroids()[:, :2]
     orphans_seen = False

@@ -312,8 +312,19 @@ properties:
       inflow_factor:
         type: number
         exclusiveMinimum: 0
-        default: 2.0
-        description: Factor on the flow through every supplying tree (the disk benchmark doubles it).
+        default: 1.0
+        description: >-
+          Factor on the flow through every supplying tree after the cut. 1 for a liver
+          resection (the total inflow is unchanged); the disk benchmark doubles it.
+      vessel_response:
+        type: string
+        enum: [vasodilation, fixed_radius]
+        default: vasodilation
+        description: >-
+          How the kept vessels take the redistributed flow: vasodilation recomputes the
+          radii of the flowing vessels so that every active terminal is back at the
+          tree's pressure drop (the paper); fixed_radius keeps the radii (pressures from
+          Poiseuille).
 
   homogenization:
     type: object

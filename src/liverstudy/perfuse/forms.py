@@ -47,10 +47,10 @@ def coefficient_functions(mesh, c: Coefficients, K_micro: float, F=None) -> UFLC
     V0 = compat.function_space(mesh, "DG", 0)
     T0 = compat.dg0_tensor_space(mesh)
     n = c.n_cells
-    scal = {k: compat.cell_values_to_function(V0, getattr(c, k), k)
+    scal = {k: compat.cell_values_to_function(V0, getattr(c, k))
             for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
-    K_s = compat.cell_values_to_function(T0, c.K_supply.reshape(n, d * d), "K_supply")
-    K_d = compat.cell_values_to_function(T0, c.K_drain.reshape(n, d * d), "K_drain")
+    K_s = compat.cell_values_to_function(T0, c.K_supply.reshape(n, d * d))
+    K_d = compat.cell_values_to_function(T0, c.K_drain.reshape(n, d * d))
     K_m = K_micro * ufl.Identity(d)
     if F is not None:
         K_m = pulled_back(K_m, F)

@@ -1,12 +1,13 @@
 """Partial resection: remove a region from the mesh and the trees, find orphans, redistribute flow.
 
-A segment whose distal node lies in the removed region is removed; its proximal node,
-if it is left without children, becomes a sealed end (no flow). Kept nodes that lose
-their path to the root (their parent was removed) are orphans: they stay in the file
-with ``active = False`` and no flow (an orphan subtree's top node has parent -1).
-Each supplying tree's perfusion flow, times ``inflow_factor``, is then spread evenly
-over its remaining active terminals; the vessels keep their radii, so flows follow
-from Kirchhoff and pressures from Poiseuille starting at the root pressure.
+Vessels are cut exactly: a segment crossing the cut surface is split where it crosses.
+The part towards the root ends there in a sealed end (no flow); the part beyond the cut
+starts there, at an orphan top with parent -1. Kept nodes that lose their path to the
+root are orphans: they stay in the file with ``active = False`` and no flow. Each
+supplying tree's perfusion flow, times ``inflow_factor``, is then spread evenly over its
+remaining active terminals; Kirchhoff gives the flows, and the vessels either dilate to
+pass them with the tree's pressure drop (vasodilation, the paper's response) or keep their
+radii (fixed_radius, pressures from Poiseuille starting at the root pressure).
 """
 from __future__ import annotations
 
@@ -17,7 +18,11 @@ import numpy as np
 
 from ..mesh.domain import Mesh
 from ..trees.forest import Forest, accumulate_up, levels
-from ..trees.hydraulics import fixed_radius_pressures
+from ..trees.hydraulics import fixed_radius_pressures, solve_hydraulics
+
+
+VESSEL_RESPONSES = ("vasodilation", "fixed_radius")
+BISECTIONS = 60          # halvings of a crossing vessel: the cut point to round-off for any segment length
 
 
 class ResectionError(ValueError):
@@ -62,34 +67,79 @@ def cut_mesh(mesh: Mesh, removed: Callable[[np.ndarray], np.ndarray]) -> tuple[M
     return Mesh(points=mesh.points[used], cells=cells, facets=facets), keep
 
 
+def crossing_points(a: np.ndarray, b: np.ndarray, removed: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """Where the segments a -> b (a kept, b removed; (m, 3) mm) leave the kept region: bisection on the
+    indicator to round-off, so the point is kept and lies on the cut surface (exactly on a plane)."""
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        out = removed(a + mid[:, None] * (b - a))
+        lo, hi = np.where(out, lo, mid), np.where(out, mid, hi)
+    return a + lo[:, None] * (b - a)
+
+
+def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
+    """Kept nodes (in order) and one new node per vessel crossing the cut, at the crossing.
+
+    A vessel from a kept node into the removed region ends at a new node on the cut (a sealed end);
+    a vessel coming out of it starts at a new node on the cut with parent -1 (the top of an orphan).
+    Returns position, parent, tree, radius, the old index of each kept node and the stump mask.
+    """
+    seg = f.parent >= 0
+    into = np.flatnonzero(seg & gone & ~gone[np.maximum(f.parent, 0)])        # kept parent, removed child
+    out_of = np.flatnonzero(seg & ~gone & gone[np.maximum(f.parent, 0)])      # removed parent, kept child
+    keep = np.flatnonzero(~gone)
+    k = len(keep)
+    new_index = np.full(f.n_nodes, -1, dtype=np.int64)
+    new_index[keep] = np.arange(k)
+    stumps = k + np.arange(len(into))
+    tops = k + len(into) + np.arange(len(out_of))
+    position = np.concatenate([f.position[keep],
+                               crossing_points(f.position[f.parent[into]], f.position[into], removed),
+                               crossing_points(f.position[out_of], f.position[f.parent[out_of]], removed)])
+    parent = np.concatenate([np.where(f.parent[keep] >= 0, new_index[np.maximum(f.parent[keep], 0)], -1),
+                             new_index[f.parent[into]], np.full(len(out_of), -1, dtype=np.int64)])
+    parent[new_index[out_of]] = tops
+    tree = np.concatenate([f.tree[keep], f.tree[into], f.tree[out_of]])
+    radius = np.concatenate([f.radius[keep], f.radius[into], np.full(len(out_of), np.nan)])
+    stump = np.zeros(len(parent), bool)
+    stump[stumps] = True
+    return position, parent, tree, radius, keep, stump
+
+
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,
-                  eta: float) -> tuple[Forest, list[dict]]:
-    """The resected forest and, per tree, the counts of the paper's resected-tree table."""
+                  eta: float, vessel_response: str = "vasodilation") -> tuple[Forest, list[dict]]:
+    """The resected forest and, per tree, the counts of the paper's resected-tree table.
+
+    vessel_response: ``vasodilation`` recomputes the radii of the vessels that carry flow so that the
+    redistributed flows pass with the tree's pressure drop (paper, section "Volumetric growth vs. lobular
+    remodeling"; every active terminal back at p_root -+ Delta p); ``fixed_radius`` keeps the radii and
+    the pressures follow from Poiseuille.
+    """
+    if vessel_response not in VESSEL_RESPONSES:
+        raise ValueError(f"resection.vessel_response = {vessel_response!r}: expected one of {VESSEL_RESPONSES}")
     f = forest
-    n = f.n_nodes
     gone = removed(f.position)
-    roots = np.flatnonzero(f.parent < 0)
-    for r in roots:
+    for r in np.flatnonzero(f.parent < 0):
         if gone[r] and f.active[r]:
             raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name}")
-    was_leaf = (np.bincount(f.parent[f.parent >= 0], minlength=n) == 0) & (f.parent >= 0)
-    keep = np.flatnonzero(~gone)
-    new_index = np.full(n, -1, dtype=np.int64)
-    new_index[keep] = np.arange(len(keep))
-    parent = np.where(f.parent[keep] >= 0, new_index[np.maximum(f.parent[keep], 0)], -1)
-    parent[f.parent[keep] < 0] = -1
-    # connected to a tree root <=> active
-    is_root = (parent < 0) & (f.parent[keep] < 0) & f.active[keep]
-    active = np.zeros(len(keep), bool)
-    for nodes in levels(parent):
+    x, parent, tree, radius, keep, stump = _split_at_the_cut(f, gone, removed)
+    n = len(parent)
+    was_leaf = (np.bincount(f.parent[f.parent >= 0], minlength=f.n_nodes) == 0) & (f.parent >= 0)
+    was_root = np.zeros(n, bool)
+    was_root[:len(keep)] = (f.parent[keep] < 0) & f.active[keep]
+    active = np.zeros(n, bool)                                   # connected to a tree root
+    lv = levels(parent)
+    for nodes in lv:
         up = parent[nodes]
-        active[nodes] = np.where(up < 0, is_root[nodes], active[np.maximum(up, 0)])
-    tree = f.tree[keep]
-    leaf_now = (np.bincount(parent[parent >= 0], minlength=len(keep)) == 0) & (parent >= 0)
-    terminal = was_leaf[keep] & active
-    sealed = leaf_now & ~was_leaf[keep] & active
+        active[nodes] = np.where(up < 0, was_root[nodes], active[np.maximum(up, 0)])
+    terminal = np.zeros(n, bool)
+    terminal[:len(keep)] = was_leaf[keep]
+    terminal &= active
+    leaf_now = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0)
+    sealed = leaf_now & ~terminal & active
     infos, rows = [], []
-    q_leaf = np.zeros(len(keep))
+    q_leaf = np.zeros(n)
     for i, t in enumerate(f.trees):
         mine = tree == i
         n_term = int(np.sum(terminal & mine))
@@ -100,26 +150,41 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
         q_leaf[terminal & mine] = flow / n_term
         infos.append(replace(t, flow=flow, n_terminals=n_term,
                              attrs=dict(t.attrs, flow_healthy=t.flow, inflow_factor=factor)))
-        seg_before = (f.tree == i) & (f.parent >= 0)
         seg_after = mine & (parent >= 0)
         rows.append({"tree": t.name, "kind": t.kind,
-                     "N_vessel_before": int(seg_before.sum()),
+                     "N_vessel_before": int(np.sum((f.tree == i) & (f.parent >= 0))),
                      "N_vessel": int(np.sum(seg_after & active)),
                      "N_term_before": int(np.sum(was_leaf & (f.tree == i))),
                      "N_term": n_term,
-                     "N_orphan": int(np.sum(mine & ~active)),
+                     "N_orphan": int(np.sum((mine & ~active)[:len(keep)])),
                      "N_removed": int(np.sum(gone & (f.tree == i))),
                      "N_sealed": int(np.sum(sealed & mine)),
                      "Q_perf": flow})
-    flow = accumulate_up(parent, q_leaf)
+    flow = accumulate_up(parent, q_leaf, lv)
     flow = np.where(parent >= 0, flow, np.nan)
     flow[~active & (parent >= 0)] = 0.0
-    x = f.position[keep]
-    radius = f.radius[keep]
-    pressure = fixed_radius_pressures(x, parent, flow, radius, tree, infos, eta)
+    if vessel_response == "vasodilation":
+        radius, pressure = _dilated(x, parent, tree, radius, q_leaf, infos, eta, lv)
+    else:
+        pressure = fixed_radius_pressures(x, parent, flow, radius, tree, infos, eta)
     pressure[~active] = np.nan
     out = Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow, pressure=pressure,
                  active=active, trees=tuple(infos),
-                 attrs=dict({k: v for k, v in f.attrs.items()}, resected=1,
-                            inflow_factor=float(inflow_factor)))
+                 attrs=dict(f.attrs, resected=1, inflow_factor=float(inflow_factor),
+                            vessel_response=vessel_response))
     return out, rows
+
+
+def _dilated(x, parent, tree, radius, q_leaf, infos, eta: float, lv) -> tuple[np.ndarray, np.ndarray]:
+    """Radii of the flowing vessels from the final hydraulics with the redistributed terminal flows and each
+    tree's pressure drop; vessels without flow (sealed, orphaned) keep their radii."""
+    new_radius, pressure = radius.copy(), np.zeros(len(parent))
+    for i, info in enumerate(infos):
+        mine = tree == i
+        tree_lv = [nodes[mine[nodes]] for nodes in lv]
+        h = solve_hydraulics(x, np.where(mine, parent, -1), np.where(mine, q_leaf, 0.0), eta, info.root_pressure,
+                             info.pressure_drop, info.kind, [nodes for nodes in tree_lv if len(nodes)])
+        flowing = mine & (np.nan_to_num(h.flow) > 0)
+        new_radius[flowing] = h.radius[flowing]
+        pressure[mine] = h.pressure[mine]
+    return new_radius, pressure

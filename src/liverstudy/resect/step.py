@@ -27,7 +27,8 @@ def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
     if plane is not None and len(kept_cells) == len(m.cells):
         raise ResectionError(f"resection.plane (point {plane['point']}, normal {plane['normal']}, offset "
                              f"{resection['offset']:g} mm) removes no cell of --mesh {mesh}: it misses the domain")
-    resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta)
+    resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
+                                  resection["vessel_response"])
     prov = attributes("resect", {"resection": resection})
     write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
     extra = {"source_cells": kept_cells.tolist(), "domain_hash": read_summary(mesh).get("domain_hash")}
