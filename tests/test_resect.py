@@ -93,6 +93,17 @@ def test_uniform_stretch_scales_radii_by_the_fourth_root():
     assert np.allclose(g.pressure[term], 0.2, atol=1e-14)
 
 
+def test_remodelling_a_resected_forest_keeps_sealed_ends_dry_and_orphans_inactive():
+    """Resected hand forest stretched by 1.3: the one flowing path scales its radii by 1.3^(1/4) and stays at
+    Delta p; the sealed stump (a leaf) draws no flow and keeps its radius; the orphan stays inactive."""
+    cut, _ = resect_forest(_hand_forest(), plane_indicator([2.5, 0, 0], [1, 0, 0]), 2.0, ETA)
+    g = remodel_forest(cut, lambda x: 0.3 * x, ETA)
+    assert np.allclose(g.radius[[1, 2]], cut.radius[[1, 2]] * 1.3 ** 0.25, rtol=1e-12)
+    assert g.flow[4] == 0.0 and g.radius[4] == cut.radius[4] and g.pressure[4] == g.pressure[1]
+    assert g.flow[2] == pytest.approx(6.0, rel=1e-14) and g.pressure[2] == pytest.approx(0.2, rel=1e-12)
+    assert g.active.tolist() == cut.active.tolist() and g.flow[3] == 0.0 and g.radius[3] == cut.radius[3]
+
+
 def _two_tree_forest():
     """Supply 0 -> 1 -> {2 -> 7, 3 -> {6, 4 -> 5}, 8}, a piece 9 -> 10 orphaned by an earlier cut, and a
     drain 11 -> {12, 13}; radii by hand (not Murray), attrs of a generated forest."""

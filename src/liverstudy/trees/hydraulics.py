@@ -100,11 +100,17 @@ def check_hydraulics(x, parent, h: Hydraulics, eta: float) -> dict:
     }
 
 
-def forest_hydraulics(x, parent, tree, infos, eta: float, active=None):
-    """Flows, radii, pressures of all trees (each tree's terminals share its Q_perf equally)."""
+def forest_hydraulics(x, parent, tree, infos, eta: float, active=None, terminals=None):
+    """Flows, radii, pressures of all trees (each tree's terminals share its Q_perf equally).
+
+    terminals: the nodes that draw flow (bool mask); by default every active leaf. A resected forest
+    passes its flowing leaves, so that sealed ends stay without flow.
+    """
     n = len(parent)
     active = np.ones(n, bool) if active is None else np.asarray(active, bool)
     leaf = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0) & active
+    if terminals is not None:
+        leaf &= np.asarray(terminals, bool)
     flow, radius, pressure = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
     lv_all = levels(parent)
     for i, info in enumerate(infos):
