@@ -6,14 +6,20 @@
 Reads mutants/**/*.py.meta, subtracts the equivalent mutants listed in
 tests/mutation/equivalent.txt (name, tab, one-line reason), and writes score.json and
 score.md: per module the killed, surviving, untested and equivalent counts, the raw score
-killed / checked and the score killed / (checked - equivalent). Surviving mutants not listed
-as equivalent are listed by name with their diff line, to be killed by a test or recorded as
-equivalent. Stale entries of the equivalent list (no such mutant, or one a test now kills) are
+killed / checked and the score killed / (checked - equivalent - out of scope). Surviving mutants
+not listed as equivalent are listed by name with their diff line, to be killed by a test or recorded
+as equivalent. Stale entries of the equivalent list (no such mutant, or one a test now kills) are
 reported too.
+
+tests/mutation/out-of-scope.txt (a name pattern with * wildcards, tab, reason) names code that carries
+no formula -- solver controls, MPI exchanges that only `mpirun` tests reach (mutmut runs the tests
+in-process), names of fields -- whose surviving mutants are counted apart, per pattern, and never as
+killed.
 """
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import platform
 import subprocess
@@ -61,7 +67,9 @@ def main() -> None:
     if not status:
         sys.exit("no mutmut results under mutants/: run make mutation first")
     equivalent = read_equivalent(ROOT / "tests" / "mutation" / "equivalent.txt")
-    rows, open_mutants = {}, []
+    scope_file = ROOT / "tests" / "mutation" / "out-of-scope.txt"
+    out_of_scope = read_equivalent(scope_file) if scope_file.exists() else {}
+    rows, open_mutants, scoped = {}, [], Counter()
     for name, st in sorted(status.items()):
         module = name.rsplit(".", 1)[0]
         c = rows.setdefault(module, Counter())
@@ -74,6 +82,9 @@ def main() -> None:
                 c["equivalent but killed"] += 1
         elif st in ("killed", "timeout", "segfault", "caught by type check"):      # a crash fails the tests too
             c["killed"] += 1
+        elif pattern := next((p for p in out_of_scope if fnmatch.fnmatchcase(name, p)), None):
+            c["out of scope"] += 1
+            scoped[pattern] += 1
         else:
             c["survived" if st == "survived" else "no tests" if st == "no tests" else "other"] += 1
             open_mutants.append(name)
@@ -81,20 +92,25 @@ def main() -> None:
     table = {}
     for module, c in rows.items():
         checked = c["mutants"] - c["not checked"]
-        denom = checked - c["equivalent"]
+        denom = checked - c["equivalent"] - c["out of scope"]
         table[module] = {**{k: int(v) for k, v in c.items()},
                          "raw": round(c["killed"] / checked, 4) if checked else None,
                          "score": round(c["killed"] / denom, 4) if denom else None}
     args.out.mkdir(parents=True, exist_ok=True)
     report = {"machine": {"node": platform.node(), "python": platform.python_version()},
-              "modules": table, "open": {n: diff_line(n) for n in open_mutants}, "stale_equivalent": stale}
+              "modules": table, "open": {n: diff_line(n) for n in open_mutants}, "stale_equivalent": stale,
+              "out_of_scope": {p: {"surviving": scoped[p], "reason": out_of_scope[p]} for p in out_of_scope}}
     (args.out / "score.json").write_text(json.dumps(report, indent=1, ensure_ascii=False))
-    cols = ["mutants", "killed", "survived", "no tests", "equivalent", "not checked", "raw", "score"]
+    cols = ["mutants", "killed", "survived", "no tests", "equivalent", "out of scope", "not checked", "raw",
+            "score"]
     lines = ["| module | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for module, c in table.items():
         lines.append(f"| {module} | " + " | ".join(str(c.get(k, 0)) for k in cols) + " |")
     lines += ["", f"open mutants (neither killed nor equivalent): {len(open_mutants)}"]
     lines += [f"- `{n}`: `{d}`" for n, d in report["open"].items()]
+    if out_of_scope:
+        lines += ["", "surviving mutants out of scope (no formula; tests/mutation/out-of-scope.txt):"]
+        lines += [f"- `{p}`: {scoped[p]} ({out_of_scope[p]})" for p in out_of_scope]
     if stale:
         lines += ["", "stale entries of tests/mutation/equivalent.txt: " + ", ".join(stale)]
     (args.out / "score.md").write_text("\n".join(lines) + "\n")

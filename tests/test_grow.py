@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import ufl
 from mpi4py import MPI
+from petsc4py import PETSc
 
 import dolfinx
 import dolfinx.fem
@@ -182,6 +183,45 @@ def test_spring_law_is_the_derivative_of_alpha_tanh_u_over_u0_times_u(disk):
 def _nonuniform_theta(mesh_np):
     x = mesh_np.centroids()
     return 1.0 + 0.45 * np.exp(-((x[:, 0] - 1.3) ** 2 + 2 * (x[:, 1] + 0.7) ** 2) / 4.0)
+
+
+def test_newton_reports_its_iterations_and_the_true_residual(disk):
+    """iterations = the linear solves Newton made (counted here); residual = ||R(u)|| assembled anew at the
+    solution, below the stopping test; a converged state takes no iteration; max_it bounds the loop."""
+    import dolfinx.fem.petsc
+    mesh_np, mesh = disk
+    theta = _nonuniform_theta(mesh_np)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=0.35)
+    solves = []
+
+    class CountingKSP:                                   # petsc4py's KSP.solve cannot be patched in place
+        def __init__(self, ksp):
+            self._ksp = ksp
+
+        def solve(self, b, x):
+            solves.append(1)
+            return self._ksp.solve(b, x)
+
+        def __getattr__(self, name):
+            return getattr(self._ksp, name)
+    mech.ksp = CountingKSP(mech.ksp)
+    mech.set_theta(theta)
+
+    def residual_norm():
+        b = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(mech.R_ufl))
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return b.norm()
+    r0 = residual_norm()
+    info = mech.solve(0)
+    assert info.iterations == len(solves) >= 2 and info.null_modes == 0
+    assert info.residual == pytest.approx(residual_norm(), rel=1e-9)
+    assert info.residual <= max(mech.atol, mech.rtol * max(r0, 1.0)) and r0 > 1e3 * info.residual
+    again = mech.solve(1)
+    assert again.iterations == 0 and again.residual == pytest.approx(info.residual, rel=1e-12)
+    short = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=0.35, max_it=1)
+    short.set_theta(theta)
+    with pytest.raises(MechanicsError, match=r"did not converge at time step 5: .* after 1 iterations"):
+        short.solve(5)
 
 
 def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the_same_equilibrium(
