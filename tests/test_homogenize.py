@@ -208,6 +208,26 @@ def test_homogenized_mass_balance_and_sigma_independence():
         homogenize(mesh, f, 1.0, 0.05, None, ETA)
 
 
+def test_source_only_perturbation_keeps_every_coefficient_and_scales_the_inflow():
+    """resection.vessel_response = source_only with inflow_factor 1.7 (paper's disk: "the rest of the setup
+    remains identical"): coefficients bit-identical to healthy, theta_in x 1.7, mass balance against 1.7 Q."""
+    from liverstudy.resect.cut import ResectionError, nothing_removed, plane_indicator, resect_forest
+    f = _two_level_forest()
+    mesh = meshgen.disk(5.0, 0.5)
+    thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())
+    healthy = homogenize(mesh, f, 1.5, thresh, None, ETA)
+    g, rows = resect_forest(f, nothing_removed, 1.7, ETA, vessel_response="source_only")
+    assert [r["Q_perf"] for r in rows] == [pytest.approx(8.0 * 1.7), 8.0] and rows[0]["N_term"] == 4
+    c = homogenize(mesh, g, 1.5, thresh, None, ETA)
+    for name in ("K_supply", "K_drain", "beta_supply", "beta_drain", "beta_out", "p_out", "sink_rate"):
+        assert np.array_equal(getattr(c, name), getattr(healthy, name)), name
+    assert np.allclose(c.source_in, 1.7 * healthy.source_in, rtol=1e-15, atol=0)
+    assert np.sum(c.source_in * c.cell_volume) == pytest.approx(1.7 * 8.0, rel=1e-12)
+    assert abs(c.attrs["mass_balance_in_relative"]) < 1e-12 and c.attrs["source_factor"] == 1.7
+    with pytest.raises(ResectionError, match="source_only .* needs resection.plane: null"):
+        resect_forest(f, plane_indicator([0, 0.5, 0], [0, 1, 0]), 1.7, ETA, vessel_response="source_only")
+
+
 def test_sources_go_only_where_the_compartment_exists_and_mass_stays_exact():
     mesh = meshgen.disk(10.0, 0.5)
     rng = np.random.default_rng(4)

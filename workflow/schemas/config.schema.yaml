@@ -318,13 +318,15 @@ properties:
           resection (the total inflow is unchanged); the disk benchmark doubles it.
       vessel_response:
         type: string
-        enum: [vasodilation, fixed_radius]
+        enum: [vasodilation, fixed_radius, source_only]
         default: vasodilation
         description: >-
           How the kept vessels take the redistributed flow: vasodilation recomputes the
           radii of the flowing vessels so that every active terminal is back at the
-          tree's pressure drop (the paper); fixed_radius keeps the radii (pressures from
-          Poiseuille).
+          tree's pressure drop (the paper's resection); fixed_radius keeps the radii
+          (pressures from Poiseuille); source_only (no cut) keeps the trees and every
+          homogenized coefficient healthy and scales the supply source by
+          inflow_factor (the paper's disk perturbation).
 
   homogenization:
     type: object

@@ -12,7 +12,8 @@ disk times 1 mm, V_AV = pi R^2 * 1 mm, in-plane components) and each compartment
 with p_micro the flow-weighted terminal pressure of the compartment's trees: p_root - dp
 for supplying trees (paper), p_root + dp for draining trees (the same rule on the
 draining side). theta_in spreads the resolved supplying outlets' flows, normalised
-exactly (sources.py); the sink theta_out = -beta_out (p_drain - p_out) spreads the
+exactly (sources.py), times the forest's ``source_factor`` (1; resection.inflow_factor for
+resection.vessel_response = source_only); the sink theta_out = -beta_out (p_drain - p_out) spreads the
 resolved draining outlets' flows the same way, with p_out their flow-weighted pressure
 and beta_out = theta_out_bar / |p_bar_drain - p_out| (p_micro of the drain compartment
 where the AV holds no lower draining segment).
@@ -97,8 +98,9 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
     # sources and sinks only where their compartment exists: elsewhere nothing could carry them
     has_supply = _carries(K_s, beta_s, "supply", av_radius, r_thresh)
     has_drain = _carries(K_d, beta_d, "drain", av_radius, r_thresh)
+    source_factor = float(forest.attrs.get("source_factor", 1.0))       # resection.vessel_response: source_only
     inflow_spread = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma, allowed=has_supply)
-    source_in = inflow_spread.per_cell[:, 0] / vol
+    source_in = source_factor * inflow_spread.per_cell[:, 0] / vol
     # outflow: distributed drain outlet flows, their pressures, and the coefficient that passes them
     q_out = drn.outlet_flow
     outflow_spread = spread(mesh, forest.position[drn.outlets],
@@ -129,8 +131,10 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
         "inflow_displaced_fraction": _share(inflow_spread.displaced, sup.outlet_flow),
         "outflow_displaced_fraction": _share(outflow_spread.displaced, q_out),
         **_pressure_range(forest),
-        "mass_balance_in": inflow - float(sup.outlet_flow.sum()),
-        "mass_balance_in_relative": (inflow - sup.flow) / sup.flow if sup.flow else 0.0,
+        "source_factor": source_factor,
+        "mass_balance_in": inflow - source_factor * float(sup.outlet_flow.sum()),
+        "mass_balance_in_relative": (inflow - source_factor * sup.flow) / (source_factor * sup.flow)
+        if sup.flow else 0.0,
         "mass_balance_out_relative": (outflow - drn.flow) / drn.flow if drn.flow else 0.0,
     }
     return Coefficients(K_supply=K_s, K_drain=K_d, beta_supply=beta_s, beta_drain=beta_d,

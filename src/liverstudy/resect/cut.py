@@ -21,7 +21,7 @@ from ..trees.forest import Forest, accumulate_up, levels
 from ..trees.hydraulics import fixed_radius_pressures, solve_hydraulics
 
 
-VESSEL_RESPONSES = ("vasodilation", "fixed_radius")
+VESSEL_RESPONSES = ("vasodilation", "fixed_radius", "source_only")
 BISECTIONS = 60          # halvings of a crossing vessel: the cut point to round-off for any segment length
 
 
@@ -114,12 +114,15 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
     vessel_response: ``vasodilation`` recomputes the radii of the vessels that carry flow so that the
     redistributed flows pass with the tree's pressure drop (paper, section "Volumetric growth vs. lobular
     remodeling"; every active terminal back at p_root -+ Delta p); ``fixed_radius`` keeps the radii and
-    the pressures follow from Poiseuille.
+    the pressures follow from Poiseuille; ``source_only`` (no cut) leaves the trees as they are and only
+    marks the supply source for scaling by ``inflow_factor`` (the paper's disk perturbation).
     """
     if vessel_response not in VESSEL_RESPONSES:
         raise ValueError(f"resection.vessel_response = {vessel_response!r}: expected one of {VESSEL_RESPONSES}")
     f = forest
     gone = removed(f.position)
+    if vessel_response == "source_only":
+        return _source_only(f, gone, inflow_factor)
     for r in np.flatnonzero(f.parent < 0):
         if gone[r] and f.active[r]:
             raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name}")
@@ -188,3 +191,24 @@ def _dilated(x, parent, tree, radius, q_leaf, infos, eta: float, lv) -> tuple[np
         new_radius[flowing] = h.radius[flowing]
         pressure[mine] = h.pressure[mine]
     return new_radius, pressure
+
+
+def _source_only(f: Forest, gone: np.ndarray, inflow_factor: float) -> tuple[Forest, list[dict]]:
+    """The healthy forest, marked so that homogenization scales the supply source by ``inflow_factor`` and
+    keeps every coefficient healthy (paper, disk growth example: the flow through the supplying tree
+    doubled, "the rest of the setup ... remains identical")."""
+    if gone.any():
+        raise ResectionError("resection.vessel_response = source_only scales the inflow of the uncut organ: "
+                             "it needs resection.plane: null")
+    rows = []
+    for i, t in enumerate(f.trees):
+        mine = f.tree == i
+        n_seg = int(np.sum(mine & (f.parent >= 0)))
+        n_term = int(np.sum(mine & (f.n_children() == 0) & (f.parent >= 0)))
+        factor = inflow_factor if t.kind == "supply" else 1.0
+        rows.append({"tree": t.name, "kind": t.kind, "N_vessel_before": n_seg, "N_vessel": n_seg,
+                     "N_term_before": n_term, "N_term": n_term, "N_orphan": 0, "N_removed": 0, "N_sealed": 0,
+                     "Q_perf": t.flow * factor})
+    attrs = dict(f.attrs, resected=1, inflow_factor=float(inflow_factor), vessel_response="source_only",
+                 source_factor=float(inflow_factor))
+    return f.replace(attrs=attrs), rows
