@@ -319,3 +319,29 @@ def test_a_disk_that_fills_up_during_the_write_still_ends_with_exit_1(cli, tmp_p
         finally:
             subprocess.run(["umount", str(where)], check=True)
     assert 1 in codes
+
+
+def test_a_3d_cut_remeshes_the_remnant_and_maps_its_cells_to_the_healthy_mesh(cli, tmp_path):
+    """Ellipsoid 12 x 9 x 7 mm, 2 x 150 terminals, cut at x > 4 mm: the remnant is a new mesh with a flat cut face,
+    its source_cells hold each remnant centroid, and the cut vessels end on the plane."""
+    import json
+    from liverstudy.io.forest_files import read_forest
+    from liverstudy.io.mesh_files import read_mesh
+    sets = ["--set", "domain.kind=ellipsoid", "--set", "domain.semi_axes=[12, 9, 7]",
+            "--set", "domain.mesh_size=1.5", "--set", "trees.networks.supply.terminals=150",
+            "--set", "trees.networks.drain.terminals=150",
+            "--set", "trees.annealing.rounds=1"]
+    mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    cli("resect", *sets, "--set", "resection.plane={point: [4, 0, 0], normal: [1, 0, 0]}", "--mesh", mesh,
+        "--trees", trees, "--out", cut, check=True)
+    healthy, remnant = read_mesh(mesh), read_mesh(cut.parent / "mesh.msh")
+    src = np.asarray(json.loads((cut.parent / "mesh.json").read_text())["source_cells"])
+    assert len(src) == len(remnant.cells) and remnant.points[:, 0].max() == pytest.approx(4.0, abs=1e-9)
+    assert np.sum(np.abs(remnant.points[:, 0] - 4.0) < 1e-9) > 20                  # a flat cut face
+    x = healthy.points[healthy.cells[src]]
+    lam = np.linalg.solve(np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1)), (remnant.centroids() - x[:, 0])[..., None])
+    assert (1 - lam.sum(axis=1)).min() > -1e-9 and lam.min() > -1e-9
+    f = read_forest(cut)
+    assert f.position[:, 0].max() <= 4.0 and np.sum(np.abs(f.position[:, 0] - 4.0) < 1e-9) >= 2

@@ -435,7 +435,8 @@ def test_free_swelling_under_pressure_is_a_uniform_stretch_from_a_scalar_root_fi
 TINY = ["--set", "domain.mesh_size=1.0", "--set", "trees.networks.supply.terminals=60",
         "--set", "trees.networks.drain.terminals=60", "--set", "trees.annealing.rounds=1",
         "--set", "homogenization.av_radius=5", "--set", "homogenization.r_thresh=0.3",
-        "--set", "perfusion.degree=1", "--set", "growth.t_end_h=4", "--set", "growth.output_times_h=[0, 4]"]
+        "--set", "perfusion.degree=1", "--set", "growth.t_end_h=4", "--set", "growth.output_times_h=[0, 4]",
+        "--set", "resection.inflow_factor=2"]
 
 
 @pytest.fixture(scope="module")

@@ -254,3 +254,34 @@ def test_terminals_and_sealed_ends_next_to_the_root():
     node1 = lambda p: np.all(np.isclose(np.asarray(p), [1.0, 0.0, 0.0]), axis=-1)
     with pytest.raises(ResectionError, match="^the cut leaves tree pv without an active terminal$"):
         resect_forest(g, node1, 1.0, ETA)
+
+
+def test_a_plane_cut_of_an_ellipsoid_is_clipped_capped_and_remeshed_to_the_exact_volume():
+    """Ellipsoid 10 x 8 x 6 mm cut by an oblique plane: the remnant's volume against the analytic cap formula,
+    the cut face flat with the analytic section area, every remnant centroid inside its healthy source cell
+    (barycentric coordinates by hand)."""
+    from liverstudy.mesh.cell_grid import boundary_faces
+    from liverstudy.resect.remesh import remeshed_remnant
+    a, b, c, h = 10.0, 8.0, 6.0, 0.6
+    healthy = meshgen.ellipsoid((a, b, c), h)
+    n = np.array([1.0, 0.3, -0.2]) / np.linalg.norm([1.0, 0.3, -0.2])
+    point, offset = np.array([1.7, 0.0, 0.0]), 0.4
+    s = math.sqrt((a * n[0]) ** 2 + (b * n[1]) ** 2 + (c * n[2]) ** 2)
+    d = (point @ n + offset) / s                          # the plane's distance in the unit-sphere image
+    exact = a * b * c * math.pi * (4 / 3 - (1 - d) ** 2 * (2 + d) / 3)
+    section = a * b * c * math.pi * (1 - d * d) / s
+    remnant, src = remeshed_remnant(healthy, point, n, offset, h)
+    assert remnant.volume() == pytest.approx(exact, rel=5e-3)
+    side = (remnant.points - point) @ n - offset
+    assert side.max() < 1e-9 * a
+    faces = boundary_faces(remnant.cells)
+    flat = np.all(np.abs(side[faces]) < 1e-9 * a, axis=1)
+    tri = remnant.points[faces[flat]]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    assert area == pytest.approx(section, rel=1e-2)
+    x = healthy.points[healthy.cells[src]]                # (m, 4, 3): the source tetrahedra
+    lam = np.linalg.solve(np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1)), (remnant.centroids() - x[:, 0])[..., None])
+    lam = np.concatenate([1 - lam[:, :, 0].sum(axis=1, keepdims=True), lam[:, :, 0]], axis=1)
+    assert lam.min() > -1e-9
+    with pytest.raises(ResectionError, match="removes the whole organ"):
+        remeshed_remnant(healthy, point, n, -20.0, h)

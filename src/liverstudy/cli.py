@@ -39,7 +39,7 @@ STEPS = {
                  "gmsh mesh of the domain: .msh plus .xdmf/.h5 for DOLFINx and ParaView, .json summary"),
     "trees": Step("trees.step", ("domain", "trees"), {"mesh": "mesh"},
                   "power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics)"),
-    "resect": Step("resect.step", ("resection",), {"mesh": "mesh", "trees": "trees"},
+    "resect": Step("resect.step", ("domain", "resection"), {"mesh": "mesh", "trees": "trees"},
                    "cut mesh and trees by resection.plane, orphans, redistributed flow: trees.nc, mesh.msh"),
     "homogenize": Step("homogenize.step", ("homogenization",), {"mesh": "mesh", "trees": "trees"},
                        "averaged permeabilities, perfusion coefficients, sources and sinks: homogenized.nc"),

@@ -226,6 +226,9 @@ def check_semantics(cfg: dict, where: str = "") -> None:
     plane = cfg["resection"]["plane"]
     if plane is not None and not any(plane["normal"]):
         problems.append("'resection.plane.normal' must not be zero")
+    if plane is not None and cfg["resection"]["vessel_response"] == "source_only":
+        problems.append("'resection.vessel_response' = source_only scales the inflow of the uncut organ: "
+                        "set 'resection.plane' to null or choose vasodilation / fixed_radius")
     g = cfg["growth"]
     if g["dt_h"] > g["t_end_h"]:
         problems.append(f"'growth.dt_h' = {g['dt_h']:g} is longer than 'growth.t_end_h' = {g['t_end_h']:g}")

@@ -309,6 +309,14 @@ properties:
         default: 0.0
         units: mm
         description: Shift of the cut plane along its normal (a scalar to sweep cut positions).
+      remesh:
+        type: boolean
+        default: true
+        description: >-
+          3D: mesh the remnant anew (gmsh, domain.mesh_size) inside the organ surface
+          clipped by the plane and capped, so the cut is a flat face; its cells map to the
+          healthy cells that hold their centroids. false, and always in 2D: keep the
+          healthy cells whose centroid is not removed (a staircase cut).
       inflow_factor:
         type: number
         exclusiveMinimum: 0

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 
-def _polydata(points: np.ndarray, triangles: np.ndarray):
+def polydata(points: np.ndarray, triangles: np.ndarray):
     from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
     from vtkmodules.vtkCommonCore import vtkPoints
     from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
@@ -28,7 +28,7 @@ def _polydata(points: np.ndarray, triangles: np.ndarray):
     return poly
 
 
-def _arrays(poly) -> tuple[np.ndarray, np.ndarray]:
+def polydata_arrays(poly) -> tuple[np.ndarray, np.ndarray]:
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     points = vtk_to_numpy(poly.GetPoints().GetData()).astype(float)
@@ -86,4 +86,4 @@ def level_set_surface(sdf: Callable[[np.ndarray], np.ndarray], lo, hi, spacing: 
         decimate.VolumePreservationOn()
         decimate.Update()
         poly = decimate.GetOutput()
-    return _arrays(poly)
+    return polydata_arrays(poly)

@@ -11,13 +11,15 @@ from ..io.provenance import attributes
 from ..logs import get_logger
 from ..trees.stats import to_markdown
 from .cut import ResectionError, cut_mesh, nothing_removed, plane_indicator, resect_forest
+from .remesh import remeshed_remnant
 
 log = get_logger("resect")
 
 
-def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
+def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
     """Cut the mesh and the trees by resection.plane, mark orphans, redistribute flow x resection.inflow_factor:
-    trees.nc (+ .vtp, table) and mesh.msh beside it."""
+    trees.nc (+ .vtp, table) and mesh.msh beside it. A 3D remnant is meshed anew along the clipped and capped
+    surface at domain.mesh_size (resection.remesh); its cells map to the healthy cells holding their centroids."""
     outs = ResectOutputs.at(out)
     m, forest, eta = mesh_and_forest(mesh, trees)
     plane = resection["plane"]
@@ -27,6 +29,10 @@ def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
     if plane is not None and len(kept_cells) == len(m.cells):
         raise ResectionError(f"resection.plane (point {plane['point']}, normal {plane['normal']}, offset "
                              f"{resection['offset']:g} mm) removes no cell of --mesh {mesh}: it misses the domain")
+    if plane is not None and m.dim == 3 and resection["remesh"]:
+        log.info("remeshing the remnant along the cut at mesh_size %g mm", domain["mesh_size"])
+        remnant, kept_cells = remeshed_remnant(m, plane["point"], plane["normal"], resection["offset"],
+                                               domain["mesh_size"])
     resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
                                   resection["vessel_response"])
     prov = attributes("resect", {"resection": resection})
@@ -37,7 +43,7 @@ def run(resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
         log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
                  r["tree"], r["N_vessel_before"], r["N_vessel"], r["N_term_before"], r["N_term"],
                  r["N_orphan"], r["N_sealed"], r["Q_perf"])
-    log.info("remnant mesh: %d of %d cells, measure %.6g (was %.6g)", len(remnant.cells), len(m.cells),
+    log.info("remnant mesh: %d cells (healthy %d), measure %.6g (was %.6g)", len(remnant.cells), len(m.cells),
              remnant.volume(), m.volume())
     return outs
 
