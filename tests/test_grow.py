@@ -1,5 +1,7 @@
 """Growth: the evolution law (closed forms), calibration, mechanics (stress-free growth, springs,
 manufactured solution) and the coupled loop (linearity at t = 0, monotone relief of hyperperfusion)."""
+import time
+
 import numpy as np
 import pytest
 import ufl
@@ -185,6 +187,51 @@ def _nonuniform_theta(mesh_np):
     return 1.0 + 0.45 * np.exp(-((x[:, 0] - 1.3) ** 2 + 2 * (x[:, 1] + 0.7) ** 2) / 4.0)
 
 
+def test_boundary_springs_on_a_translated_disk_by_hand(disk):
+    """A rigid translation c (stress free: theta = 1, p = 0) loads only the springs. Their force on the test
+    function v = e_x, by hand over the straight boundary edges: sum_e |e| [f(c . n) n_x + k_t (c - (c . n) n)_x]
+    with f the closed-form spring force and k_t = growth.tangential_stiffness x 2 alpha / u0."""
+    import dolfinx.fem.petsc
+    mesh_np, mesh = disk
+    alpha, u0, k_rel, c = 0.7, 0.35, 0.3, np.array([0.21, -0.13])
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=alpha, u0=u0, k_tangential=k_rel)
+    mech.u.x.array.reshape(-1, 2)[:] = c
+    b = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(mech.R_ufl))
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    got = b.getArray().reshape(-1, 2).sum(axis=0)               # v = e_x and v = e_y (partition of unity)
+    a_, b_ = mesh_np.points[mesh_np.facets[:, 0], :2], mesh_np.points[mesh_np.facets[:, 1], :2]
+    length = np.linalg.norm(b_ - a_, axis=1)
+    n = np.stack([(b_ - a_)[:, 1], -(b_ - a_)[:, 0]], axis=1) / length[:, None]
+    n *= np.sign(np.sum(n * (a_ + b_), axis=1))[:, None]      # outward: away from the disk's centre
+    uN = n @ c
+    t = np.tanh(uN / u0)
+    f = alpha * (t + (1 - t ** 2) * uN / u0)
+    k_t = k_rel * 2 * alpha / u0
+    want = np.sum(length[:, None] * (f[:, None] * n + k_t * (c - uN[:, None] * n)), axis=0)
+    assert np.allclose(got, want, rtol=1e-10, atol=1e-14)
+    assert np.abs(want).min() > 1e-3                            # both components are loaded
+
+
+def test_rigid_modes_are_orthonormal_rigid_motions_on_an_asymmetric_mesh():
+    """The near-null space handed to GAMG (and the null space removed from the residual) must be orthonormal
+    rigid motions: Gram matrix I and a zero symmetric gradient, on a skewed box where no symmetry helps."""
+    mesh = dolfinx.mesh.create_box(MPI.COMM_WORLD, [[0.0, 0.0, 0.0], [2.0, 1.0, 0.7]], [4, 3, 2])
+    x = mesh.geometry.x
+    x[:, 0] += 0.4 * x[:, 1] ** 2 + 0.3 * x[:, 2]
+    x[:, 1] += 0.2 * x[:, 0] * x[:, 2]
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.0, u0=1.0)
+    modes = mech.rigid_modes()
+    assert len(modes) == 6
+    gram = np.array([[v.dot(w) for w in modes] for v in modes])
+    assert np.allclose(gram, np.eye(6), atol=1e-12)
+    w = dolfinx.fem.Function(mech.V)
+    for v in modes:
+        w.x.array[:] = v.getArray()
+        eps = ufl.sym(ufl.grad(w))
+        assert cellwise.integral(mesh, ufl.inner(eps, eps), 2) < 1e-24
+    assert (mech.u.name, mech.theta.name) == ("displacement", "theta")    # the field names of growth.xdmf
+
+
 def test_newton_reports_its_iterations_and_the_true_residual(disk):
     """iterations = the linear solves Newton made (counted here); residual = ||R(u)|| assembled anew at the
     solution, below the stopping test; a converged state takes no iteration; max_it bounds the loop."""
@@ -246,15 +293,22 @@ def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the
             raise MechanicsError(f"mechanics Newton did not converge at time step {step}")
         info = real(self, step)
         self._last_theta = self.theta.x.array.copy()
+        passed.append(info)
         return info
 
+    passed = []
     mech._last_theta = mech.theta.x.array.copy()
     monkeypatch.setattr(Mechanics, "solve", fussy)
+    t0 = time.perf_counter()
     with caplog.at_level(logging.WARNING):
         info = mech.solve_growth(theta, step=7)
+    wall = time.perf_counter() - t0
     # 1 and 0.5 fail, 0.25 passes; 0.5 more fails, 0.25 passes; then 0.5 (fails), 0.25, and the last 0.25
     assert tried == [1.0, 0.5, 0.25, 0.5, 0.25, 0.5, 0.25, 0.25]
-    assert info.increments == 4
+    assert info.increments == len(passed) == 4
+    assert info.iterations == sum(p.iterations for p in passed) > 4       # Newton steps of all four pieces
+    assert (info.residual, info.null_modes) == (passed[-1].residual, passed[-1].null_modes)
+    assert sum(p.seconds for p in passed) <= info.seconds <= wall
     assert "time step 7: Newton failed from 0 to 1 of the growth increment" in caplog.text
     assert np.abs(mech.u.x.array - direct.u.x.array).max() < 1e-8
     assert np.array_equal(mech.theta.x.array, direct.theta.x.array)

@@ -88,7 +88,7 @@ class Mechanics:
         self.theta = dolfinx.fem.Function(V0, name="theta")
         self.theta.x.array[:] = 1.0
         self._theta_expr = self.theta if theta is None else theta    # a UFL expression in tests
-        self.p = dolfinx.fem.Function(V0, name="p_drive")       # replaced by set_pressure
+        self.p = dolfinx.fem.Function(V0)       # replaced by set_pressure
         self._p_expr = self.p
         self.E, self.nu, self.alpha, self.u0, self.k_tangential = E, nu, alpha, u0, k_tangential
         self.qd = quadrature_degree
@@ -101,9 +101,8 @@ class Mechanics:
         self._null = None
 
     # ---------------------------------------------------------------- forms
-    def F(self, u=None):
-        u = self.u if u is None else u
-        return ufl.Identity(self.mesh.geometry.dim) + ufl.grad(u)
+    def F(self):
+        return ufl.Identity(self.mesh.geometry.dim) + ufl.grad(self.u)
 
     def first_piola(self, F, theta, p):
         d = self.mesh.geometry.dim
