@@ -22,8 +22,9 @@ trees:
     drain:  {kind: drain,  terminals: 2000, root_pressure: 0.0, pressure_drop: 0.2, flow: 80.0}
 
 resection:
-  plane: null         # no cut: the disk is perturbed by doubling the supplying inflow
-  inflow_factor: 2.0
+  plane: null         # no cut: the disk is perturbed by doubling the supplying inflow,
+  inflow_factor: 2.0  # with trees and coefficients as they are (the paper: "the rest of the
+  vessel_response: source_only   # setup remains identical"): only the source doubles
 
 homogenization:
   av_radius: 1.0      # mm

@@ -25,6 +25,7 @@ trees:
 resection:
   plane: null
   inflow_factor: 2.0
+  vessel_response: source_only     # healthy coefficients, doubled source (the paper's perturbation)
 
 homogenization:
   av_radius: 1.0

@@ -44,7 +44,7 @@ BASE = {"domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
                   "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0, "root_pressure": 0.4},
                                "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}},
         "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},   # 60 terminals: coarse trees, wide AVs
-        "resection": {"inflow_factor": 2.0},
+        "resection": {"inflow_factor": 2.0, "vessel_response": "source_only"},
         "growth": {"t_end_h": 4.0, "output_times_h": [0.0, 4.0]},
         "perfusion": {"degree": 1}}
 
