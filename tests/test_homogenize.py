@@ -217,14 +217,21 @@ def test_source_only_perturbation_keeps_every_coefficient_and_scales_the_inflow(
     thresh = 0.5 * (f.radius[1] + f.radius[2:6].max())
     healthy = homogenize(mesh, f, 1.5, thresh, None, ETA)
     g, rows = resect_forest(f, nothing_removed, 1.7, ETA, vessel_response="source_only")
-    assert [r["Q_perf"] for r in rows] == [pytest.approx(8.0 * 1.7), 8.0] and rows[0]["N_term"] == 4
+    counts = {"N_vessel_before": 5, "N_vessel": 5, "N_term_before": 4, "N_term": 4, "N_orphan": 0, "N_removed": 0,
+              "N_sealed": 0}
+    assert rows == [{"tree": "supply", "kind": "supply", **counts, "Q_perf": pytest.approx(8.0 * 1.7)},
+                    {"tree": "drain", "kind": "drain", **counts, "Q_perf": 8.0}]
+    assert g.attrs == {"planar": 1, "resected": 1, "inflow_factor": 1.7, "vessel_response": "source_only",
+                       "source_factor": 1.7}
+    assert g.position is f.position and g.radius is f.radius and g.flow is f.flow      # the trees untouched
     c = homogenize(mesh, g, 1.5, thresh, None, ETA)
     for name in ("K_supply", "K_drain", "beta_supply", "beta_drain", "beta_out", "p_out", "sink_rate"):
         assert np.array_equal(getattr(c, name), getattr(healthy, name)), name
     assert np.allclose(c.source_in, 1.7 * healthy.source_in, rtol=1e-15, atol=0)
     assert np.sum(c.source_in * c.cell_volume) == pytest.approx(1.7 * 8.0, rel=1e-12)
     assert abs(c.attrs["mass_balance_in_relative"]) < 1e-12 and c.attrs["source_factor"] == 1.7
-    with pytest.raises(ResectionError, match="source_only .* needs resection.plane: null"):
+    with pytest.raises(ResectionError, match="^resection.vessel_response = source_only scales the inflow of the "
+                                             "uncut organ: it needs resection.plane: null$"):
         resect_forest(f, plane_indicator([0, 0.5, 0], [0, 1, 0]), 1.7, ETA, vessel_response="source_only")
 
 
