@@ -104,6 +104,23 @@ def test_remodelling_a_resected_forest_keeps_sealed_ends_dry_and_orphans_inactiv
     assert g.active.tolist() == cut.active.tolist() and g.flow[3] == 0.0 and g.radius[3] == cut.radius[3]
 
 
+def test_two_orphans_below_one_removed_branch_restart_on_the_cut():
+    """0 -> 1 -> {2 (kept terminal), 3 (removed at x > 2) -> {4, 5} (kept terminals)}: one stump at (2, 0) and one
+    orphan top per kept child, at (2, -2/3) and (2, 1), each the parent of its orphan."""
+    x = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [3, 0, 0], [1.5, -1, 0], [1.5, 1.5, 0]], float)
+    parent = np.array([-1, 0, 1, 1, 3, 3])
+    info = TreeInfo("pv", "supply", root_pressure=0.4, pressure_drop=0.2, flow=3.0, n_terminals=3)
+    flow, radius, pressure = forest_hydraulics(x, parent, np.zeros(6, np.int64), [info], ETA)
+    f = Forest(position=x, parent=parent, tree=np.zeros(6, np.int64), radius=radius, flow=flow, pressure=pressure,
+               active=np.ones(6, bool), trees=(info,))
+    out, (row,) = resect_forest(f, plane_indicator([2.0, 0, 0], [1.0, 0, 0]), inflow_factor=1.0, eta=ETA)
+    assert out.parent.tolist() == [-1, 0, 1, 6, 7, 1, -1, -1]
+    assert np.allclose(out.position[5:], [[2, 0, 0], [2, -2 / 3, 0], [2, 1, 0]], rtol=0, atol=1e-14)
+    assert out.active.tolist() == [True, True, True, False, False, True, False, False]
+    assert np.array_equal(out.radius[[3, 4, 5]], f.radius[[4, 5, 3]]) and np.isnan(out.radius[6:]).all()
+    assert (row["N_term"], row["N_sealed"], row["N_orphan"], row["N_removed"]) == (1, 1, 2, 1)
+
+
 def _two_tree_forest():
     """Supply 0 -> 1 -> {2 -> 7, 3 -> {6, 4 -> 5}, 8}, a piece 9 -> 10 orphaned by an earlier cut, and a
     drain 11 -> {12, 13}; radii by hand (not Murray), attrs of a generated forest."""
@@ -250,6 +267,11 @@ def test_terminals_and_sealed_ends_next_to_the_root():
     assert np.allclose(out.position[3:], [[2.0, -1.0, 0.0], [2.0, -1.5, 0.0]], rtol=0, atol=1e-14)
     assert out.flow[1:].tolist() == [4.5, 0.0, 0.0, 0.0] and out.pressure[2] == out.pressure[0]
     assert out.radius[1] == pytest.approx((4.5 * 8 * ETA / math.pi * math.sqrt(2) / 0.2) ** 0.25, rel=1e-12)
+    # a vessel leaving the root crosses the cut: y > 0.5 takes terminal 1 and leaves a stump at (0.5, 0.5)
+    top, (row,) = resect_forest(f, plane_indicator([0.0, 0.5, 0.0], [0.0, 1.0, 0.0]), inflow_factor=1.0, eta=ETA)
+    assert top.parent.tolist() == [-1, 0, 1, 1, 0] and top.active.all()          # kept 0, 2, 3, 4; the stump
+    assert np.allclose(top.position[4], [0.5, 0.5, 0.0], rtol=0, atol=1e-14)
+    assert (row["N_term"], row["N_sealed"], row["N_removed"], row["N_orphan"]) == (2, 1, 1, 0)
     g = _two_tree_forest()
     node1 = lambda p: np.all(np.isclose(np.asarray(p), [1.0, 0.0, 0.0]), axis=-1)
     with pytest.raises(ResectionError, match="^the cut leaves tree pv without an active terminal$"):

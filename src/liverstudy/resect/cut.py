@@ -83,7 +83,7 @@ def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
 
     A vessel from a kept node into the removed region ends at a new node on the cut (a sealed end);
     a vessel coming out of it starts at a new node on the cut with parent -1 (the top of an orphan).
-    Returns position, parent, tree, radius, the old index of each kept node and the stump mask.
+    Returns position, parent, tree, radius and the old index of each kept node.
     """
     seg = f.parent >= 0
     into = np.flatnonzero(seg & gone & ~gone[np.maximum(f.parent, 0)])        # kept parent, removed child
@@ -92,7 +92,6 @@ def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
     k = len(keep)
     new_index = np.full(f.n_nodes, -1, dtype=np.int64)
     new_index[keep] = np.arange(k)
-    stumps = k + np.arange(len(into))
     tops = k + len(into) + np.arange(len(out_of))
     position = np.concatenate([f.position[keep],
                                crossing_points(f.position[f.parent[into]], f.position[into], removed),
@@ -102,9 +101,7 @@ def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
     parent[new_index[out_of]] = tops
     tree = np.concatenate([f.tree[keep], f.tree[into], f.tree[out_of]])
     radius = np.concatenate([f.radius[keep], f.radius[into], np.full(len(out_of), np.nan)])
-    stump = np.zeros(len(parent), bool)
-    stump[stumps] = True
-    return position, parent, tree, radius, keep, stump
+    return position, parent, tree, radius, keep
 
 
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,
@@ -126,7 +123,7 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
     for r in np.flatnonzero(f.parent < 0):
         if gone[r] and f.active[r]:
             raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name}")
-    x, parent, tree, radius, keep, stump = _split_at_the_cut(f, gone, removed)
+    x, parent, tree, radius, keep = _split_at_the_cut(f, gone, removed)
     n = len(parent)
     was_leaf = (np.bincount(f.parent[f.parent >= 0], minlength=f.n_nodes) == 0) & (f.parent >= 0)
     was_root = np.zeros(n, bool)
