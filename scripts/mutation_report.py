@@ -69,26 +69,26 @@ def main() -> None:
     equivalent = read_equivalent(ROOT / "tests" / "mutation" / "equivalent.txt")
     scope_file = ROOT / "tests" / "mutation" / "out-of-scope.txt"
     out_of_scope = read_equivalent(scope_file) if scope_file.exists() else {}
-    rows, open_mutants, scoped = {}, [], Counter()
+    rows, open_mutants, scoped, killed_equivalent = {}, [], Counter(), []
     for name, st in sorted(status.items()):
         module = name.rsplit(".", 1)[0]
         c = rows.setdefault(module, Counter())
         c["mutants"] += 1
         if st == "not checked":
             c["not checked"] += 1
-        elif name in equivalent:
-            c["equivalent"] += 1
-            if st == "killed":
-                c["equivalent but killed"] += 1
         elif st in ("killed", "timeout", "segfault", "caught by type check"):      # a crash fails the tests too
             c["killed"] += 1
+            if name in equivalent:
+                killed_equivalent.append(name)
+        elif name in equivalent:
+            c["equivalent"] += 1
         elif pattern := next((p for p in out_of_scope if fnmatch.fnmatchcase(name, p)), None):
             c["out of scope"] += 1
             scoped[pattern] += 1
         else:
             c["survived" if st == "survived" else "no tests" if st == "no tests" else "other"] += 1
             open_mutants.append(name)
-    stale = sorted(n for n in equivalent if n not in status)
+    stale = sorted([n for n in equivalent if n not in status] + killed_equivalent)
     table = {}
     for module, c in rows.items():
         checked = c["mutants"] - c["not checked"]

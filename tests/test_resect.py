@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from liverstudy.mesh import generate as meshgen
-from liverstudy.resect.cut import ResectionError, cut_mesh, plane_indicator, resect_forest
+from liverstudy.resect.cut import ResectionError, cut_mesh, nothing_removed, plane_indicator, resect_forest
 from liverstudy.trees.forest import Forest, TreeInfo
 from liverstudy.trees.hydraulics import forest_hydraulics
 from liverstudy.trees.remodel import remodel_forest
@@ -214,6 +214,13 @@ def test_with_vasodilation_every_active_terminal_is_at_the_tree_pressure_drop():
             assert out.radius[node] ** 3 == pytest.approx(np.sum(out.radius[kids] ** 3), rel=1e-12)
     assert sum(out.flow[(out.parent >= 0) & (out.tree == 0) & (out.parent == 0)]) == pytest.approx(1.3 * 0.9)
     assert rows[0]["N_term"] >= 1 and len(keep) < f.n_nodes
+
+
+def test_source_only_counts_every_tree_by_itself():
+    f = _two_tree_forest()
+    out, rows = resect_forest(f, nothing_removed, 1.3, ETA, vessel_response="source_only")
+    assert [(r["N_vessel"], r["N_term"], r["Q_perf"]) for r in rows] == [(9, 5, pytest.approx(1.17)), (2, 2, 0.5)]
+    assert out.attrs["source_factor"] == 1.3 and out.parent is f.parent
 
 
 def test_plane_indicator_normalises_the_normal_and_keeps_the_plane():

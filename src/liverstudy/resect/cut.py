@@ -198,10 +198,10 @@ def _source_only(f: Forest, gone: np.ndarray, inflow_factor: float) -> tuple[For
         raise ResectionError("resection.vessel_response = source_only scales the inflow of the uncut organ: "
                              "it needs resection.plane: null")
     rows = []
+    terminal_tree = f.tree[f.terminals()]
     for i, t in enumerate(f.trees):
-        mine = f.tree == i
-        n_seg = int(np.sum(mine & (f.parent >= 0)))
-        n_term = int(np.sum(mine & (f.n_children() == 0) & (f.parent >= 0)))
+        n_seg = len(f.segments(tree=i))
+        n_term = int(np.sum(terminal_tree == i))
         factor = inflow_factor if t.kind == "supply" else 1.0
         rows.append({"tree": t.name, "kind": t.kind, "N_vessel_before": n_seg, "N_vessel": n_seg,
                      "N_term_before": n_term, "N_term": n_term, "N_orphan": 0, "N_removed": 0, "N_sealed": 0,
