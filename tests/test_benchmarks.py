@@ -57,6 +57,7 @@ def test_disk_benchmark_runs_a_tiny_study(tmp_path):
                      "networks": {"supply": {"kind": "supply", "terminals": 60, "flow": 80.0,
                                              "root_pressure": 0.4},
                                   "drain": {"kind": "drain", "terminals": 60, "flow": 80.0}}},
+           "resection": {"inflow_factor": 2.0, "vessel_response": "source_only"},   # the paper's disk perturbation
            "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},
            "perfusion": {"degree": 1},
            "growth": {"k_plus": 0.01, "t_end_h": 10.0, "output_times_h": [0.0, 10.0]}}
