@@ -25,14 +25,15 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     plane = resection["plane"]
     removed = nothing_removed if plane is None else \
         plane_indicator(plane["point"], plane["normal"], resection["offset"])
-    remnant, kept_cells = cut_mesh(m, removed)
-    if plane is not None and len(kept_cells) == len(m.cells):
+    if plane is not None and not removed(m.centroids()).any():
         raise ResectionError(f"resection.plane (point {plane['point']}, normal {plane['normal']}, offset "
                              f"{resection['offset']:g} mm) removes no cell of --mesh {mesh}: it misses the domain")
     if plane is not None and m.dim == 3 and resection["remesh"]:
         log.info("remeshing the remnant along the cut at mesh_size %g mm", domain["mesh_size"])
         remnant, kept_cells = remeshed_remnant(m, plane["point"], plane["normal"], resection["offset"],
                                                domain["mesh_size"])
+    else:
+        remnant, kept_cells = cut_mesh(m, removed)
     resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
                                   resection["vessel_response"])
     prov = attributes("resect", {"resection": resection})
