@@ -314,3 +314,48 @@ def test_a_plane_cut_of_an_ellipsoid_is_clipped_capped_and_remeshed_to_the_exact
     assert lam.min() > -1e-9
     with pytest.raises(ResectionError, match="removes the whole organ"):
         remeshed_remnant(healthy, point, n, -20.0, h)
+
+
+def _kept_volume(mesh, point, n):
+    """Exact volume of {(x - point) . n <= 0} in a tetrahedral mesh: whole tetrahedra plus, for those the plane
+    crosses, the convex hull (scipy's qhull) of their kept vertices and edge crossings."""
+    from scipy.spatial import ConvexHull
+    x = mesh.points[mesh.cells]
+    d = (x - point) @ n
+    vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6
+    total = vol[(d <= 0).all(axis=1)].sum()
+    for xt, dt in zip(x[(d > 0).any(axis=1) & (d < 0).any(axis=1)], d[(d > 0).any(axis=1) & (d < 0).any(axis=1)]):
+        pts = [xt[i] for i in range(4) if dt[i] <= 0]
+        pts += [xt[i] + dt[i] / (dt[i] - dt[j]) * (xt[j] - xt[i]) for i in range(4) for j in range(i + 1, 4)
+                if dt[i] * dt[j] < 0]
+        total += ConvexHull(np.array(pts)).volume
+    return total
+
+
+@pytest.mark.parametrize("point, normal", [((11.0, 0.0, 0.0), (1.0, 0.0, 0.0)),       # three cap loops
+                                           ((0.0, 0.0, 0.0), (1.0, 0.3, 0.1)),        # saddles near the plane
+                                           ((40.0, 0.0, 0.0), (1.0, 0.0, 0.2))])
+def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_elsewhere(point, normal):
+    """The remnant of a creased, segmented-looking liver (mesh_size 6) keeps the healthy boundary mesh, has a
+    flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, and lies inside the healthy mesh."""
+    from test_mesh import _creased_liver
+
+    from liverstudy.mesh.cell_grid import CellGrid, boundary_faces
+    from liverstudy.resect.remesh import remeshed_remnant
+    s = _creased_liver()
+    healthy = meshgen.from_surface(s.points, s.triangles, 6.0, name="creased")
+    n = np.asarray(normal) / np.linalg.norm(normal)
+    remnant, src = remeshed_remnant(healthy, np.asarray(point), n, 0.0, 6.0)
+    assert remnant.volume() == pytest.approx(_kept_volume(healthy, np.asarray(point), n), rel=5e-3)
+    side = (remnant.points - point) @ n
+    assert side.max() < 1e-9
+    faces = boundary_faces(remnant.cells)
+    on_cut = np.all(np.abs(side[faces]) < 1e-9, axis=1)
+    rest = remnant.points[faces[~on_cut]]
+    healthy_pts = healthy.points[np.unique(boundary_faces(healthy.cells))]
+    from scipy.spatial import cKDTree
+    moved = cKDTree(healthy_pts).query(rest.reshape(-1, 3))[0] > 1e-9
+    assert moved.mean() < 0.02                          # only nodes at the cut line are new
+    assert (CellGrid.from_mesh(healthy).locate(remnant.centroids()) == src).all()
+    x = remnant.points[remnant.cells]
+    assert np.linalg.det(x[:, 1:] - x[:, :1]).min() > 1e-6 * 6.0**3

@@ -16,6 +16,7 @@ from ..io.growth_files import write_growth
 from ..io.dolfinx_mesh import read_dolfinx_mesh
 from ..io.inputs import InputError, mesh_and_forest, source_cells
 from ..io.layout import GrowOutputs
+from ..io.mesh_files import read_summary
 from ..io.perfusion_files import read_perfusion
 from ..io.provenance import attributes
 from ..logs import get_logger, quiet_other_ranks
@@ -31,10 +32,17 @@ def healthy_reference(reference: Path, mesh: Path, cell_volume: np.ndarray) -> t
     """q_supply [1/s] and p_micro [kPa] of the healthy perfusion at the cells this mesh came from."""
     ref = read_perfusion(reference)
     src = source_cells(mesh, len(cell_volume))
-    if "q_supply" not in ref or src.max(initial=-1) >= ref.sizes.get("cell", 0):
-        raise InputError(f"--reference {reference}: no q_supply for the {src.max() + 1} source cells of "
-                         f"--mesh {mesh} (perfusion file of another mesh?)")
-    if np.abs(ref["cell_volume"].values[src] - cell_volume).max() > 1e-9 * cell_volume.max():
+    summary = read_summary(mesh)
+    n_ref = ref.sizes.get("cell", 0)
+    if "q_supply" not in ref or src.max(initial=-1) >= n_ref or summary.get("source_n_cells", n_ref) != n_ref:
+        wanted = summary.get("source_n_cells", src.max() + 1)
+        raise InputError(f"--reference {reference}: no q_supply for the {wanted} source cells of --mesh {mesh} "
+                         "(perfusion file of another mesh?)")
+    if summary.get("remeshed"):
+        same = abs(ref["cell_volume"].values.sum() - summary["source_measure"]) <= 1e-9 * summary["source_measure"]
+    else:
+        same = np.abs(ref["cell_volume"].values[src] - cell_volume).max() <= 1e-9 * cell_volume.max()
+    if not same:
         raise InputError(f"--reference {reference}: cell volumes differ from --mesh {mesh}'s source cells "
                          "(perfusion file of another mesh)")
     return ref["q_supply"].values[src], ref["p_micro"].values[src]

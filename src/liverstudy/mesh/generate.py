@@ -187,6 +187,75 @@ def _remesh_body(points, triangles, mesh_size, optimize, name, angle_deg) -> Mes
         return _mesh(3, optimize)
 
 
+def fill_surface(points: np.ndarray, triangles: np.ndarray, optimize: bool = True, name: str = "surface") -> Mesh:
+    """Tetrahedra inside one closed triangulated body whose triangles are kept as the boundary mesh (no
+    reparametrisation, so the triangles must already have the wanted size and shape)."""
+    points = np.asarray(points, dtype=float)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    check_closed_manifold(points, triangles, name)
+    edges = np.linalg.norm(points[triangles] - points[np.roll(triangles, 1, axis=1)], axis=2)
+    with _gmsh(name, float(edges.max())):
+        surf = gmsh.model.addDiscreteEntity(2)
+        gmsh.model.mesh.addNodes(2, surf, np.arange(1, len(points) + 1).tolist(), points.ravel().tolist())
+        gmsh.model.mesh.addElementsByType(surf, 2, [], (triangles.ravel() + 1).tolist())
+        vol = gmsh.model.geo.addVolume([gmsh.model.geo.addSurfaceLoop([surf])])
+        gmsh.model.geo.synchronize()
+        gmsh.model.addPhysicalGroup(3, [vol], 1)
+        return _mesh(3, optimize)
+
+
+def planar_region(loops: list[np.ndarray], mesh_size: float, name: str = "planar region"
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (points (n, 2), triangles (m, 3)) of the plane region bounded by closed polygons ``loops``
+    ((k, 2) each, counter-clockwise around the region, clockwise around its holes) at ``mesh_size`` [mm];
+    the polygons' vertices are the first points, in order, and no node is added on their edges."""
+    area = [0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])) for p in loops]
+    outer = [i for i, a in enumerate(area) if a > 0]
+    if not outer:
+        raise MeshingError(f"{name}: no counter-clockwise boundary loop")
+    owner = {}
+    for i in (i for i, a in enumerate(area) if a <= 0):
+        inside = [o for o in outer if _inside_polygon(loops[i][0], loops[o])]
+        if not inside:
+            raise MeshingError(f"{name}: a hole outside every boundary loop")
+        owner.setdefault(min(inside, key=lambda o: area[o]), []).append(i)
+    first = np.cumsum([0] + [len(p) for p in loops])
+    with _gmsh(name, mesh_size):
+        geo = gmsh.model.geo
+        curve_loops = []
+        for k, p in enumerate(loops):
+            tags = [geo.addPoint(u, v, 0.0, mesh_size, tag=int(first[k] + j + 1)) for j, (u, v) in enumerate(p)]
+            lines = [geo.addLine(a, b) for a, b in zip(tags, tags[1:] + tags[:1])]
+            for line in lines:
+                geo.mesh.setTransfiniteCurve(line, 2)
+            curve_loops.append(geo.addCurveLoop(lines))
+        for o in outer:
+            geo.addPlaneSurface([curve_loops[o]] + [curve_loops[i] for i in owner.get(o, [])])
+        geo.synchronize()
+        gmsh.option.setNumber("Mesh.Algorithm", 6)
+        gmsh.model.mesh.generate(2)
+        fixed = {int(gmsh.model.mesh.getNodes(0, t)[0][0]): t - 1 for _, t in gmsh.model.getEntities(0)}
+        curves = gmsh.model.getEntities(1)
+        if any(len(gmsh.model.mesh.getNodes(1, t, includeBoundary=False)[0]) for _, t in curves):
+            raise MeshingError(f"{name}: gmsh added nodes on the boundary loops")
+        node_tags, coords, _ = gmsh.model.mesh.getNodes(2, -1, includeBoundary=False)
+        tris = np.concatenate([gmsh.model.mesh.getElementsByType(2, t)[1] for _, t in gmsh.model.getEntities(2)])
+    n_fixed = int(first[-1])
+    index = dict(fixed)
+    index.update({int(t): n_fixed + i for i, t in enumerate(node_tags)})
+    pts = np.concatenate([np.concatenate(loops), coords.reshape(-1, 3)[:, :2]])
+    return pts, np.array([index[int(t)] for t in tris], np.int64).reshape(-1, 3)
+
+
+def _inside_polygon(q: np.ndarray, poly: np.ndarray) -> bool:
+    """Whether the point q (2,) is inside the closed polygon (k, 2) (even-odd rule)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    crosses = (a[:, 1] > q[1]) != (b[:, 1] > q[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a[:, 0] + (q[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.sum(crosses & (x > q[0])) % 2)
+
+
 def liver(scale: float, mesh_size: float, optimize: bool = True) -> Mesh:
     """The anatomical organ of :mod:`liverstudy.mesh.liver`, its level set sampled finer than mesh_size."""
     from .surface_clean import prepare_surface

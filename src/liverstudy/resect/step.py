@@ -28,7 +28,8 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     if plane is not None and not removed(m.centroids()).any():
         raise ResectionError(f"resection.plane (point {plane['point']}, normal {plane['normal']}, offset "
                              f"{resection['offset']:g} mm) removes no cell of --mesh {mesh}: it misses the domain")
-    if plane is not None and m.dim == 3 and resection["remesh"]:
+    remeshed = plane is not None and m.dim == 3 and resection["remesh"]
+    if remeshed:
         log.info("remeshing the remnant along the cut at mesh_size %g mm", domain["mesh_size"])
         remnant, kept_cells = remeshed_remnant(m, plane["point"], plane["normal"], resection["offset"],
                                                domain["mesh_size"])
@@ -38,7 +39,9 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
                                   resection["vessel_response"])
     prov = attributes("resect", {"resection": resection})
     write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
-    extra = {"source_cells": kept_cells.tolist(), "domain_hash": read_summary(mesh).get("domain_hash")}
+    extra = {"source_cells": kept_cells.tolist(), "source_n_cells": len(m.cells), "source_measure": m.volume(),
+             "remeshed": remeshed,
+             "domain_hash": read_summary(mesh).get("domain_hash")}
     write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra=extra)
     for r in rows:
         log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
