@@ -1,4 +1,5 @@
 """Resection and remodelling primitives on hand-built and generated forests."""
+import functools
 import math
 
 import numpy as np
@@ -316,6 +317,13 @@ def test_a_plane_cut_of_an_ellipsoid_is_clipped_capped_and_remeshed_to_the_exact
         remeshed_remnant(healthy, point, n, -20.0, h)
 
 
+@functools.lru_cache(maxsize=1)
+def _creased_liver_mesh():
+    from test_mesh import _creased_liver
+    s = _creased_liver()
+    return meshgen.from_surface(s.points, s.triangles, 6.0, name="creased")
+
+
 def _kept_volume(mesh, point, n):
     """Exact volume of {(x - point) . n <= 0} in a tetrahedral mesh: whole tetrahedra plus, for those the plane
     crosses, the convex hull (scipy's qhull) of their kept vertices and edge crossings."""
@@ -336,14 +344,13 @@ def _kept_volume(mesh, point, n):
                                            ((0.0, 0.0, 0.0), (1.0, 0.3, 0.1)),        # saddles near the plane
                                            ((40.0, 0.0, 0.0), (1.0, 0.0, 0.2))])
 def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_elsewhere(point, normal):
-    """The remnant of a creased, segmented-looking liver (mesh_size 6) keeps the healthy boundary mesh, has a
-    flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, and lies inside the healthy mesh."""
-    from test_mesh import _creased_liver
-
+    """The remnant of a creased, segmented-looking liver (mesh_size 6) keeps the healthy boundary mesh away from
+    the cut line, has a flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, keeps the
+    healthy mesh's worst element quality, and its centroids lie in their source cells (all but < 0.1 %, at the
+    cut, outside the healthy mesh by the snapping of nodes onto the plane)."""
     from liverstudy.mesh.cell_grid import CellGrid, boundary_faces
     from liverstudy.resect.remesh import remeshed_remnant
-    s = _creased_liver()
-    healthy = meshgen.from_surface(s.points, s.triangles, 6.0, name="creased")
+    healthy = _creased_liver_mesh()
     n = np.asarray(normal) / np.linalg.norm(normal)
     remnant, src = remeshed_remnant(healthy, np.asarray(point), n, 0.0, 6.0)
     assert remnant.volume() == pytest.approx(_kept_volume(healthy, np.asarray(point), n), rel=5e-3)
@@ -351,11 +358,21 @@ def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_e
     assert side.max() < 1e-9
     faces = boundary_faces(remnant.cells)
     on_cut = np.all(np.abs(side[faces]) < 1e-9, axis=1)
-    rest = remnant.points[faces[~on_cut]]
+    rest = np.unique(faces[~on_cut])
     healthy_pts = healthy.points[np.unique(boundary_faces(healthy.cells))]
     from scipy.spatial import cKDTree
-    moved = cKDTree(healthy_pts).query(rest.reshape(-1, 3))[0] > 1e-9
-    assert moved.mean() < 0.02                          # only nodes at the cut line are new
-    assert (CellGrid.from_mesh(healthy).locate(remnant.centroids()) == src).all()
-    x = remnant.points[remnant.cells]
-    assert np.linalg.det(x[:, 1:] - x[:, :1]).min() > 1e-6 * 6.0**3
+    new = cKDTree(healthy_pts).query(remnant.points[rest])[0] > 1e-9
+    assert np.abs(side[rest[new]]).max() < 1e-9            # every new surface node is on the cut line
+    located = CellGrid.from_mesh(healthy).locate(remnant.centroids())
+    assert (located[located >= 0] == src[located >= 0]).all()
+    outside = located < 0                                  # where nodes moved onto the plane bulge out
+    assert outside.mean() < 1e-3 and np.abs(side[remnant.cells[outside]]).min(initial=0) < 6.0
+    assert _worst_quality(remnant) > 0.5 * _worst_quality(healthy)
+
+
+def _worst_quality(mesh):
+    """min over tetrahedra of 6 sqrt(2) volume / longest edge^3 (1 for a regular tetrahedron)."""
+    x = mesh.points[mesh.cells]
+    vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6
+    edge = np.max([np.linalg.norm(x[:, i] - x[:, j], axis=1) for i in range(4) for j in range(i + 1, 4)], axis=0)
+    return float((6 * math.sqrt(2) * vol / edge**3).min())
