@@ -7,7 +7,10 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from ..analysis.growth_figures import plot_growth, q_table
+from ..analysis.growth_figures import plot_growth, plot_regrowth_histograms, q_table
+from ..analysis.regrowth_summary import summary_rows
+from ..analysis.regrowth_summary import to_csv as summary_csv
+from ..analysis.regrowth_summary import to_markdown as summary_markdown
 from ..fem import compat
 from ..io.atomic import atomic_outputs
 from ..io.coefficients_files import load_coefficients
@@ -48,10 +51,11 @@ def healthy_reference(reference: Path, mesh: Path, cell_volume: np.ndarray) -> t
     return ref["q_supply"].values[src], ref["p_micro"].values[src]
 
 
-def run(growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Path, reference: Path,
+def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Path, reference: Path,
         out: Path) -> GrowOutputs:
     """Poroelastic growth driven by hyperperfusion against the healthy reference: growth.nc
-    (+ .xdmf, PNGs, q_supply table, remodelled trees)."""
+    (+ .xdmf, PNGs, q_supply table, summary against the full organ, remodelled trees); on the built-in
+    liver the summary shows the paper's values beside ours."""
     comm = MPI.COMM_WORLD
     quiet_other_ranks(comm)
     g = growth
@@ -99,6 +103,11 @@ def run(growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Pa
             write_growth(gds, tmp.growth)
             plot_growth(gds, tmp.volume_png, tmp.theta_png, tmp.histograms_png)
             tmp.q_table.write_text(q_table(gds))
+            healthy = read_perfusion(reference)
+            rows = summary_rows(gds, healthy)
+            plot_regrowth_histograms(gds, healthy, tmp.regrowth_histograms_png, g["histogram_bins"])
+            tmp.summary.write_text(summary_markdown(rows, with_paper=domain["kind"] == "liver"))
+            tmp.summary_csv.write_text(summary_csv(rows))
     v = hist.volume
     log.info("grew from %.6g to %.6g (x%.4f) in %.1f s (%.2f s per step)", mesh_np.volume(), v[-1],
              v[-1] / mesh_np.volume(), time.perf_counter() - t0, float(np.mean(hist.step_seconds)))

@@ -99,12 +99,15 @@ class PerfuseOutputs(StepOutputs):
 
 @dataclass(frozen=True)
 class GrowOutputs(StepOutputs):
-    """growth.nc, the XDMF time series, PNGs, the q_supply table and a folder of remodelled forests."""
+    """growth.nc, the XDMF time series, PNGs, the q_supply table, the regrowth summary (Markdown, CSV) and a
+    folder of remodelled forests."""
 
     MAIN: ClassVar[str] = "growth.nc"
     NAMES: ClassVar[dict[str, str]] = {"growth": "{stem}.nc", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
                                        "volume_png": "{stem}-volume.png", "theta_png": "{stem}-theta.png",
                                        "histograms_png": "{stem}-histograms.png", "q_table": "{stem}-q_supply.md",
+                                       "regrowth_histograms_png": "{stem}-regrowth-histograms.png",
+                                       "summary": "{stem}-summary.md", "summary_csv": "{stem}-summary.csv",
                                        "remodelled": "remodelled-trees"}
     DIRECTORIES: ClassVar[tuple[str, ...]] = ("remodelled",)
     growth: Path
@@ -114,6 +117,9 @@ class GrowOutputs(StepOutputs):
     theta_png: Path
     histograms_png: Path
     q_table: Path
+    regrowth_histograms_png: Path
+    summary: Path
+    summary_csv: Path
     remodelled: Path
 
     def remodelled_forest(self, t_h: float) -> Path:
