@@ -147,3 +147,28 @@ def test_strings_from_the_command_line_are_yaml_where_the_key_wants_no_string():
     assert cfg["growth"]["t_end_h"] == 20 and cfg["growth"]["output_times_h"] == [0, 10]
     assert cfg["growth"]["k_plus"] == pytest.approx(1e-3) and cfg["domain"]["optimize"] is False
     assert cfg["study"]["name"] == "123"           # a string key keeps its text
+
+
+def test_the_liver_config_holds_the_papers_parameters():
+    """config/liver.yaml against the paper's tables (full-liver trees, growth) and its own r_thresh rule; every
+    shipped config resolves against the schema."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "config"
+    for f in sorted(root.glob("*.yaml")):
+        lsconfig.load(str(f))
+    cfg = lsconfig.load(str(root / "liver.yaml"))
+    nets = cfg["trees"]["networks"]
+    got = {k: (v["kind"], v["flow"], v["pressure_drop"], v["root_pressure"] - v["pressure_drop"])
+           for k, v in nets.items()}
+    assert got == {"hepatic_artery": ("supply", 4000.0, 1.176, pytest.approx(0.1)),
+                   "portal_vein": ("supply", 16000.0, 0.217, pytest.approx(0.1)),
+                   "hepatic_vein": ("drain", 20000.0, 0.045, -0.045)}
+    n = {v["terminals"] for v in nets.values()}.pop()
+    assert cfg["homogenization"]["r_thresh"] == pytest.approx(0.2 * (890782 / n) ** (1 / 3), rel=1e-3)
+    g = cfg["growth"]
+    keys = ("E", "nu", "alpha", "k_plus", "m_plus", "theta_plus", "dt_h", "t_end_h")
+    assert tuple(g[k] for k in keys) == (5.0, 0.35, 5e-3, 0.01, 1.0, 2.0, 15.0, 300.0)
+    assert g["output_times_h"] == [0.0, 45.0, 150.0, 300.0] and cfg["homogenization"]["av_radius"] == 5.0
+    from liverstudy.mesh.liver import SIZE, UMBILICAL_X
+    assert cfg["resection"]["plane"]["point"][0] == pytest.approx(UMBILICAL_X * SIZE)
+    assert cfg["resection"]["inflow_factor"] == 1.0 and cfg["resection"]["vessel_response"] == "vasodilation"

@@ -1,5 +1,6 @@
 """Growth: the evolution law (closed forms), calibration, mechanics (stress-free growth, springs,
 manufactured solution) and the coupled loop (linearity at t = 0, monotone relief of hyperperfusion)."""
+import math
 import time
 
 import numpy as np
@@ -594,3 +595,40 @@ def test_displacement_at_points_is_the_fe_field_inside_and_the_nearest_dof_outsi
     nodes = mesh.geometry.x[:, :d]
     nearest = nodes[np.argmin(np.linalg.norm(nodes[None] - far[:, None, :d], axis=2), axis=1)]
     assert np.abs(u_at(far)[:, :d] - (nearest @ A.T + b)).max() < 1e-12
+
+
+def test_the_regrowth_summary_by_hand():
+    """Four cells (the last on the boundary), two output times: the full row over the healthy mesh, volume
+    shares, interior volume-weighted q statistics, theta and the orphaned volume, all by hand; the paper's
+    values in brackets only when asked for."""
+    import xarray as xr
+
+    from liverstudy.analysis.regrowth_summary import summary_rows, to_csv, to_markdown
+    ref = xr.Dataset({"q_supply": ("cell", [2e-3, 4e-3, 7e-3, 9e-3, 50e-3]),
+                      "cell_volume": ("cell", [1.0, 3.0, 2.0, 2.0, 2.0]),
+                      "on_boundary": ("cell", [False, False, False, False, True])})
+    v0 = np.array([1.5, 2.5, 2.0, 1.0])
+    g = xr.Dataset({"q_supply": (("time_h", "cell"), [[0.1e-3, 6e-3, 9e-3, 1.0], [0.3e-3, 5e-3, 8e-3, 1.0]]),
+                    "theta": (("time_h", "cell"), [[1.0, 1.0, 1.0, 1.0], [1.0, 1.3, 1.6, 1.9]]),
+                    "J": (("time_h", "cell"), [[1.0, 1.0, 1.0, 1.0], [1.1, 1.3, 1.6, 1.9]]),
+                    "volume": ("time_h", [7.0, 1.5 * 1.1 + 2.5 * 1.3 + 2.0 * 1.6 + 1.9]),
+                    "cell_volume": ("cell", v0), "on_boundary": ("cell", [False, False, False, True]),
+                    "q_equi": ("cell", [2e-3, 4e-3, 7e-3, 9e-3])}, coords={"time_h": [0.0, 300.0]})
+    full, t0, t1 = summary_rows(g, ref)
+    assert full["volume_mm3"] == 10.0
+    mean = (2 * 1 + 4 * 3 + 7 * 2 + 9 * 2) / 8 * 1e-3
+    assert full["q_mean"] == pytest.approx(mean)
+    assert full["q_max"] == pytest.approx(9e-3)
+    var = ((2e-3 - mean) ** 2 + 3 * (4e-3 - mean) ** 2 + 2 * (7e-3 - mean) ** 2 + 2 * (9e-3 - mean) ** 2) / 8
+    assert full["q_std"] == pytest.approx(math.sqrt(var))
+    assert t0["volume_percent"] == pytest.approx(70.0) and t0["q_max"] == pytest.approx(9e-3)
+    assert t0["q_mean"] == pytest.approx((1.5 * 0.1 + 2.5 * 6 + 2.0 * 9) / 6.0 * 1e-3)
+    assert t0["orphaned_volume_mm3"] == pytest.approx(1.5)               # 0.1e-3 < 0.1 x 2e-3
+    assert t1["orphaned_volume_mm3"] == 0.0                               # 0.3e-3 > 0.2e-3
+    assert t1["theta_mean"] == pytest.approx((1.5 + 2.5 * 1.3 + 2.0 * 1.6 + 1.9) / 7.0)
+    assert (t1["theta_min"], t1["theta_max"]) == (1.0, 1.9)
+    assert t1["volume_percent"] == pytest.approx(100 * 10.0 / 10.0)
+    table = to_markdown([full, t0, t1], with_paper=True)
+    assert "| full |  | 10 | 100.0 (100.0) | 9 (14.6) |" in table and "| resected | 300 |" in table
+    assert "(14.6)" not in to_markdown([full, t0, t1], with_paper=False)
+    assert to_csv([full, t0, t1]).splitlines()[2].startswith("resected,0,7,70,0.009,")
