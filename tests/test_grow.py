@@ -632,3 +632,27 @@ def test_the_regrowth_summary_by_hand():
     assert "| full |  | 10 | 100.0 (100.0) | 9 (14.6) |" in table and "| resected | 300 |" in table
     assert "(14.6)" not in to_markdown([full, t0, t1], with_paper=False)
     assert to_csv([full, t0, t1]).splitlines()[2].startswith("resected,0,7,70,0.009,")
+
+
+@pytest.mark.parametrize("z", [0.3, 0.5, 0.71])
+def test_planar_sections_of_a_cube_tile_its_cross_section(z):
+    """The unit cube in six Kuhn tetrahedra, skewed by x -> x + 0.4 z: each section z = c is the unit square
+    shifted by 0.4 c, tiled without overlap by the tetrahedra's triangles and quadrilaterals."""
+    from liverstudy.analysis.maps import section_polygons
+    corners = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], float)
+    perms = [(0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]
+    cells = []
+    for p in perms:
+        path, v = [0], 0
+        for axis in p:
+            v |= 1 << axis
+            path.append(v)
+        cells.append(path)
+    pts = corners.copy()
+    pts[:, 0] += 0.4 * pts[:, 2]
+    poly, cut = section_polygons(pts, np.array(cells), z)
+    x, y = poly[..., 0], poly[..., 1]
+    area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
+    assert len(cut) == 6 and area.sum() == pytest.approx(1.0, abs=1e-12)
+    assert poly[..., 0].min() == pytest.approx(0.4 * z) and poly[..., 0].max() == pytest.approx(1 + 0.4 * z)
+    assert {len(np.unique(q.round(12), axis=0)) for q in poly} == {3, 4}

@@ -1,4 +1,5 @@
-"""PNG maps of per-cell fields: the whole mesh in 2D, the mid-height slice z = const in 3D."""
+"""PNG maps of per-cell fields: the whole mesh in 2D; in 3D a planar section (each tetrahedron's exact
+intersection polygon with the plane, coloured by its cell's value), by default at mid-height z = const."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,9 +9,29 @@ import numpy as np
 from ..mesh.domain import Mesh
 
 
-def _slice_cells(mesh: Mesh, z: float) -> np.ndarray:
-    zc = mesh.points[mesh.cells][:, :, 2]
-    return np.flatnonzero((zc.min(axis=1) <= z) & (zc.max(axis=1) >= z))
+_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def section_polygons(points: np.ndarray, cells: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """The section of a tetrahedral mesh (points (n, 3) mm, possibly deformed) by the plane z = const:
+    (polygons (m, 4, 2) in (x, y), triangles with their last corner repeated; the m cells they cut)."""
+    zc = points[cells][:, :, 2] - z
+    cut = np.flatnonzero((zc.min(axis=1) < 0) & (zc.max(axis=1) > 0))
+    x = points[cells[cut]]                                       # (m, 4, 3)
+    d = zc[cut]
+    a, b = d[:, _EDGES[:, 0]], d[:, _EDGES[:, 1]]                 # (m, 6)
+    crosses = a * b < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(crosses, a / (a - b), np.nan)
+    xa, xb = x[:, _EDGES[:, 0], :2], x[:, _EDGES[:, 1], :2]
+    q = xa + t[..., None] * (xb - xa)                             # (m, 6, 2), NaN where no crossing
+    centre = np.nanmean(q, axis=1, keepdims=True)
+    angle = np.where(crosses, np.arctan2(q[..., 1] - centre[..., 1], q[..., 0] - centre[..., 0]), np.inf)
+    order = np.argsort(angle, axis=1)[:, :4]
+    poly = np.take_along_axis(q, order[..., None], axis=1)
+    three = crosses.sum(axis=1) == 3
+    poly[three, 3] = poly[three, 2]
+    return poly, cut
 
 
 def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str | Path,
@@ -28,9 +49,7 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
         tri = Triangulation(mesh.points[:, 0], mesh.points[:, 1], mesh.cells)
     else:
         z = 0.5 * (mesh.points[:, 2].min() + mesh.points[:, 2].max())
-        keep = _slice_cells(mesh, z)
-        xy = mesh.centroids()[keep, :2]
-        size = max(2.0, 4e4 / max(len(keep), 1))
+        poly, keep = section_polygons(mesh.points, mesh.cells, z)
     for ax, (label, values) in zip(axes.flat, fields):
         v = np.asarray(values, dtype=float)
         norm = None
@@ -40,8 +59,7 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
         if mesh.dim == 2:
             im = ax.tripcolor(tri, facecolors=v, cmap="viridis", norm=norm)
         else:
-            im = ax.scatter(xy[:, 0], xy[:, 1], c=v[keep], s=size, marker="s", linewidths=0,
-                            cmap="viridis", norm=norm)
+            im = _section(ax, poly, v[keep], norm)
         ax.set_aspect("equal")
         ax.set_title(label)
         ax.set_xticks([])
@@ -53,6 +71,43 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
         extra = "" if mesh.dim == 2 else f" (slice z = {z:.3g} mm)"
         fig.suptitle((title or "") + extra)
     fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def _section(ax, poly: np.ndarray, values: np.ndarray, norm=None, vmax=None):
+    from matplotlib.collections import PolyCollection
+    pc = PolyCollection(poly, array=values, cmap="viridis", norm=norm, edgecolors="face", linewidths=0.2)
+    if vmax is not None and norm is None:
+        pc.set_clim(0.0, vmax)
+    ax.add_collection(pc)
+    ax.autoscale_view()
+    return pc
+
+
+def plot_sections(panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], z: float, path: str | Path,
+                  label: str) -> None:
+    """One section z = const per (title, points (n, 3), cells, values per cell) on one shared colour scale
+    [0, max], e.g. q_supply of one organ at several times on its deformed configurations."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cut = [section_polygons(p, c, z) + (v,) for _, p, c, v in panels]
+    vmax = max(float(np.max(v[k])) for _, k, v in cut if len(k))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.4), squeeze=False)
+    lo = np.min([p.reshape(-1, 2).min(axis=0) for p, _, _ in cut if len(p)], axis=0)
+    hi = np.max([p.reshape(-1, 2).max(axis=0) for p, _, _ in cut if len(p)], axis=0)
+    for ax, (title, *_), (poly, keep, v) in zip(axes.flat, panels, cut):
+        im = _section(ax, poly, v[keep], vmax=vmax)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_title(title)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+    fig.colorbar(im, ax=list(axes.flat), shrink=0.8, label=label)
+    fig.suptitle(f"section z = {z:.3g} mm")
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
 

@@ -8,6 +8,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..analysis.growth_figures import plot_growth, plot_regrowth_histograms, q_table
+from ..analysis.maps import plot_cell_fields, plot_sections
 from ..analysis.regrowth_summary import summary_rows
 from ..analysis.regrowth_summary import to_csv as summary_csv
 from ..analysis.regrowth_summary import to_markdown as summary_markdown
@@ -82,10 +83,16 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
             tmp.remodelled.mkdir()
         V0 = compat.function_space(dmesh, "DG", 0)
         with compat.XDMFWriter(dmesh, tmp.xdmf, comm) as xdmf:
+            sections = []
+
             def on_output(t, mech, snap):
                 q = compat.cell_values_to_function(V0, snap["q_supply"], "q_supply")
                 xdmf.write([mech.u, mech.theta, q], t)
-                moved = remodel_forest(forest, mech.displacement_at(), eta)
+                u = mech.displacement_at()
+                moved = remodel_forest(forest, u, eta)
+                if mesh_np.dim == 3:
+                    sections.append((f"t = {t:g} h", mesh_np.points + u(mesh_np.points), mesh_np.cells,
+                                     np.array(snap["q_supply"], float)))
                 if comm.rank == 0:
                     write_forest(moved, tmp.remodelled_forest(t), dict(prov, time_h=t))
                     log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
@@ -106,6 +113,13 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
             healthy = read_perfusion(reference)
             rows = summary_rows(gds, healthy)
             plot_regrowth_histograms(gds, healthy, tmp.regrowth_histograms_png, g["histogram_bins"])
+            if sections:
+                z = 0.5 * (mesh_np.points[:, 2].min() + mesh_np.points[:, 2].max())
+                plot_sections(sections, z, tmp.sections_png, r"$q_{supply}$ [1/s]")
+            else:
+                plot_cell_fields(mesh_np, [(f"q_supply [1/s], t = {t:g} h", gds.q_supply.values[i])
+                                           for i, t in enumerate(gds.time_h.values)], tmp.sections_png,
+                                 ncols=len(gds.time_h), title="q_supply on the reference configuration")
             tmp.summary.write_text(summary_markdown(rows, with_paper=domain["kind"] == "liver"))
             tmp.summary_csv.write_text(summary_csv(rows))
     v = hist.volume

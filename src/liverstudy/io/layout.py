@@ -64,11 +64,12 @@ class ResectOutputs(StepOutputs):
 
     MAIN: ClassVar[str] = "trees.nc"
     NAMES: ClassVar[dict[str, str]] = {"trees": "{stem}.nc", "vtp": "{stem}.vtp", "table": "{stem}-resection.md",
-                                       "mesh": "mesh.msh", "xdmf": "mesh.xdmf", "h5": "mesh.h5",
-                                       "summary": "mesh.json"}
+                                       "picture": "{stem}-resection.png", "mesh": "mesh.msh",
+                                       "xdmf": "mesh.xdmf", "h5": "mesh.h5", "summary": "mesh.json"}
     trees: Path
     vtp: Path
     table: Path
+    picture: Path
     mesh: Path
     xdmf: Path
     h5: Path
@@ -107,6 +108,7 @@ class GrowOutputs(StepOutputs):
                                        "volume_png": "{stem}-volume.png", "theta_png": "{stem}-theta.png",
                                        "histograms_png": "{stem}-histograms.png", "q_table": "{stem}-q_supply.md",
                                        "regrowth_histograms_png": "{stem}-regrowth-histograms.png",
+                                       "sections_png": "{stem}-sections.png",
                                        "summary": "{stem}-summary.md", "summary_csv": "{stem}-summary.csv",
                                        "remodelled": "remodelled-trees"}
     DIRECTORIES: ClassVar[tuple[str, ...]] = ("remodelled",)
@@ -118,6 +120,7 @@ class GrowOutputs(StepOutputs):
     histograms_png: Path
     q_table: Path
     regrowth_histograms_png: Path
+    sections_png: Path
     summary: Path
     summary_csv: Path
     remodelled: Path

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..analysis.tree_figures import plot_forest
 from ..io.forest_files import write_forest
 from ..io.inputs import mesh_and_forest
 from ..io.layout import ResectOutputs
@@ -39,6 +40,7 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
                                   resection["vessel_response"])
     prov = attributes("resect", {"resection": resection})
     write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
+    plot_forest(resected, outs.picture, "resected trees, orphans highlighted")
     extra = {"source_cells": kept_cells.tolist(), "source_n_cells": len(m.cells), "source_measure": m.volume(),
              "remeshed": remeshed,
              "domain_hash": read_summary(mesh).get("domain_hash")}
