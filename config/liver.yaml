@@ -26,6 +26,11 @@ trees:
 
 resection:            # segments II + III: the left lateral section beyond the umbilical fissure
   plane: {point: [11.099, 0.0, 0.0], normal: [1.0, 0.0, 0.0]}   # x = UMBILICAL_X * SIZE (mesh/liver.py)
+  # keep the healthy cells (a staircase cut, 7 mm steps): at this mesh size a cell is as large as
+  # the AV, so the coefficients vary from cell to cell and a remeshed remnant's cells, whose AVs sit
+  # a few mm from the healthy ones, see q_equi of other AVs (22 % of the volume far from the cut would
+  # start below q_equi). The remeshed cut (resection.remesh: true) needs cells well inside the AV.
+  remesh: false
   inflow_factor: 1.0  # a liver cut leaves the total inflow unchanged
   vessel_response: vasodilation
 
