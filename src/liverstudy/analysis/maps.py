@@ -95,7 +95,8 @@ def plot_sections(panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], 
 
     cut = [section_polygons(p, c, z) + (v,) for _, p, c, v in panels]
     vmax = max(float(np.max(v[k])) for _, k, v in cut if len(k))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.4), squeeze=False,
+                             constrained_layout=True)
     lo = np.min([p.reshape(-1, 2).min(axis=0) for p, _, _ in cut if len(p)], axis=0)
     hi = np.max([p.reshape(-1, 2).max(axis=0) for p, _, _ in cut if len(p)], axis=0)
     for ax, (title, *_), (poly, keep, v) in zip(axes.flat, panels, cut):
