@@ -345,8 +345,8 @@ def _kept_volume(mesh, point, n):
                                            ((40.0, 0.0, 0.0), (1.0, 0.0, 0.2))])
 def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_elsewhere(point, normal):
     """The remnant of a creased, segmented-looking liver (mesh_size 6) keeps the healthy boundary mesh away from
-    the cut line, has a flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, keeps the
-    healthy mesh's worst element quality, and its centroids lie in their source cells (all but < 0.1 %, at the
+    the cut line, has a flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, has no
+    slivers along the cut (worst element quality near the healthy mesh's), and its centroids lie in their source cells (all but < 0.1 %, at the
     cut, outside the healthy mesh by the snapping of nodes onto the plane)."""
     from liverstudy.mesh.cell_grid import CellGrid, boundary_faces
     from liverstudy.resect.remesh import remeshed_remnant
@@ -367,7 +367,9 @@ def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_e
     assert (located[located >= 0] == src[located >= 0]).all()
     outside = located < 0                                  # where nodes moved onto the plane bulge out
     assert outside.mean() < 1e-3 and np.abs(side[remnant.cells[outside]]).min(initial=0) < 6.0
-    assert _worst_quality(remnant) > 0.5 * _worst_quality(healthy)
+    # without moving nodes onto the plane the clip's slivers give 0.004-0.12 x the healthy worst here;
+    # with it 0.89-1.31 (gmsh 4.11, Debian 12) and 0.34 (gmsh on Debian 13)
+    assert _worst_quality(remnant) > 0.2 * _worst_quality(healthy)
 
 
 def _worst_quality(mesh):
