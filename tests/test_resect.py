@@ -346,8 +346,9 @@ def _kept_volume(mesh, point, n):
 def test_a_creased_segmented_liver_is_cut_with_a_flat_face_and_its_own_surface_elsewhere(point, normal):
     """The remnant of a creased, segmented-looking liver (mesh_size 6) keeps the healthy boundary mesh away from
     the cut line, has a flat cut face, holds the exact kept volume of the healthy mesh to 0.5 %, has no
-    slivers along the cut (worst element quality near the healthy mesh's), and its centroids lie in their source cells (all but < 0.1 %, at the
-    cut, outside the healthy mesh by the snapping of nodes onto the plane)."""
+    slivers along the cut (worst element quality near the healthy mesh's), and its centroids lie in their
+    source cells (all but < 0.1 %, at the cut, outside the healthy mesh by the snapping of nodes onto the
+    plane)."""
     from liverstudy.mesh.cell_grid import CellGrid, boundary_faces
     from liverstudy.resect.remesh import remeshed_remnant
     healthy = _creased_liver_mesh()
