@@ -536,8 +536,26 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
     meta = json.loads((cut_mesh / "mesh.json").read_text())
     meta["source_cells"] = meta["source_cells"][:-3]
     (cut_mesh / "mesh.json").write_text(json.dumps(meta))
+    with xr.open_dataset(d / "p/perfusion.nc") as ref:
+        n_ref, measure = ref.sizes["cell"], float(ref.cell_volume.sum())
+    remeshed = {}                                  # a remeshed remnant: the healthy mesh's count and measure
+    for name, changes in {"ok": {}, "measure": {"source_measure": 1.01 * measure},
+                          "count": {"source_n_cells": n_ref + 1}}.items():
+        remeshed[name] = tmp_path / f"remeshed-{name}"
+        shutil.copytree(d / "r", remeshed[name])
+        meta = json.loads((remeshed[name] / "mesh.json").read_text())
+        meta.update({"remeshed": True, "source_n_cells": n_ref, "source_measure": measure, **changes})
+        (remeshed[name] / "mesh.json").write_text(json.dumps(meta))
+    from liverstudy.grow.step import healthy_reference
+    from liverstudy.io.mesh_files import read_mesh
+    vol = read_mesh(remeshed["ok"] / "mesh.msh").cell_volumes()
+    q_equi, _ = healthy_reference(d / "p/perfusion.nc", remeshed["ok"] / "mesh.msh", vol * 1.5)
+    with xr.open_dataset(d / "p/perfusion.nc") as ref:
+        assert np.array_equal(q_equi, ref.q_supply.values[meta["source_cells"]])
     cases = [({"reference": tmp_path / "short.nc"}, (), "perfusion file of another mesh"),
              ({"reference": tmp_path / "scaled.nc"}, (), "cell volumes differ"),
+             ({"mesh": remeshed["measure"] / "mesh.msh"}, (), "cell volumes differ"),
+             ({"mesh": remeshed["count"] / "mesh.msh"}, (), "perfusion file of another mesh"),
              ({"mesh": cut_mesh / "mesh.msh"}, (), "source cells for"),
              ({}, ("--set", "perfusion.pressure_tolerance=0"), "perfusion at growth step 0 (t = 0 h)")]
     for i, (paths, extra, message) in enumerate(cases):
