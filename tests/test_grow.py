@@ -549,8 +549,8 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
     from liverstudy.grow.step import healthy_reference
     from liverstudy.io.mesh_files import read_mesh
     vol = read_mesh(remeshed["ok"] / "mesh.msh").cell_volumes()
-    q_equi, _ = healthy_reference(d / "p/perfusion.nc", remeshed["ok"] / "mesh.msh", vol * 1.5)
     with xr.open_dataset(d / "p/perfusion.nc") as ref:
+        q_equi, _ = healthy_reference(ref, d / "p/perfusion.nc", remeshed["ok"] / "mesh.msh", vol * 1.5)
         assert np.array_equal(q_equi, ref.q_supply.values[meta["source_cells"]])
     cases = [({"reference": tmp_path / "short.nc"}, (), "perfusion file of another mesh"),
              ({"reference": tmp_path / "scaled.nc"}, (), "cell volumes differ"),

@@ -32,9 +32,10 @@ from .loop import output_times, run_growth
 log = get_logger("grow")
 
 
-def healthy_reference(reference: Path, mesh: Path, cell_volume: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """q_supply [1/s] and p_micro [kPa] of the healthy perfusion at the cells this mesh came from."""
-    ref = read_perfusion(reference)
+def healthy_reference(ref, reference: Path, mesh: Path, cell_volume: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """q_supply [1/s] and p_micro [kPa] of the healthy perfusion ``ref`` (read from ``reference``) at the cells
+    this mesh came from."""
     src = source_cells(mesh, len(cell_volume))
     summary = read_summary(mesh)
     n_ref = ref.sizes.get("cell", 0)
@@ -65,7 +66,8 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
     n = len(mesh_np.cells)
     coeff, _ = load_coefficients(coefficients, mesh_np, perfusion["beta_floor"])
     cell_volume = mesh_np.cell_volumes()
-    q_equi, p_micro_healthy = healthy_reference(reference, mesh, cell_volume)
+    healthy = read_perfusion(reference)
+    q_equi, p_micro_healthy = healthy_reference(healthy, reference, mesh, cell_volume)
     p_ref = p_micro_healthy if g["pressure_reference"] == "healthy" else None
     on_boundary = boundary_cells(mesh_np.cells)
     q_max = g["histogram_max_factor"] * float(np.average(np.abs(q_equi), weights=cell_volume))
@@ -110,7 +112,6 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
             write_growth(gds, tmp.growth)
             plot_growth(gds, tmp.volume_png, tmp.theta_png, tmp.histograms_png)
             tmp.q_table.write_text(q_table(gds))
-            healthy = read_perfusion(reference)
             rows = summary_rows(gds, healthy)
             plot_regrowth_histograms(gds, healthy, tmp.regrowth_histograms_png, g["histogram_bins"])
             if sections:

@@ -1,6 +1,6 @@
-"""A clean plane cut of a 3D organ: its boundary mesh clipped by the plane (VTK's vtkClipClosedSurface),
-the cut face meshed at the organ's mesh size (gmsh, planar), the remnant filled with tetrahedra (gmsh), and
-every remnant cell mapped to the healthy cell that holds its centroid (the same material point).
+"""A clean plane cut of a 3D organ: its boundary mesh clipped exactly by the plane, the cut face meshed at
+the organ's mesh size (gmsh, planar), the remnant filled with tetrahedra (gmsh), and every remnant cell
+mapped to the healthy cell that holds its centroid (the same material point).
 
 The remnant's curved surface is the healthy boundary mesh itself, triangle for triangle (nodes near the
 plane moved onto it along the surface first, so no slivers are left), so no surface is reparametrised:
@@ -140,7 +140,7 @@ def clipped_surface(points: np.ndarray, triangles: np.ndarray, origin, n, eps: f
         return crossings[key]
 
     out = []
-    for (a, b, c), (sa, sb, sc), single in zip(tri.tolist(), s.tolist(), one.tolist()):
+    for (a, b, c), (_, sb, sc), single in zip(tri.tolist(), s.tolist(), one.tolist()):
         if not single:                                       # (-, -, +)
             bc, ac = crossing(b, c), crossing(a, c)
             out += [(a, b, bc), (a, bc, ac)]
@@ -213,7 +213,7 @@ def boundary_loops(triangles: np.ndarray) -> list[np.ndarray]:
 
 def healthy_cells_of(healthy: Mesh, remnant: Mesh) -> np.ndarray:
     """For every remnant cell, the healthy cell that contains its centroid; a centroid just outside the
-    healthy mesh (where the remeshed surface bulges by round-off) takes the nearest healthy centroid."""
+    healthy mesh (next to the cut line, where nodes moved onto the plane) takes the nearest healthy centroid."""
     from scipy.spatial import cKDTree
 
     c = remnant.centroids()
