@@ -18,6 +18,7 @@ CASES = {
     "homogenize": ["--skip-disk", "--skip-brute-force", "--liver-terminals", "200", *TINY_LIVER],
     "perfuse": ["--skip-disk", "--liver-terminals", "1000", "--liver-mesh-size", "16", "14",
                 "--liver-av-radius", "25"],
+    "grow": ["--mesh-size", "16", "14", "--terminals", "1000", "--steps", "2", "--av-radius", "25"],
 }
 
 
@@ -44,6 +45,10 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
         assert [len(c["trees"]) for c in res["liver_scaling"]] == [3, 3]
     elif script == "homogenize":
         assert abs(res["liver"][0]["mass_balance_in_relative"]) < 1e-12
+    elif script == "grow":
+        sizes = res["sizes"]
+        assert [s["steps"] for s in sizes] == [2, 2] and sizes[0]["cells"] < sizes[1]["cells"]
+        assert all(s["volume_ratio_end"] > 1.0 and len(s["mechanics_s"]) == 2 for s in sizes)
     else:
         sizes = res["liver"]["sizes"]
         assert len(sizes) == 2 and all(abs(s["mass_balance_relative"]) < 1e-6 for s in sizes)

@@ -1,6 +1,7 @@
 """The command line: help, validation errors, mesh outputs."""
 import json
 import re
+import sys
 
 import numpy as np
 import pytest
@@ -345,3 +346,23 @@ def test_a_3d_cut_remeshes_the_remnant_and_maps_its_cells_to_the_healthy_mesh(cl
     assert (1 - lam.sum(axis=1)).min() > -1e-9 and lam.min() > -1e-9
     f = read_forest(cut)
     assert f.position[:, 0].max() <= 4.0 and np.sum(np.abs(f.position[:, 0] - 4.0) < 1e-9) >= 2
+
+
+def test_ranks_restart_the_step_under_mpirun(cli, tmp_path, monkeypatch):
+    """--ranks N becomes `mpirun -n N ... python -m liverstudy <the same arguments>`; N < 1 is refused."""
+    from liverstudy import launch
+
+    argv = ["grow", "--ranks", "3", "--config", "c.yaml", "--out", "g.nc"]
+    assert launch.without_ranks(argv) == ["grow", "--config", "c.yaml", "--out", "g.nc"]
+    assert launch.without_ranks(["perfuse", "--ranks=2", "--out", "p.nc"]) == ["perfuse", "--out", "p.nc"]
+    cmd = launch.mpi_command(3, launch.without_ranks(argv))
+    assert cmd[1:3] == ["-n", "3"] and cmd[-8:] == [sys.executable, "-m", "liverstudy", *argv[:1], *argv[3:]]
+    assert "--bind-to" in cmd and cmd[cmd.index("--bind-to") + 1] == "none"
+    proc = cli("perfuse", "--ranks", "0", "--mesh", tmp_path / "m.msh", "--coefficients", tmp_path / "c.nc",
+               "--out", tmp_path / "p.nc")
+    assert proc.returncode == 2 and "--ranks 0: at least 1" in proc.stderr
+    monkeypatch.setenv("PATH", str(tmp_path))          # no mpirun
+    launch._mpirun.cache_clear()
+    with pytest.raises(launch.LaunchError, match="mpirun not found"):
+        launch.mpi_command(2, ["grow"])
+    launch._mpirun.cache_clear()

@@ -567,7 +567,8 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
     assert proc.returncode == 2 and "'growth.t_end_h' = 4 is not a multiple of 'growth.dt_h' = 3" in proc.stderr
 
 
-def test_mpirun_grow_equals_serial(cli, tmp_path, grow_inputs):
+def test_grow_on_two_ranks_equals_serial(cli, tmp_path, grow_inputs):
+    """`--ranks 2` (what the grow rule passes) restarts the step under mpirun."""
     import subprocess
 
     import xarray as xr
@@ -577,12 +578,13 @@ def test_mpirun_grow_equals_serial(cli, tmp_path, grow_inputs):
     serial = tmp_path / "serial" / "growth.nc"
     assert _grow(cli, d, serial).returncode == 0
     par = tmp_path / "mpi" / "growth.nc"
-    args = [str(BIN / "liverstudy"), "grow", *TINY, "--mesh", str(d / "r/mesh.msh"),
+    args = [str(BIN / "liverstudy"), "grow", "--ranks", "2", *TINY, "--mesh", str(d / "r/mesh.msh"),
             "--trees", str(d / "r/trees.nc"), "--coefficients", str(d / "rh/homogenized.nc"),
             "--reference", str(d / "p/perfusion.nc"), "--out", str(par)]
-    proc = subprocess.run(["mpirun", "-n", "2", *args], capture_output=True, text=True, env=clean_mpi_env())
+    proc = subprocess.run(args, capture_output=True, text=True, env=clean_mpi_env())
     assert proc.returncode == 0, proc.stderr[-3000:]
     with xr.open_dataset(serial) as a, xr.open_dataset(par) as b:
+        assert a.attrs["mpi_ranks"] == 1 and b.attrs["mpi_ranks"] == 2
         for v in ("volume", "theta", "q_supply", "J", "step_theta_mean"):
             assert np.allclose(a[v].values, b[v].values, rtol=1e-7, atol=1e-9), v
     with xr.open_dataset(serial.parent / "remodelled-trees/trees-t4h.nc") as a, \

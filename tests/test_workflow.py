@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 import yaml
 
-from conftest import ROOT
+from conftest import ROOT, clean_mpi_env
 from liverstudy.io.layout import OUTPUTS
 
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
@@ -28,7 +28,7 @@ def _workdir(tmp_path, cfg: dict) -> Path:
 
 def _snakemake(wd, *args, check=True):
     proc = subprocess.run([str(SNAKEMAKE), "--cores", "2", *args], cwd=wd,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, env=clean_mpi_env())
     if check and proc.returncode != 0:
         raise AssertionError(proc.stdout + proc.stderr)
     return proc
@@ -105,6 +105,10 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
         folder = (run / main).parent
         found = {p.name for p in folder.iterdir() if p.is_file() or p.name in declared}
         assert found == declared, (step, found ^ declared)
+    # the DOLFINx steps ran on their rule's threads (2) as MPI ranks
+    with xr.open_dataset(run / "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.nc") as p, \
+            xr.open_dataset(run / grow / "growth.nc") as g:
+        assert p.attrs["mpi_ranks"] == 2 and g.attrs["mpi_ranks"] == 2
     assert sorted(p.name for p in (run / grow / "remodelled-trees").iterdir() if not p.name.startswith(".")) == [
         "trees-t0h.nc", "trees-t0h.vtp", "trees-t4h.nc", "trees-t4h.vtp"]
     study = wd / "results/default/study/study.nc"
@@ -354,3 +358,33 @@ def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_pa
     for name, ds in uninterrupted.items():
         assert ds.equals(done[name]), name
     assert not list((wd / "results").glob("**/.*.partial-*"))
+
+
+def test_the_liver_study_regrows_to_300_h_at_the_papers_time_step_on_two_tree_seeds(tmp_path):
+    """config/liver.yaml (three trees, segments II + III cut, dt 15 h, 300 h) on a coarser organ and smaller
+    trees, swept over two tree seeds: both regrow to 300 h without a mechanics failure, towards the healthy
+    volume, and every step conserves mass."""
+    cfg = yaml.safe_load((ROOT / "config/liver.yaml").read_text())
+    terminals = 3000
+    for net in cfg["trees"]["networks"].values():
+        net["terminals"] = terminals
+    cfg["domain"]["mesh_size"] = 10.0
+    cfg["homogenization"].update(av_radius=10.0, r_thresh=round(0.2 * (890782 / terminals) ** (1 / 3), 3))
+    cfg["study"] = {"name": "liver-seeds", "sweep": {"trees.seed": [1, 2]}}
+    assert cfg["growth"]["dt_h"] == 15.0 and cfg["growth"]["t_end_h"] == 300.0
+    wd = _workdir(tmp_path, cfg)
+    _snakemake(wd, "stage_grow")
+    runs = sorted((wd / "results/liver-seeds").glob("**/grow-*/growth.nc"))
+    assert len(runs) == 2 and {p.parts[-6] for p in runs} == {"trees-seed~1", "trees-seed~2"}
+    import csv
+    for path in runs:
+        with xr.open_dataset(path) as g:
+            assert list(g["time_h"].values) == [0.0, 45.0, 150.0, 300.0]
+            assert list(g["step_time_h"].values) == [15.0 * n for n in range(21)]
+            assert np.all(np.diff(g["step_volume"].values) > 0)
+            assert np.abs(g["step_mass_balance"].values).max() < 1e-8
+            theta = g["theta"].values[-1]
+            assert theta.min() >= 1.0 - 1e-12 and theta.max() < cfg["growth"]["theta_plus"]
+        rows = list(csv.DictReader(open(path.parent / "growth-summary.csv")))
+        percent = [float(r["volume_percent"]) for r in rows[1:]]          # rows[0]: the full liver
+        assert 70.0 < percent[0] < 90.0 and 95.0 < percent[-1] < 115.0, percent

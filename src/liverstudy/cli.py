@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,7 @@ import yaml
 
 from . import __version__
 from . import config as lsconfig
+from . import launch
 from .logs import get_logger, log_failure, setup_logging
 
 log = get_logger("cli")
@@ -32,6 +34,7 @@ class Step:
     inputs: dict[str, str]               # --flag -> keyword of run()
     help: str
     options: tuple = field(default=())   # (flag, type, help) of optional arguments passed to run()
+    mpi: bool = False                    # runs on --ranks N MPI ranks (DOLFINx steps)
 
 
 STEPS = {
@@ -44,10 +47,11 @@ STEPS = {
     "homogenize": Step("homogenize.step", ("homogenization",), {"mesh": "mesh", "trees": "trees"},
                        "averaged permeabilities, perfusion coefficients, sources and sinks: homogenized.nc"),
     "perfuse": Step("perfuse.step", ("perfusion",), {"mesh": "mesh", "coefficients": "coefficients"},
-                    "three-compartment Darcy pressures, flow densities and velocities: perfusion.nc"),
+                    "three-compartment Darcy pressures, flow densities and velocities: perfusion.nc", mpi=True),
     "grow": Step("grow.step", ("domain", "growth", "perfusion"),
                  {"mesh": "mesh", "trees": "trees", "coefficients": "coefficients", "reference": "reference"},
-                 "poroelastic growth against the healthy reference: growth.nc, PNGs, summary, remodelled trees"),
+                 "poroelastic growth against the healthy reference: growth.nc, PNGs, summary, remodelled trees",
+                 mpi=True),
     "collect": Step("analysis.collect", ("study",), {"inputs": "inputs"},
                     "gather the growth runs into study.nc (one dimension per swept key, time_h, step, bin)"),
     "report": Step("analysis.report", ("study",), {"study": "study_file"},
@@ -89,6 +93,9 @@ def parser() -> argparse.ArgumentParser:
                            type=Path, help=INPUT_HELP[flag])
         for flag, typ, text in step.options:
             p.add_argument(f"--{flag}", type=typ, help=text)
+        if step.mpi:
+            p.add_argument("--ranks", type=int, default=1, metavar="N",
+                           help="run on N MPI ranks (restarts the step under mpirun; default 1)")
         p.add_argument("--out", required=True, metavar="PATH", type=Path, help="main output file")
     p = sub.add_parser("config", help="print the resolved configuration (defaults filled, validated)",
                        description="Print the resolved configuration as YAML.")
@@ -111,12 +118,29 @@ def run_step(name: str, cfg: dict, args: argparse.Namespace):
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = parser().parse_args(argv)
+    if getattr(args, "ranks", 1) < 1:
+        sys.stderr.write(f"liverstudy {args.step}: --ranks {args.ranks}: at least 1\n")
+        return 2
+    if getattr(args, "ranks", 1) > 1 and not launch.launched_by_mpi():
+        try:
+            cmd = launch.mpi_command(args.ranks, launch.without_ranks(argv))
+        except launch.LaunchError as exc:
+            sys.stderr.write(f"liverstudy {args.step}: {exc}\n")
+            return 1
+        sys.stdout.flush()
+        os.execv(cmd[0], cmd)
     try:
         setup_logging(args.log)
     except OSError as exc:
         sys.stderr.write(f"liverstudy {args.step}: cannot open log file {args.log}: {exc}\n")
         return 1
+    if getattr(args, "ranks", 1) > 1:
+        from mpi4py import MPI
+        if MPI.COMM_WORLD.size != args.ranks:
+            log.warning("--ranks %d ignored: already started by an MPI launcher on %d rank(s)", args.ranks,
+                        MPI.COMM_WORLD.size)
     code, failure = _run(args), log_failure()
     if failure:
         sys.stderr.write(f"liverstudy {args.step}: {failure}\n")

@@ -18,6 +18,6 @@ rule grow:
         rerun=lambda w: STUDY.params("grow", w),
     threads: 2
     shell:
-        "{LS} grow --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        "{LS} grow --ranks {threads} --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --trees {input.trees} --coefficients {input.coefficients}"
         " --reference {input.reference} --out {output.growth} --log {log}"

@@ -13,5 +13,5 @@ rule perfuse:
         rerun=lambda w: STUDY.params("perfuse", w),
     threads: 2
     shell:
-        "{LS} perfuse --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        "{LS} perfuse --ranks {threads} --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --coefficients {input.coefficients} --out {output.perfusion} --log {log}"

@@ -21,9 +21,12 @@ class GrowthHistory:
     volume: list = field(default_factory=list)
     theta_stats: list = field(default_factory=list)     # (min, mean, max, std), volume weighted
     newton_iterations: list = field(default_factory=list)
+    krylov_iterations: list = field(default_factory=list)   # mechanics GMRES iterations, all Newton iterations
     load_increments: list = field(default_factory=list)  # pieces the growth increment was applied in
     perfusion_iterations: list = field(default_factory=list)
     step_seconds: list = field(default_factory=list)
+    perfusion_seconds: list = field(default_factory=list)   # of step_seconds: the perfusion solve
+    mechanics_seconds: list = field(default_factory=list)   # of step_seconds: the mechanics Newton solve
     mass_balance: list = field(default_factory=list)
     snapshots: dict = field(default_factory=dict)       # t_h -> {"theta", "q_supply", "J"}
 
@@ -69,10 +72,14 @@ def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarra
     for name, vals, ln in (("step_newton_iterations", h.newton_iterations, "mechanics Newton iterations"),
                            ("step_load_increments", h.load_increments,
                             "load increments the step's growth increment was applied in"),
+                           ("step_mechanics_krylov_iterations", h.krylov_iterations,
+                            "mechanics linear solver iterations, all Newton iterations"),
                            ("step_perfusion_iterations", h.perfusion_iterations, "perfusion solver iterations"),
                            ("step_seconds", h.step_seconds, "wall time of the step [s]"),
+                           ("step_perfusion_seconds", h.perfusion_seconds, "wall time of the perfusion solve [s]"),
+                           ("step_mechanics_seconds", h.mechanics_seconds, "wall time of the mechanics solve [s]"),
                            ("step_mass_balance", h.mass_balance, "relative perfusion mass-balance error")):
-        data[name] = ("step", np.array(vals), {"units": "s" if name == "step_seconds" else "1", "long_name": ln})
+        data[name] = ("step", np.array(vals), {"units": "s" if name.endswith("seconds") else "1", "long_name": ln})
     ds = xr.Dataset(data, coords={"time_h": ("time_h", t_out, {"units": "h"}), "bin": np.arange(bins)})
     ds.attrs = {k: (int(v) if isinstance(v, bool) else v) for k, v in attrs.items()}
     return ds

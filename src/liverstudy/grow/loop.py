@@ -81,7 +81,9 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
             pinfo = perf.solve()
         except (SolverError, PerfusionError) as exc:
             raise type(exc)(f"perfusion at growth step {n} (t = {t:g} h): {exc}") from None
+        t1 = time.perf_counter()
         ninfo = mech.solve_growth(theta, step=f"{n} (t = {t:g} h)")
+        t2 = time.perf_counter()
         q_cells = cellwise.cell_means(mesh, q_current, g["quadrature_degree"])
         q = comm.bcast(compat.function_to_cell_values(q_cells),
                        root=0)
@@ -90,6 +92,9 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
         hist.volume.append(vol)
         hist.theta_stats.append(weighted_stats(theta, cell_volume))
         hist.newton_iterations.append(ninfo.iterations)
+        hist.krylov_iterations.append(ninfo.krylov_iterations)
+        hist.perfusion_seconds.append(t1 - t0)
+        hist.mechanics_seconds.append(t2 - t1)
         hist.load_increments.append(ninfo.increments)
         hist.perfusion_iterations.append(pinfo.iterations)
         hist.mass_balance.append(perf.mass_balance()["mass_balance_relative"])

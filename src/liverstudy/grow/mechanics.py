@@ -54,6 +54,7 @@ class NewtonInfo:
     seconds: float
     null_modes: int
     increments: int = 1           # load increments the growth increment was applied in
+    krylov_iterations: int = 0    # linear (GMRES) iterations of all Newton iterations
 
 
 def lame(E: float, nu: float) -> tuple[float, float]:
@@ -250,9 +251,10 @@ class Mechanics:
         r0 = self._assemble(jacobian=True)
         r = r0
         du = self.A.createVecRight()
-        it = 0
+        it = krylov = 0
         while it < self.max_it and not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
             self.ksp.solve(self.b, du)
+            krylov += self.ksp.getIterationNumber()
             if self.ksp.getConvergedReason() < 0:
                 raise MechanicsError(f"mechanics linear solve failed at time step {step} (Newton iteration "
                                      f"{it}, residual {r:.3e}: {reason_name(self.ksp.getConvergedReason())})")
@@ -273,7 +275,7 @@ class Mechanics:
         if not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
             raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual {r:.3e} "
                                  f"(start {r0:.3e}) after {it} iterations")
-        return NewtonInfo(it, float(r), time.perf_counter() - t0, len(self._null or []))
+        return NewtonInfo(it, float(r), time.perf_counter() - t0, len(self._null or []), krylov_iterations=krylov)
 
     def solve_growth(self, theta_cells: np.ndarray, step: int | str = "-",
                      min_fraction: float = MIN_LOAD_FRACTION) -> NewtonInfo:
@@ -287,7 +289,7 @@ class Mechanics:
         start = self.theta.x.array.copy()
         target = compat.cell_values_to_function(self.theta.function_space, theta_cells).x.array.copy()
         u_good = self.u.x.array.copy()
-        done, width, iterations, pieces = 0.0, 1.0, 0, 0
+        done, width, iterations, krylov, pieces = 0.0, 1.0, 0, 0, 0
         while done < 1.0:
             s = min(1.0, done + width)
             self.theta.x.array[:] = target if s == 1.0 else start + s * (target - start)
@@ -303,10 +305,11 @@ class Mechanics:
                             "increment (%s); trying pieces of %.3g", step, done, s, exc, width)
                 continue
             iterations += info.iterations
+            krylov += info.krylov_iterations
             pieces += 1
             done, u_good = s, self.u.x.array.copy()
             width = min(2 * width, 1.0)
-        return NewtonInfo(iterations, info.residual, time.perf_counter() - t0, info.null_modes, pieces)
+        return NewtonInfo(iterations, info.residual, time.perf_counter() - t0, info.null_modes, pieces, krylov)
 
     # ---------------------------------------------------------------- post-processing
     def J_cells(self) -> np.ndarray | None:

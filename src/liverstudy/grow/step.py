@@ -103,7 +103,7 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
             hist = run_growth(dmesh, coeff, q_equi, p_ref, g, perfusion, cell_volume, on_output)
         if comm.rank == 0:
             attrs = {"total_time_s": time.perf_counter() - t0, "n_steps": len(hist.step_time_h),
-                     "mean_step_s": float(np.mean(hist.step_seconds)),
+                     "mean_step_s": float(np.mean(hist.step_seconds)), "mpi_ranks": comm.size,
                      "pressure_reference": g["pressure_reference"],
                      "staggered_iterations_per_step": 1, "q_histogram_max": q_max,
                      "volume_initial": float(mesh_np.volume()), **prov}
