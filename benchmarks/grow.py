@@ -2,8 +2,8 @@
 
 config/liver.yaml's setup (three trees of 32,000 terminals, segments II + III cut, AV 5 mm, P2
 perfusion, P1 mechanics, dt 15 h); one forest, built in the finest mesh, serves every size. At
-each size: healthy perfusion -> q_equi, staircase cut, remnant coefficients, then the first
-``--steps`` growth steps; per step the perfusion and mechanics wall times, CG and Newton/GMRES
+each size: healthy perfusion -> q_equi, staircase cut, remnant coefficients, then t = 0 and the
+first ``--steps`` growth steps; per step the perfusion and mechanics wall times, CG and Newton/GMRES
 iterations. Target (issue 13): the mechanics solve per step costs at most 2x one perfusion solve.
 
     .venv/bin/python benchmarks/grow.py [--mesh-size 7 5 3.2] [--terminals 32000] [--steps 4]
@@ -89,7 +89,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--mesh-size", type=float, nargs="+", default=[7.0, 5.0, 3.2])
     ap.add_argument("--terminals", type=int, default=32000, help="per tree (config/liver.yaml: 32,000)")
-    ap.add_argument("--steps", type=int, default=4, help="growth steps of dt_h (15 h) per size")
+    ap.add_argument("--steps", type=int, default=4, help="growth steps of dt_h (15 h) after t = 0, per size")
     ap.add_argument("--av-radius", type=float, help="mm (default: config/liver.yaml's 5 mm)")
     ap.add_argument("--name", default="grow")
     args = ap.parse_args()

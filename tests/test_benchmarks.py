@@ -47,14 +47,16 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
         assert abs(res["liver"][0]["mass_balance_in_relative"]) < 1e-12
     elif script == "grow":
         sizes = res["sizes"]
-        assert [s["steps"] for s in sizes] == [2, 2] and sizes[0]["cells"] < sizes[1]["cells"]
-        assert all(s["volume_ratio_end"] > 1.0 and len(s["mechanics_s"]) == 2 for s in sizes)
+        assert [s["steps"] for s in sizes] == [3, 3] and sizes[0]["cells"] < sizes[1]["cells"]
+        assert all(s["volume_ratio_end"] > 1.0 and len(s["mechanics_s"]) == 3 for s in sizes)
     else:
         sizes = res["liver"]["sizes"]
         assert len(sizes) == 2 and all(abs(s["mass_balance_relative"]) < 1e-6 for s in sizes)
 
 
-def test_disk_benchmark_runs_a_tiny_study(tmp_path):
+def test_disk_benchmark_runs_a_tiny_study_to_300_h(tmp_path):
+    """config/disk-paper.yaml's growth (dt 2 h to 300 h, doubled supply) on small trees: the benchmark the README
+    quotes keeps running, and its area nearly doubles as the growth law alone predicts (paper: 314 -> 627 mm^2)."""
     cfg = {"study": {"name": "bench-tiny", "results_dir": str(tmp_path / "results"),
                      "sweep": {"homogenization.av_radius": [5.0], "growth.k_plus": [0.01]}},
            "domain": {"kind": "disk", "radius": 10.0, "mesh_size": 1.0},
@@ -65,8 +67,10 @@ def test_disk_benchmark_runs_a_tiny_study(tmp_path):
            "resection": {"inflow_factor": 2.0, "vessel_response": "source_only"},   # the paper's disk perturbation
            "homogenization": {"av_radius": 5.0, "r_thresh": 0.3},
            "perfusion": {"degree": 1},
-           "growth": {"k_plus": 0.01, "t_end_h": 10.0, "output_times_h": [0.0, 10.0]}}
+           "growth": {"k_plus": 0.01, "dt_h": 2.0, "t_end_h": 300.0, "output_times_h": [0.0, 45.0, 150.0, 300.0]}}
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(cfg))
     res = _run("disk", ["--config", str(config)], tmp_path)
-    assert res["area_t300_mm2"] > res["area_t0_mm2"] > 0.95 * res["paper_area_t0_mm2"]
+    assert res["area_t0_mm2"] > 0.95 * res["paper_area_t0_mm2"]
+    assert res["area_t300_mm2"] == pytest.approx(res["law_alone_area_300h_mm2"], rel=0.1)
+    assert 1.6 < res["area_t300_mm2"] / res["area_t0_mm2"] < 2.2

@@ -388,3 +388,31 @@ def test_the_liver_study_regrows_to_300_h_at_the_papers_time_step_on_two_tree_se
         rows = list(csv.DictReader(open(path.parent / "growth-summary.csv")))
         percent = [float(r["volume_percent"]) for r in rows[1:]]          # rows[0]: the full liver
         assert 70.0 < percent[0] < 90.0 and 95.0 < percent[-1] < 115.0, percent
+
+
+def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_reruns_nothing(tmp_path):
+    """Three plane plans on the disk (one tilted about its point): one mesh, one forest, three resect jobs
+    (resect-plan~<name>), one healthy homogenize/perfuse; a fourth plan added to resection.plans and the sweep
+    adds exactly its own jobs."""
+    plans = {"west": {"plane": {"point": [3.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}},
+             "far-west": {"plane": {"point": [6.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}},
+             "tilted": {"plane": {"point": [3.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}, "tilt_deg": 20.0,
+                        "azimuth_deg": 90.0, "offset": 1.5}}
+    cfg = dict(BASE, resection={"plans": plans, "inflow_factor": 1.5},
+               study={"sweep": {"resection.plan": ["west", "far-west", "tilted"]}})
+    wd = _workdir(tmp_path, cfg)
+    assert _job_counts(_snakemake(wd, "-n", "stage_perfuse").stdout) == {
+        "mesh": 1, "trees": 1, "resect": 3, "homogenize": 4, "perfuse": 4, "stage_perfuse": 1}
+    _snakemake(wd, "stage_resect")
+    folders = sorted(p.name for p in (wd / "results/default/mesh-base/trees-base").glob("resect-*"))
+    assert folders == ["resect-plan~far-west", "resect-plan~tilted", "resect-plan~west"]
+    import json
+    tilted = json.loads((wd / "results/default/mesh-base/trees-base/resect-plan~tilted/mesh.json").read_text())
+    assert tilted["cut"]["plan"] == "tilted"
+    # n = x: e1 = x cross y = z, e2 = x cross z = -y; azimuth 90 tilts towards -y
+    assert np.allclose(tilted["cut"]["normal"], [np.cos(np.radians(20)), -np.sin(np.radians(20)), 0.0])
+    plans["east"] = {"plane": {"point": [-3.0, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]}}
+    cfg = dict(cfg, resection={"plans": plans, "inflow_factor": 1.5},
+               study={"sweep": {"resection.plan": ["west", "far-west", "tilted", "east"]}})
+    (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
+    assert _job_counts(_snakemake(wd, "-n", "stage_resect").stdout) == {"resect": 1, "stage_resect": 1}

@@ -20,7 +20,7 @@ import yaml
 from . import __version__
 from . import config as lsconfig
 from . import launch
-from .logs import get_logger, log_failure, setup_logging
+from .logs import get_logger, log_failure, quiet_other_ranks, setup_logging
 
 log = get_logger("cli")
 
@@ -136,9 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         sys.stderr.write(f"liverstudy {args.step}: cannot open log file {args.log}: {exc}\n")
         return 1
-    if getattr(args, "ranks", 1) > 1:
+    if launch.launched_by_mpi():
         from mpi4py import MPI
-        if MPI.COMM_WORLD.size != args.ranks:
+        quiet_other_ranks(MPI.COMM_WORLD)
+        if getattr(args, "ranks", 1) > 1 and MPI.COMM_WORLD.size != args.ranks:
             log.warning("--ranks %d ignored: already started by an MPI launcher on %d rank(s)", args.ranks,
                         MPI.COMM_WORLD.size)
     code, failure = _run(args), log_failure()

@@ -223,12 +223,21 @@ def check_semantics(cfg: dict, where: str = "") -> None:
     d = cfg["domain"]
     if d["kind"] == "surface" and not d["surface"]:
         problems.append("'domain.surface' must name a surface file when domain.kind = surface")
-    plane = cfg["resection"]["plane"]
+    res = cfg["resection"]
+    plane = res["plane"]
     if plane is not None and not any(plane["normal"]):
         problems.append("'resection.plane.normal' must not be zero")
-    if plane is not None and cfg["resection"]["vessel_response"] == "source_only":
+    for name, plan in res["plans"].items():
+        if ("plane" in plan) == ("segments" in plan):
+            problems.append(f"'resection.plans.{name}' needs either a plane or segments")
+        elif "plane" in plan and not any(plan["plane"]["normal"]):
+            problems.append(f"'resection.plans.{name}.plane.normal' must not be zero")
+    if plane is not None and res["plan"] is not None:
+        problems.append(f"'resection.plan' = {res['plan']} and 'resection.plane' both name a cut: set one of them "
+                        "(the other to null)")
+    if (plane is not None or res["plan"] is not None) and res["vessel_response"] == "source_only":
         problems.append("'resection.vessel_response' = source_only scales the inflow of the uncut organ: "
-                        "set 'resection.plane' to null or choose vasodilation / fixed_radius")
+                        "set 'resection.plane' and 'resection.plan' to null or choose vasodilation / fixed_radius")
     g = cfg["growth"]
     if g["dt_h"] > g["t_end_h"]:
         problems.append(f"'growth.dt_h' = {g['dt_h']:g} is longer than 'growth.t_end_h' = {g['t_end_h']:g}")

@@ -39,12 +39,13 @@ def mpi_command(ranks: int, argv: list[str]) -> list[str]:
 
     Ranks are not bound to cores: two jobs Snakemake runs side by side would otherwise both be
     pinned to the first cores. Snakemake's ``--cores`` already bounds the ranks of all jobs, so
-    Open MPI's slot count is not checked again (--oversubscribe); as root it needs
-    --allow-run-as-root.
+    Open MPI's slot count is not checked again (--oversubscribe), and waiting ranks yield the core
+    (mpi_yield_when_idle) rather than spin against other jobs; as root it needs --allow-run-as-root.
     """
     exe, openmpi = _mpirun()
     if openmpi:
-        flags = ["--bind-to", "none", "--oversubscribe"] + (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+        flags = ["--bind-to", "none", "--oversubscribe", "--mca", "mpi_yield_when_idle", "1"]
+        flags += ["--allow-run-as-root"] if os.geteuid() == 0 else []
     else:                                # MPICH / Intel MPI (hydra)
         flags = ["-bind-to", "none"]
     return [exe, "-n", str(ranks), *flags, sys.executable, "-m", "liverstudy", *argv]

@@ -99,6 +99,6 @@ class Progress:
 
 
 def quiet_other_ranks(comm) -> None:
-    """Only MPI rank 0 logs below WARNING."""
+    """Only MPI rank 0 logs below ERROR (every rank computes the same warnings)."""
     if comm.rank != 0:
-        logging.getLogger(LOGGER_NAME).setLevel(logging.WARNING)
+        logging.getLogger(LOGGER_NAME).setLevel(logging.ERROR)

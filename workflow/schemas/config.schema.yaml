@@ -308,7 +308,68 @@ properties:
         type: number
         default: 0.0
         units: mm
-        description: Shift of the cut plane along its normal (a scalar to sweep cut positions).
+        description: >-
+          Shift of the cut plane along its (tilted) normal, added to the plan's own
+          offset (a number to sweep cut positions).
+      tilt_deg:
+        type: number
+        default: 0.0
+        minimum: -90
+        maximum: 90
+        units: deg
+        description: >-
+          Turn of the cut plane's normal about the pivot, added to the plan's own
+          (resect/plans.py: towards cos(azimuth) e1 + sin(azimuth) e2, e1 = n x a / |n x a|,
+          a the coordinate axis least aligned with n, e2 = n x e1).
+      azimuth_deg:
+        type: number
+        default: 0.0
+        units: deg
+        description: Direction of the tilt about the normal, added to the plan's own.
+      pivot:
+        type: [array, "null"]
+        items: {type: number}
+        minItems: 3
+        maxItems: 3
+        default: null
+        units: mm
+        description: Point the plane is tilted about; null means resection.plane.point.
+      plan:
+        type: [string, "null"]
+        default: null
+        description: >-
+          Name of the cut plan to apply (sweepable): one of resection.plans or, on the
+          built-in liver, left-lateral-sectionectomy (segments II + III),
+          left-hepatectomy (II-IV), right-hepatectomy (V-VIII),
+          extended-right-hepatectomy (IV-VIII). null means resection.plane.
+      plans:
+        type: object
+        default: {}
+        description: >-
+          Named cut plans. Each is a plane (plane, optional offset, tilt_deg,
+          azimuth_deg, pivot) or a set of Couinaud segments (segments; built-in liver
+          only); a name here replaces a built-in plan of that name.
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          minProperties: 1
+          properties:
+            plane:
+              type: object
+              additionalProperties: false
+              required: [point, normal]
+              properties:
+                point: {type: array, items: {type: number}, minItems: 3, maxItems: 3, units: mm}
+                normal: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            segments:
+              type: array
+              items: {type: integer, minimum: 1, maximum: 8}
+              minItems: 1
+              description: Couinaud segments removed.
+            offset: {type: number, units: mm}
+            tilt_deg: {type: number, minimum: -90, maximum: 90, units: deg}
+            azimuth_deg: {type: number, units: deg}
+            pivot: {type: array, items: {type: number}, minItems: 3, maxItems: 3, units: mm}
       remesh:
         type: boolean
         default: true
@@ -387,7 +448,14 @@ properties:
         type: integer
         minimum: 1
         default: 100000
-        description: auto uses the direct solver up to this many degrees of freedom.
+        description: auto uses the direct solver up to this many degrees of freedom in 2D.
+      direct_max_dofs_3d:
+        type: integer
+        minimum: 1
+        default: 10000
+        description: >-
+          auto uses the direct solver up to this many degrees of freedom in 3D, where
+          LU fills in far more (liver, 67k P2 dofs: MUMPS 141 s, CG + GAMG 3.7 s).
       beta_floor:
         type: number
         minimum: 0

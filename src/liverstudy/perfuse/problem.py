@@ -27,8 +27,8 @@ from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
 
 class PerfusionProblem:
     def __init__(self, mesh, coefficients: Coefficients, K_micro: float, degree: int = 2, solver: str = "auto",
-                 direct_max_dofs: int = 300_000, rtol: float = 1e-10, max_it: int = 1000,
-                 preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
+                 direct_max_dofs: int = 300_000, direct_max_dofs_3d: int = 10_000, rtol: float = 1e-10,
+                 max_it: int = 1000, preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
                  quadrature_degree: int | None = None, bounds: PressureBounds | None = None):
         if not K_micro > 0:
             raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
@@ -41,7 +41,7 @@ class PerfusionProblem:
         self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
         self.L = dolfinx.fem.form(linear_form(self.P, self.coefficients, dx))
         self.n_dofs = self.P.dofmap.index_map.size_global * self.P.dofmap.index_map_bs
-        method = choose(solver, self.n_dofs, direct_max_dofs)
+        method = choose(solver, self.n_dofs, direct_max_dofs if mesh.geometry.dim == 2 else direct_max_dofs_3d)
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
                                    base=None if method == "direct" else PRECONDITIONERS[preconditioner])
         self.A = dolfinx.fem.petsc.create_matrix(self.a)
@@ -55,7 +55,8 @@ class PerfusionProblem:
         check against the trees' pressures recorded in the coefficients)."""
         p = perfusion
         return cls(mesh, coefficients, p["K_micro"], degree=p["degree"], solver=p["solver"],
-                   direct_max_dofs=p["direct_max_dofs"], rtol=p["rtol"], max_it=p["max_it"],
+                   direct_max_dofs=p["direct_max_dofs"], direct_max_dofs_3d=p["direct_max_dofs_3d"],
+                   rtol=p["rtol"], max_it=p["max_it"],
                    preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
                    quadrature_degree=quadrature_degree,
                    bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]))

@@ -12,6 +12,8 @@ import yaml
 from .. import config as lsconfig
 from ..cli import STEPS
 from ..io.layout import OUTPUTS
+from ..resect.cut import ResectionError
+from ..resect.plans import resection_of_run, resolve_cut
 from .code import code_version as module_code_version
 from .sweep import HEALTHY, STAGES, Run, cli_sets, grid, sets_for
 
@@ -44,6 +46,11 @@ class Study:
         for run in self.runs:          # keys that must agree, for every swept combination, before any job
             if run.values:
                 lsconfig.check_semantics(lsconfig.apply_sets(cfg, run.values), f" (study run {run.values})")
+            run_cfg = lsconfig.apply_sets(cfg, run.values)
+            try:
+                resolve_cut(run_cfg["resection"], run_cfg["domain"])
+            except ResectionError as exc:
+                raise lsconfig.ConfigError(f"invalid configuration (study run {run.values}): {exc}") from None
         self.base_config = self._write_base_config()
 
     def _write_base_config(self) -> Path:
@@ -95,8 +102,10 @@ class Study:
         """What a step's output depends on besides its input files: the config sections it takes and its code."""
         folders = {st: wildcards[WILDCARD[st]] for st, _ in STAGES if WILDCARD[st] in wildcards.keys()}
         cfg = lsconfig.apply_sets(self.cfg, sets_for(step, folders))
-        return {"config": lsconfig.to_json({s: cfg[s] for s in STEPS[step].sections}),
-                "code": code_version(step)}
+        sections = {s: cfg[s] for s in STEPS[step].sections}
+        if "resection" in sections:         # the selected plan only: a new plan reruns nothing that exists
+            sections["resection"] = resection_of_run(cfg["resection"], cfg["domain"])
+        return {"config": lsconfig.to_json(sections), "code": code_version(step)}
 
     def branch_inputs(self, wildcards) -> dict[str, str]:
         """Mesh and trees of a branch: the originals for the healthy branch, the resected ones otherwise."""

@@ -1,0 +1,108 @@
+"""Cut plans: plane families moved by sweepable numbers, named plans, segment plans on the built-in liver."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from liverstudy import config as lsconfig
+from liverstudy.resect.cut import ResectionError
+from liverstudy.resect.plans import LIVER_PLANS, moved_plane, resection_of_run, resolve_cut
+
+
+def test_a_tilted_plane_turns_its_normal_about_the_pivot_and_keeps_the_pivot_s_distance():
+    """Normal (2, -1, 0.5): the axis least aligned with it is z, so e1 = n x z / |n x z|, e2 = n x e1; the tilt
+    is the rotation of n by tilt_deg about n x (cos az e1 + sin az e2) (scipy's Rodrigues, not the code's
+    formula)."""
+    n = np.array([2.0, -1.0, 0.5]) / np.linalg.norm([2.0, -1.0, 0.5])
+    e1 = np.cross(n, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    d = np.cos(np.radians(57.0)) * e1 + np.sin(np.radians(57.0)) * np.cross(n, e1)
+    axis = np.cross(n, d) / np.linalg.norm(np.cross(n, d))
+    expected = Rotation.from_rotvec(np.radians(23.0) * axis).apply(n)
+    point, pivot = np.array([11.0, 3.0, -2.0]), np.array([-4.0, 1.0, 6.0])
+    p, normal = moved_plane(point, [2.0, -1.0, 0.5], offset=0.0, tilt_deg=23.0, azimuth_deg=57.0, pivot=pivot)
+    assert np.allclose(normal, expected, atol=1e-12) and abs(np.linalg.norm(normal) - 1) < 1e-12
+    assert (pivot - p) @ normal == pytest.approx((pivot - point) @ n, abs=1e-12)     # pivot's distance kept
+    p3, n3 = moved_plane(point, [2.0, -1.0, 0.5], offset=3.5, tilt_deg=23.0, azimuth_deg=57.0, pivot=pivot)
+    assert np.allclose(n3, normal) and (p3 - p) @ normal == pytest.approx(3.5, abs=1e-12)
+    p0, n0 = moved_plane(point, [2.0, -1.0, 0.5], tilt_deg=-31.0)                # pivot: the plane's point
+    assert np.allclose(p0, point) and np.degrees(np.arccos(n0 @ n)) == pytest.approx(31.0, abs=1e-9)
+
+
+def test_the_sections_numbers_move_a_named_plane_plan():
+    cfg = lsconfig.load(None, ["resection.plans={shifted: {plane: {point: [1, 2, 3], normal: [0, 0, 2]}, "
+                               "offset: 1.5}}", "resection.plan=shifted", "resection.offset=0.25"])
+    cut = resolve_cut(cfg["resection"], cfg["domain"])
+    assert cut.name == "shifted" and np.allclose(cut.normal, [0, 0, 1]) and np.allclose(cut.point, [1, 2, 4.75])
+    removed = cut.indicator(cfg["domain"])
+    assert list(removed(np.array([[0.0, 0.0, 4.7], [9.0, -9.0, 4.8]]))) == [False, True]
+    assert resolve_cut(lsconfig.load(None)["resection"], cfg["domain"]) is None          # no plane, no plan
+
+
+def test_a_run_depends_on_its_own_plan_only():
+    base = ["resection.plans={a: {plane: {point: [0, 0, 0], normal: [1, 0, 0]}}, "
+            "b: {plane: {point: [1, 0, 0], normal: [0, 1, 0]}}}", "resection.plan=a"]
+    more = [base[0].replace("}}}", "}}, c: {plane: {point: [2, 0, 0], normal: [0, 0, 1]}}}"), base[1]]
+    one, two = (lsconfig.load(None, s) for s in (base, more))
+    assert resection_of_run(one["resection"], one["domain"]) == resection_of_run(two["resection"], two["domain"])
+    assert list(resection_of_run(one["resection"], one["domain"])["plans"]) == ["a"]
+
+
+def test_segment_plans_exist_on_the_built_in_liver_only_and_unknown_plans_are_named():
+    liver = lsconfig.load(None, ["domain.kind=liver", "resection.plan=left-hepatectomy"])
+    cut = resolve_cut(liver["resection"], liver["domain"])
+    assert cut.segments == (2, 3, 4) and not cut.is_plane
+    disk = lsconfig.load(None, ["resection.plans={lobe: {segments: [2, 3]}}", "resection.plan=lobe"])
+    with pytest.raises(ResectionError, match="built-in liver only"):
+        resolve_cut(disk["resection"], disk["domain"]).indicator(disk["domain"])
+    with pytest.raises(ResectionError, match="'resection.plan' = 'left-hepatectomy' is not a known plan"):
+        resolve_cut(dict(disk["resection"], plan="left-hepatectomy"), disk["domain"])
+    with pytest.raises(ResectionError, match="move planes only"):
+        resolve_cut(dict(liver["resection"], offset=2.0), liver["domain"])
+    assert set(LIVER_PLANS) == {"left-lateral-sectionectomy", "left-hepatectomy", "right-hepatectomy",
+                                "extended-right-hepatectomy"}
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["resection.plans={p: {offset: 2}}"], "'resection.plans.p' needs either a plane or segments"),
+    (["resection.plans={p: {segments: [2], plane: {point: [0, 0, 0], normal: [1, 0, 0]}}}"], "either a plane"),
+    (["resection.plans={p: {plane: {point: [0, 0, 0], normal: [0, 0, 0]}}}"], "plans.p.plane.normal' must not"),
+    (["resection.plan=x", "resection.plane={point: [0, 0, 0], normal: [1, 0, 0]}"], "both name a cut"),
+    (["resection.plans={p: {segments: [9]}}"], "resection.plans.p.segments[0]"),
+])
+def test_bad_plans_name_the_key(sets, message):
+    with pytest.raises(lsconfig.ConfigError) as exc:
+        lsconfig.load(None, sets)
+    assert message in str(exc.value)
+
+
+def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vessels(cli, tmp_path):
+    """Built-in liver, mesh_size 14: left lateral sectionectomy keeps exactly the cells not labelled II or III in
+    the mesh file, and no kept vessel node lies in those segments."""
+    import json
+
+    from liverstudy.io.forest_files import read_forest
+    from liverstudy.io.mesh_files import read_cell_labels, read_mesh
+    from liverstudy.mesh.liver import couinaud_segments
+    sets = ["--set", "domain.kind=liver", "--set", "domain.mesh_size=14"]
+    for name in ("supply", "drain"):
+        sets += ["--set", f"trees.networks.{name}.terminals=400"]
+    mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    cli("resect", *sets, "--set", "resection.plan=left-lateral-sectionectomy", "--mesh", mesh, "--trees", trees,
+        "--out", cut, check=True)
+    healthy, remnant = read_mesh(mesh), read_mesh(cut.parent / "mesh.msh")
+    label = read_cell_labels(mesh)["couinaud_segment"]
+    summary = json.loads((cut.parent / "mesh.json").read_text())
+    assert summary["source_cells"] == np.flatnonzero(~np.isin(label, [2, 3])).tolist()
+    assert summary["cut"] == {"plan": "left-lateral-sectionectomy", "segments": [2, 3]}
+    kept = healthy.cell_volumes()[~np.isin(label, [2, 3])].sum() / healthy.volume()
+    assert summary["remnant_fraction"] == pytest.approx(kept, rel=1e-12) and 0.75 < kept < 0.9
+    assert len(remnant.cells) == len(summary["source_cells"])
+    remnant_label = read_cell_labels(cut.parent / "mesh.msh")["couinaud_segment"]
+    assert np.array_equal(remnant_label, label[~np.isin(label, [2, 3])])
+    f = read_forest(cut)
+    on = f.parent >= 0
+    seg = couinaud_segments(f.position[on])
+    # nodes on the segment boundary (the cut points) sit at round-off from it
+    assert np.mean(np.isin(seg, [2, 3])) < 0.01
