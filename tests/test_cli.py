@@ -358,6 +358,9 @@ def test_ranks_restart_the_step_under_mpirun(cli, tmp_path, monkeypatch):
     cmd = launch.mpi_command(3, launch.without_ranks(argv))
     assert cmd[1:3] == ["-n", "3"] and cmd[-8:] == [sys.executable, "-m", "liverstudy", *argv[:1], *argv[3:]]
     assert "--bind-to" in cmd and cmd[cmd.index("--bind-to") + 1] == "none"
+    # at least min_cells_per_rank cells per rank, never more ranks than asked for
+    assert [launch.ranks_for(r, n, 20000) for r, n in ((2, 761), (2, 39999), (2, 40000), (4, 61000), (3, 10**6))] \
+        == [1, 1, 2, 3, 3]
     proc = cli("perfuse", "--ranks", "0", "--mesh", tmp_path / "m.msh", "--coefficients", tmp_path / "c.nc",
                "--out", tmp_path / "p.nc")
     assert proc.returncode == 2 and "--ranks 0: at least 1" in proc.stderr

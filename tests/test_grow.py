@@ -578,7 +578,8 @@ def test_grow_on_two_ranks_equals_serial(cli, tmp_path, grow_inputs):
     serial = tmp_path / "serial" / "growth.nc"
     assert _grow(cli, d, serial).returncode == 0
     par = tmp_path / "mpi" / "growth.nc"
-    args = [str(BIN / "liverstudy"), "grow", "--ranks", "2", *TINY, "--mesh", str(d / "r/mesh.msh"),
+    args = [str(BIN / "liverstudy"), "grow", "--ranks", "2", *TINY, "--set", "perfusion.min_cells_per_rank=100",
+            "--mesh", str(d / "r/mesh.msh"),
             "--trees", str(d / "r/trees.nc"), "--coefficients", str(d / "rh/homogenized.nc"),
             "--reference", str(d / "p/perfusion.nc"), "--out", str(par)]
     proc = subprocess.run(args, capture_output=True, text=True, env=clean_mpi_env())

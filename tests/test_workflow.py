@@ -82,7 +82,8 @@ def test_bad_config_stops_with_the_key(tmp_path):
 
 def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_path):
     """`all` builds the report; a config edit reruns exactly the affected jobs."""
-    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}}))
+    wd = _workdir(tmp_path, dict(BASE, study={"sweep": {"growth.k_plus": [0.01, 0.02]}},
+                                 perfusion={"degree": 1, "min_cells_per_rank": 100}))     # 761 cells: 2 ranks
     _snakemake(wd)
     run = wd / "results/default/mesh-base"
     grow = "trees-base/resect-base/homogenize-base/perfuse-base/grow-k_plus~0.01"
@@ -105,7 +106,7 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
         folder = (run / main).parent
         found = {p.name for p in folder.iterdir() if p.is_file() or p.name in declared}
         assert found == declared, (step, found ^ declared)
-    # the DOLFINx steps ran on their rule's threads (2) as MPI ranks
+    # the DOLFINx steps ran on their rule's threads (2) as MPI ranks (above 2 x min_cells_per_rank cells)
     with xr.open_dataset(run / "trees-base/resect-base/homogenize-base/perfuse-base/perfusion.nc") as p, \
             xr.open_dataset(run / grow / "growth.nc") as g:
         assert p.attrs["mpi_ranks"] == 2 and g.attrs["mpi_ranks"] == 2
@@ -416,3 +417,14 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
                study={"sweep": {"resection.plan": ["west", "far-west", "tilted", "east"]}})
     (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
     assert _job_counts(_snakemake(wd, "-n", "stage_resect").stdout) == {"resect": 1, "stage_resect": 1}
+    _snakemake(wd)                          # the whole study: one report row per plan, legends by name
+    import csv
+    rows = {r["resection.plan"]: r for r in csv.DictReader(open(wd / "results/default/study/report.csv"))}
+    assert set(rows) == {"west", "far-west", "tilted", "east"}
+    # the disk minus the circular segment beyond x = 3 (r = 10): staircase cut of 1 mm cells, within 2 points
+    segment = 100 * np.arccos(0.3) - 3 * np.sqrt(91)
+    assert float(rows["west"]["remnant_percent"]) == pytest.approx(100 * (1 - segment / (100 * np.pi)), abs=2.0)
+    assert float(rows["far-west"]["remnant_percent"]) > float(rows["west"]["remnant_percent"])
+    for r in rows.values():
+        assert float(r["volume_percent_end"]) > float(r["remnant_percent"])
+        assert 0.0 <= float(r["orphaned_percent_0"]) < 100.0 and float(r["theta_max_end"]) >= 1.0

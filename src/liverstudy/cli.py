@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ import yaml
 from . import __version__
 from . import config as lsconfig
 from . import launch
+from .io.mesh_files import read_summary
 from .logs import get_logger, log_failure, quiet_other_ranks, setup_logging
 
 log = get_logger("cli")
@@ -123,19 +125,22 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "ranks", 1) < 1:
         sys.stderr.write(f"liverstudy {args.step}: --ranks {args.ranks}: at least 1\n")
         return 2
-    if getattr(args, "ranks", 1) > 1 and not launch.launched_by_mpi():
-        try:
-            cmd = launch.mpi_command(args.ranks, launch.without_ranks(argv))
-        except launch.LaunchError as exc:
-            sys.stderr.write(f"liverstudy {args.step}: {exc}\n")
-            return 1
-        sys.stdout.flush()
-        os.execv(cmd[0], cmd)
     try:
         setup_logging(args.log)
     except OSError as exc:
         sys.stderr.write(f"liverstudy {args.step}: cannot open log file {args.log}: {exc}\n")
         return 1
+    if getattr(args, "ranks", 1) > 1 and not launch.launched_by_mpi():
+        ranks = _ranks_for_mesh(args)
+        if ranks > 1:
+            try:
+                cmd = launch.mpi_command(ranks, launch.without_ranks(argv))
+            except launch.LaunchError as exc:
+                sys.stderr.write(f"liverstudy {args.step}: {exc}\n")
+                return 1
+            logging.shutdown()
+            sys.stdout.flush()
+            os.execv(cmd[0], cmd)
     if launch.launched_by_mpi():
         from mpi4py import MPI
         quiet_other_ranks(MPI.COMM_WORLD)
@@ -146,6 +151,21 @@ def main(argv: list[str] | None = None) -> int:
     if failure:
         sys.stderr.write(f"liverstudy {args.step}: {failure}\n")
     return code or (1 if failure else 0)
+
+
+def _ranks_for_mesh(args: argparse.Namespace) -> int:
+    """--ranks N bounded by perfusion.min_cells_per_rank on the --mesh (1 where the config or mesh is unreadable:
+    the step itself then names the problem)."""
+    try:
+        cfg = lsconfig.load(args.config, args.sets)
+        n_cells = int(read_summary(args.mesh)["summary"]["n_cells"])
+    except (lsconfig.ConfigError, OSError, KeyError, ValueError):
+        return 1
+    ranks = launch.ranks_for(args.ranks, n_cells, cfg["perfusion"]["min_cells_per_rank"])
+    if ranks < args.ranks:
+        log.info("--ranks %d: %d rank(s) for %d cells (perfusion.min_cells_per_rank = %d)", args.ranks, ranks,
+                 n_cells, cfg["perfusion"]["min_cells_per_rank"])
+    return ranks
 
 
 def _run(args: argparse.Namespace) -> int:

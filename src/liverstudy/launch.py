@@ -30,6 +30,11 @@ def _mpirun() -> tuple[str, bool]:
     return exe, "Open MPI" in version
 
 
+def ranks_for(requested: int, n_cells: int, min_cells_per_rank: int) -> int:
+    """Ranks for a mesh of ``n_cells``: at most ``requested``, each with at least ``min_cells_per_rank`` cells."""
+    return max(1, min(requested, n_cells // min_cells_per_rank))
+
+
 def launched_by_mpi() -> bool:
     return any(v in os.environ for v in RANK_VARIABLES)
 

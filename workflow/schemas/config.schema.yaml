@@ -449,6 +449,14 @@ properties:
         minimum: 1
         default: 100000
         description: auto uses the direct solver up to this many degrees of freedom in 2D.
+      min_cells_per_rank:
+        type: integer
+        minimum: 1
+        default: 20000
+        description: >-
+          perfuse and grow given --ranks N (the rules pass their threads) run on at most
+          cells / min_cells_per_rank MPI ranks, and serially below twice this many cells,
+          where MPI only adds start-up and exchange time.
       direct_max_dofs_3d:
         type: integer
         minimum: 1

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-KEEP_TIME = ("volume", "q_supply_max", "q_supply_mean", "q_supply_std", "q_supply_histogram")
+KEEP_TIME = ("volume", "q_supply_max", "q_supply_mean", "q_supply_std", "q_supply_histogram", "orphaned_volume")
 KEEP_STEP = ("step_time_h", "step_volume", "step_theta_min", "step_theta_mean", "step_theta_max",
              "step_theta_std", "step_seconds")
 
@@ -22,6 +22,9 @@ def run_summary(ds: xr.Dataset) -> xr.Dataset:
     keep["theta_mean"].attrs = {"units": "1", "long_name": "volume-weighted mean theta (reference volume)"}
     keep["volume_ratio"] = ds["volume"] / float(ds.attrs.get("volume_initial", ds["volume"][0]))
     keep["volume_ratio"].attrs = {"units": "1", "long_name": "volume / initial mesh volume"}
+    if "full_volume" in ds.attrs:
+        keep["volume_percent_of_full"] = 100.0 * ds["volume"] / float(ds.attrs["full_volume"])
+        keep["volume_percent_of_full"].attrs = {"units": "%", "long_name": "volume / healthy organ volume"}
     keep["total_time_s"] = xr.DataArray(float(ds.attrs.get("total_time_s", np.nan)),
                                         attrs={"units": "s", "long_name": "wall time of the grow step"})
     return xr.Dataset(keep)
@@ -61,6 +64,11 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
                     "volume_ratio_end": float(r.volume_ratio[-1]), "theta_mean_end": float(r.theta_mean[-1]),
                     "q_supply_mean_0": float(r.q_supply_mean[0]), "q_supply_mean_end": float(r.q_supply_mean[-1]),
                     "q_supply_std_end": float(r.q_supply_std[-1]), "grow_time_s": float(r.total_time_s)})
+        if "volume_percent_of_full" in r:       # what a cut plan yields (grow steps after the plans issue)
+            percent = r.volume_percent_of_full.values
+            row.update({"remnant_percent": float(percent[0]), "volume_percent_end": float(percent[-1]),
+                        "orphaned_percent_0": float(100 * r.orphaned_volume[0] / r.volume[0]),
+                        "theta_max_end": float(r.step_theta_max[-1])})
         rows.append(row)
     return rows
 
@@ -83,6 +91,11 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _text(value) -> str:
+    """A swept value in a legend: numbers as %g, names as they are."""
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
 def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
     from .figures import finish, pyplot
     plt = pyplot()
@@ -91,7 +104,7 @@ def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) ->
     fig2, ax2 = plt.subplots(figsize=(6.5, 4.2))
     for i in range(flat.sizes["run"]):
         r = flat.isel(run=i)
-        label = ", ".join(f"{k.split('.')[-1]}={r[k].item():g}" for k in keys if k in r.coords) or "run"
+        label = ", ".join(f"{k.split('.')[-1]}={_text(r[k].item())}" for k in keys if k in r.coords) or "run"
         ax.plot(r.step_time_h.values, r.step_volume.values / r.step_volume.values[0], label=label)
         ax2.step(r.q_bin_centre.values, r.q_supply_histogram.values[-1], where="mid", label=label)
     finish(fig, ax, volume_png, "t [h]", "volume / volume at t = 0")

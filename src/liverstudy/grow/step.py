@@ -109,10 +109,14 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
                      "volume_initial": float(mesh_np.volume()), **prov}
             gds = to_dataset(hist, cell_volume, on_boundary, q_equi, g["histogram_bins"], q_max, attrs,
                              mesh_np.dim)
+            rows = summary_rows(gds, healthy)
+            gds.attrs["full_volume"] = rows[0]["volume_mm3"]
+            gds["orphaned_volume"] = ("time_h", [r["orphaned_volume_mm3"] for r in rows[1:]],
+                                      {"units": gds["volume"].attrs["units"],
+                                       "long_name": "current volume of the cells with q_supply < 0.1 q_equi"})
             write_growth(gds, tmp.growth)
             plot_growth(gds, tmp.volume_png, tmp.theta_png, tmp.histograms_png)
             tmp.q_table.write_text(q_table(gds))
-            rows = summary_rows(gds, healthy)
             plot_regrowth_histograms(gds, healthy, tmp.regrowth_histograms_png, g["histogram_bins"])
             if sections:
                 z = 0.5 * (mesh_np.points[:, 2].min() + mesh_np.points[:, 2].max())
