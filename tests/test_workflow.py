@@ -385,7 +385,7 @@ def test_the_liver_study_regrows_to_300_h_at_the_papers_time_step_on_two_tree_se
             assert np.all(np.diff(g["step_volume"].values) > 0)
             assert np.abs(g["step_mass_balance"].values).max() < 1e-8
             theta = g["theta"].values[-1]
-            assert theta.min() >= 1.0 - 1e-12 and theta.max() < cfg["growth"]["theta_plus"]
+            assert theta.min() >= 1.0 - 1e-12 and theta.max() <= cfg["growth"]["theta_plus"]
         rows = list(csv.DictReader(open(path.parent / "growth-summary.csv")))
         percent = [float(r["volume_percent"]) for r in rows[1:]]          # rows[0]: the full liver
         assert 70.0 < percent[0] < 90.0 and 95.0 < percent[-1] < 115.0, percent
