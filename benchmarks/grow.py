@@ -6,7 +6,7 @@ each size: healthy perfusion -> q_equi, staircase cut, remnant coefficients, the
 first ``--steps`` growth steps; per step the perfusion and mechanics wall times, CG and Newton/GMRES
 iterations. Target (issue 13): the mechanics solve per step costs at most 2x one perfusion solve.
 
-    .venv/bin/python benchmarks/grow.py [--mesh-size 7 5 3.2] [--terminals 32000] [--steps 4]
+    .venv/bin/python benchmarks/grow.py [--mesh-size 7 5 3.1] [--terminals 32000] [--steps 4]
         -> results/benchmarks/grow.json
 """
 import argparse
@@ -87,7 +87,7 @@ def one_size(cfg: dict, forest, mesh, steps: int) -> dict:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mesh-size", type=float, nargs="+", default=[7.0, 5.0, 3.2])
+    ap.add_argument("--mesh-size", type=float, nargs="+", default=[7.0, 5.0, 3.1])   # 3.1 mm: > 400k cells
     ap.add_argument("--terminals", type=int, default=32000, help="per tree (config/liver.yaml: 32,000)")
     ap.add_argument("--steps", type=int, default=4, help="growth steps of dt_h (15 h) after t = 0, per size")
     ap.add_argument("--av-radius", type=float, help="mm (default: config/liver.yaml's 5 mm)")
