@@ -106,3 +106,19 @@ def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vess
     seg = couinaud_segments(f.position[on])
     # nodes on the segment boundary (the cut points) sit at round-off from it
     assert np.mean(np.isin(seg, [2, 3])) < 0.01
+
+
+def test_the_report_ranks_plans_and_flags_small_remnants():
+    from liverstudy.analysis.study import plan_rows
+    keys = ("remnant_percent", "volume_percent_end", "orphaned_percent_0", "theta_max_end")
+    rows = [{"resection.plan": "a", **dict(zip(keys, (83.5, 104.0, 6.1, 1.9)))},
+            {"resection.plan": "b", **dict(zip(keys, (17.9, 61.0, 2.2, 2.0)))},
+            {"resection.plan": "c", **dict(zip(keys, (33.2, 92.5, 9.4, 1.7)))},
+            {"growth.k_plus": 0.01}]                                    # a run without a cut: not a plan row
+    by_volume = plan_rows(rows, "volume_percent_end", 0.25)
+    assert [(r["rank"], r["resection.plan"], r["remnant_below_min"]) for r in by_volume] == [
+        (1, "a", False), (2, "c", False), (3, "b", True)]
+    assert [r["resection.plan"] for r in plan_rows(rows, "orphaned_percent_0", 0.25)] == ["b", "a", "c"]
+    assert [r["resection.plan"] for r in plan_rows(rows, "theta_max_end", 0.4)] == ["c", "a", "b"]
+    assert [r["remnant_below_min"] for r in plan_rows(rows, "remnant_percent", 0.4)] == [False, True, True]
+    assert "rank" not in rows[0]                                        # the caller's rows are not changed

@@ -399,7 +399,7 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
              "far-west": {"plane": {"point": [6.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}},
              "tilted": {"plane": {"point": [3.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}, "tilt_deg": 20.0,
                         "azimuth_deg": 90.0, "offset": 1.5}}
-    cfg = dict(BASE, resection={"plans": plans, "inflow_factor": 1.5},
+    cfg = dict(BASE, resection={"plans": plans, "inflow_factor": 1.5, "min_remnant_fraction": 0.7},
                study={"sweep": {"resection.plan": ["west", "far-west", "tilted"]}})
     wd = _workdir(tmp_path, cfg)
     assert _job_counts(_snakemake(wd, "-n", "stage_perfuse").stdout) == {
@@ -413,7 +413,7 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
     # n = x: e1 = x cross y = z, e2 = x cross z = -y; azimuth 90 tilts towards -y
     assert np.allclose(tilted["cut"]["normal"], [np.cos(np.radians(20)), -np.sin(np.radians(20)), 0.0])
     plans["east"] = {"plane": {"point": [-3.0, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]}}
-    cfg = dict(cfg, resection={"plans": plans, "inflow_factor": 1.5},
+    cfg = dict(cfg, resection={"plans": plans, "inflow_factor": 1.5, "min_remnant_fraction": 0.7},
                study={"sweep": {"resection.plan": ["west", "far-west", "tilted", "east"]}})
     (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
     assert _job_counts(_snakemake(wd, "-n", "stage_resect").stdout) == {"resect": 1, "stage_resect": 1}
@@ -428,3 +428,10 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
     for r in rows.values():
         assert float(r["volume_percent_end"]) > float(r["remnant_percent"])
         assert 0.0 <= float(r["orphaned_percent_0"]) < 100.0 and float(r["theta_max_end"]) >= 1.0
+    # report.md ranks the plans by the volume at the last output time and names those below 70 %
+    md = (wd / "results/default/study/report.md").read_text().split("## Cut plans")[1]
+    table = [line.split("|")[1:-1] for line in md.splitlines() if line.startswith("| ") and "rank" not in line]
+    ranked = sorted(rows, key=lambda k: -float(rows[k]["volume_percent_end"]))
+    assert [c[1].strip() for c in table] == ranked and [c[0].strip() for c in table] == ["1", "2", "3", "4"]
+    low = sorted(k for k in rows if float(rows[k]["remnant_percent"]) < 70.0)
+    assert low and f"resection.min_remnant_fraction): {', '.join(k for k in ranked if k in low)}." in md

@@ -378,6 +378,14 @@ properties:
           clipped by the plane and capped, so the cut is a flat face; its cells map to the
           healthy cells that hold their centroids. false, and always in 2D: keep the
           healthy cells whose centroid is not removed (a staircase cut).
+      min_remnant_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.25
+        description: >-
+          The report flags cuts whose remnant is below this fraction of the healthy
+          organ's volume (surgeons keep at least 20-30 % of a healthy liver).
       inflow_factor:
         type: number
         exclusiveMinimum: 0
@@ -605,3 +613,18 @@ properties:
         exclusiveMinimum: 0
         default: 4.0
         description: Histogram range [0, factor x volume-weighted mean of the homeostatic q_supply].
+
+  report:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: What the report step ranks.
+    properties:
+      rank_by:
+        type: string
+        enum: [volume_percent_end, remnant_percent, orphaned_percent_0, theta_max_end]
+        default: volume_percent_end
+        description: >-
+          Order of the report's cut-plan table when resection.plan is swept: volume
+          (% of the healthy organ) at the last output time, remnant (% at t = 0)
+          largest first; orphaned share at t = 0 or theta max smallest first.

@@ -8,13 +8,29 @@ from ..io.inputs import InputError
 from ..io.layout import ReportOutputs
 from ..io.netcdf import read_dataset
 from ..logs import get_logger
-from .study import comparison_rows, markdown, plot_comparison, to_csv
+from .study import comparison_rows, markdown, plan_rows, plot_comparison, to_csv
 
 log = get_logger("report")
 
 
-def run(study: dict, study_file: Path, out: Path) -> ReportOutputs:
-    """Markdown/CSV comparison table and PNG plots of the study."""
+def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
+    """Markdown lines of the cut-plan table: the plans ranked by report.rank_by, those below
+    resection.min_remnant_fraction named."""
+    ranked = plan_rows(rows, report["rank_by"], resection["min_remnant_fraction"])
+    if not ranked:
+        return []
+    cols = ["rank", "resection.plan", "remnant_percent", "volume_percent_end", "orphaned_percent_0",
+            "theta_max_end", "remnant_below_min"]
+    low = [r["resection.plan"] for r in ranked if r["remnant_below_min"]]
+    note = (f"Below the minimum remnant ({100 * resection['min_remnant_fraction']:g} % of the healthy organ, "
+            f"resection.min_remnant_fraction): {', '.join(low)}." if low else
+            f"Every plan keeps at least {100 * resection['min_remnant_fraction']:g} % of the healthy organ.")
+    return ["## Cut plans", "", f"Ranked by {report['rank_by']} (report.rank_by).", "",
+            markdown([{c: r[c] for c in cols} for r in ranked]), note, ""]
+
+
+def run(study: dict, resection: dict, report: dict, study_file: Path, out: Path) -> ReportOutputs:
+    """Markdown/CSV comparison table and PNG plots of the study; with resection.plan swept, the plans ranked."""
     outs = ReportOutputs.at(out)
     keys = list(study["sweep"])
     ds = read_dataset(study_file, "study file")
@@ -27,6 +43,7 @@ def run(study: dict, study_file: Path, out: Path) -> ReportOutputs:
         md.write_text("\n".join([
             f"# Study {study['name']}", "", f"{len(rows)} runs; swept: {', '.join(keys) or 'nothing'}.", "",
             "## Comparison", "", markdown(rows),
+            *(plans_section(rows, resection, report) if "resection.plan" in keys else []),
             f"![volume]({outs.volume_png.name})", "", f"![histograms]({outs.histograms_png.name})", ""]))
         csv.write_text(to_csv(rows))
     log.info("report of %d runs: %s", len(rows), ", ".join(str(p) for p in outs.paths()))

@@ -73,6 +73,22 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
     return rows
 
 
+#: rank_by -> True where larger is better
+RANK_LARGEST_FIRST = {"volume_percent_end": True, "remnant_percent": True, "orphaned_percent_0": False,
+                      "theta_max_end": False}
+
+
+def plan_rows(rows: list[dict], rank_by: str, min_remnant_fraction: float) -> list[dict]:
+    """The runs ranked by ``rank_by`` (RANK_LARGEST_FIRST says which way), numbered from 1, each flagged where
+    its remnant is below ``min_remnant_fraction`` of the healthy organ; rows without cut columns are left out."""
+    cut = [dict(r) for r in rows if "remnant_percent" in r]
+    cut.sort(key=lambda r: r[rank_by], reverse=RANK_LARGEST_FIRST[rank_by])
+    for i, r in enumerate(cut, 1):
+        r["rank"] = i
+        r["remnant_below_min"] = r["remnant_percent"] < 100.0 * min_remnant_fraction
+    return cut
+
+
 def to_csv(rows: list[dict]) -> str:
     cols = list(rows[0]) if rows else []
     return ",".join(cols) + "\n" + "".join(",".join(str(r[c]) for c in cols) + "\n" for r in rows)
