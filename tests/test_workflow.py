@@ -315,7 +315,7 @@ def _nc_data(root: Path) -> dict:
     out = {}
     for f in sorted(root.glob("**/*.nc")):
         with xr.open_dataset(f) as ds:
-            wall = [v for v in ("step_seconds", "total_time_s") if v in ds]
+            wall = [v for v in ds.data_vars if v.endswith("seconds") or v == "total_time_s"]   # wall times
             out[str(f.relative_to(root))] = ds.drop_vars(wall).load()
     return out
 
