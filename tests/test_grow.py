@@ -234,7 +234,8 @@ def test_rigid_modes_are_orthonormal_rigid_motions_on_an_asymmetric_mesh():
 
 
 def test_newton_reports_its_iterations_and_the_true_residual(disk):
-    """iterations = the linear solves Newton made (counted here); residual = ||R(u)|| assembled anew at the
+    """iterations = the linear solves Newton made, krylov_iterations their GMRES iterations (both counted here);
+    residual = ||R(u)|| assembled anew at the
     solution, below the stopping test; a converged state takes no iteration; max_it bounds the loop."""
     import dolfinx.fem.petsc
     mesh_np, mesh = disk
@@ -247,8 +248,9 @@ def test_newton_reports_its_iterations_and_the_true_residual(disk):
             self._ksp = ksp
 
         def solve(self, b, x):
-            solves.append(1)
-            return self._ksp.solve(b, x)
+            out = self._ksp.solve(b, x)
+            solves.append(self._ksp.getIterationNumber())
+            return out
 
         def __getattr__(self, name):
             return getattr(self._ksp, name)
@@ -262,6 +264,7 @@ def test_newton_reports_its_iterations_and_the_true_residual(disk):
     r0 = residual_norm()
     info = mech.solve(0)
     assert info.iterations == len(solves) >= 2 and info.null_modes == 0
+    assert info.krylov_iterations == sum(solves) > len(solves)            # GMRES iterations of all solves
     assert info.residual == pytest.approx(residual_norm(), rel=1e-9)
     assert info.residual <= max(mech.atol, mech.rtol * max(r0, 1.0)) and r0 > 1e3 * info.residual
     again = mech.solve(1)
@@ -308,6 +311,7 @@ def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the
     assert tried == [1.0, 0.5, 0.25, 0.5, 0.25, 0.5, 0.25, 0.25]
     assert info.increments == len(passed) == 4
     assert info.iterations == sum(p.iterations for p in passed) > 4       # Newton steps of all four pieces
+    assert info.krylov_iterations == sum(p.krylov_iterations for p in passed) > info.iterations
     assert (info.residual, info.null_modes) == (passed[-1].residual, passed[-1].null_modes)
     assert sum(p.seconds for p in passed) <= info.seconds <= wall
     assert "time step 7: Newton failed from 0 to 1 of the growth increment" in caplog.text
