@@ -132,5 +132,3 @@ def resection_of_run(resection: dict, domain: dict) -> dict:
     if name is not None:
         out["plans"] = {name: known_plans(resection, domain).get(name)}
     return out
-
-
