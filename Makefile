@@ -8,18 +8,22 @@ export PATH := $(abspath $(VENV))/bin:$(PATH)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: setup study test test-other lint mutation dry-run clean help
+.PHONY: setup setup-slurm study test test-slurm test-other lint mutation dry-run clean help
 
 help:
 	@echo "make study        set up (Debian packages, .venv) and run the default study (config/config.yaml)"
 	@echo "make test         set up and run the test suite"
 	@echo "make lint         ruff check of src, tests and benchmarks (part of make test)"
+	@echo "make test-slurm   set up SLURM (Debian packages, executor plugin) and run a study on a one-node cluster"
 	@echo "make test-other   run the test suite in a root filesystem of the other Debian release"
 	@echo "make mutation     mutation testing of the physics kernels (mutmut; MUTATE='liverstudy.trees.*' for a subset)"
 	@echo "make dry-run      list the jobs of the default study"
 
 setup:
 	@VENV=$(VENV) scripts/setup.sh
+
+setup-slurm: setup
+	@VENV=$(VENV) scripts/setup-slurm.sh
 
 study: setup
 	$(SNAKEMAKE) --profile workflow/profiles/default --cores $(CORES) $(SNAKEMAKE_ARGS)
@@ -41,6 +45,11 @@ mutation: setup
 	rm -rf mutants/src/liverstudy/data     # mutmut copies non-Python files only where missing: never stale
 	$(VENV)/bin/mutmut run $(MUTATE)
 	$(VENV)/bin/python scripts/mutation_report.py
+
+# A real one-node SLURM cluster (munged, MariaDB, slurmdbd, slurmctld, slurmd in a temporary folder)
+# and a study through workflow/profiles/slurm: tests/test_slurm.py
+test-slurm: setup-slurm
+	$(VENV)/bin/python -m pytest --slurm tests/test_slurm.py $(PYTEST_ARGS)
 
 test-other:
 	scripts/other-release.sh test

@@ -7,6 +7,7 @@ from pathlib import Path
 from snakemake.utils import min_version
 
 from liverstudy import config as lsconfig
+from liverstudy.study.resources import ResourceError
 from liverstudy.study.workflow import Study, WILDCARD_CONSTRAINTS
 from liverstudy.study.sweep import HEALTHY
 
@@ -26,7 +27,10 @@ except lsconfig.ConfigError as exc:
 config.clear()
 config.update(_resolved)     # validated once, against the schema, by liverstudy.config
 
-STUDY = Study(config)
+try:
+    STUDY = Study(config)
+except (lsconfig.ConfigError, ResourceError) as exc:
+    raise WorkflowError(str(exc)) from None
 # the CLI installed beside the Python that runs Snakemake (make setup: .venv/bin/liverstudy)
 LS = shutil.which("liverstudy", path=str(Path(sys.executable).parent)) or "liverstudy"
 

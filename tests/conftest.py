@@ -40,7 +40,15 @@ def root():
     return ROOT
 
 
+def pytest_addoption(parser):
+    parser.addoption("--slurm", action="store_true",
+                     help="run the tests on a one-node SLURM cluster (tests/test_slurm.py; make test-slurm)")
+
+
 def pytest_collection_modifyitems(config, items):
+    skip_slurm = pytest.mark.skip(reason="needs --slurm: make test-slurm installs SLURM and runs them")
     for item in items:
         if "cli" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.subprocess)
+        if "slurm" in item.keywords and not config.getoption("--slurm"):
+            item.add_marker(skip_slurm)

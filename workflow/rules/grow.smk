@@ -17,6 +17,8 @@ rule grow:
         sets=lambda w: STUDY.sets("grow", w),
         rerun=lambda w: STUDY.params("grow", w),
     threads: 2
+    resources:
+        **STUDY.resources("grow"),
     shell:
         "{LS} grow --ranks {threads} --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --trees {input.trees} --coefficients {input.coefficients}"

@@ -9,5 +9,7 @@ rule mesh:
         sets=lambda w: STUDY.sets("mesh", w),
         rerun=lambda w: STUDY.params("mesh", w),
     threads: 1
+    resources:
+        **STUDY.resources("mesh"),
     shell:
         "{LS} mesh --config {STUDY.base_config} {params.sets} --out {output.msh} --log {log}"

@@ -12,6 +12,8 @@ rule perfuse:
         sets=lambda w: STUDY.sets("perfuse", w),
         rerun=lambda w: STUDY.params("perfuse", w),
     threads: 2
+    resources:
+        **STUDY.resources("perfuse"),
     shell:
         "{LS} perfuse --ranks {threads} --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --coefficients {input.coefficients} --out {output.perfusion} --log {log}"

@@ -16,6 +16,8 @@ rule resect:
         sets=lambda w: STUDY.sets("resect", w),
         rerun=lambda w: STUDY.params("resect", w),
     threads: 1
+    resources:
+        **STUDY.resources("resect"),
     shell:
         "{LS} resect --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --trees {input.trees} --out {output.trees} --log {log}"

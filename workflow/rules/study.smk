@@ -10,6 +10,8 @@ rule collect:
     params:
         rerun=lambda w: STUDY.params("collect", w),
     threads: 1
+    resources:
+        **STUDY.resources("collect"),
     shell:
         "{LS} collect --config {STUDY.base_config} --inputs {input} --out {output.study} --log {log}"
 
@@ -26,5 +28,7 @@ rule report:
     params:
         rerun=lambda w: STUDY.params("report", w),
     threads: 1
+    resources:
+        **STUDY.resources("report"),
     shell:
         "{LS} report --config {STUDY.base_config} --study {input.study} --out {output.report} --log {log}"

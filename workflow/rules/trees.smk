@@ -11,6 +11,8 @@ rule trees:
         sets=lambda w: STUDY.sets("trees", w),
         rerun=lambda w: STUDY.params("trees", w),
     threads: 2
+    resources:
+        **STUDY.resources("trees"),
     shell:
         "{LS} trees --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --out {output.trees} --log {log}"

@@ -628,3 +628,41 @@ properties:
           Order of the report's cut-plan table when resection.plan is swept: volume
           (% of the healthy organ) at the last output time, remnant (% at t = 0)
           largest first; orphaned share at t = 0 or theta max smallest first.
+
+  resources:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >-
+      What each job asks the scheduler for (Snakemake resources mem_mb and runtime):
+      liverstudy.study.resources evaluates a model fitted to measured peaks and wall
+      times (benchmarks/resources.py) on the run's resolved config, times these factors.
+      No result depends on this section.
+    properties:
+      mem_factor:
+        type: number
+        minimum: 1
+        default: 1.5
+        description: Safety factor on the fitted peak memory (memory varies little from run to run).
+      runtime_factor:
+        type: number
+        minimum: 1
+        default: 4.0
+        description: >-
+          Safety factor on the fitted wall time (cluster cores are often slower than the
+          benchmark machine's, and shared nodes slower still).
+      min_runtime_min:
+        type: integer
+        minimum: 1
+        default: 10
+        units: min
+        description: Shortest runtime a job asks for.
+      node_mem_mb:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        units: MB
+        description: >-
+          Memory of one compute node. A job whose estimate exceeds it stops the workflow
+          before any job is submitted, naming the rule and the estimate. null: no check
+          (set by workflow/profiles/slurm; a local run is bounded by --resources mem_mb).

@@ -14,6 +14,7 @@ from ..cli import STEPS
 from ..io.layout import OUTPUTS
 from ..resect.cut import ResectionError
 from ..resect.plans import resection_of_run, resolve_cut
+from . import resources as job_resources
 from .code import code_version as module_code_version
 from .sweep import HEALTHY, STAGES, Run, cli_sets, grid, sets_for
 
@@ -51,6 +52,9 @@ class Study:
                 resolve_cut(run_cfg["resection"], run_cfg["domain"])
             except ResectionError as exc:
                 raise lsconfig.ConfigError(f"invalid configuration (study run {run.values}): {exc}") from None
+            for step in job_resources.FEATURES:     # a job larger than a node stops the study before submission
+                where = f" (study run {run.values})" if run.values else ""
+                job_resources.check_node(step, self._estimate(step, run_cfg), run_cfg, where)
         self.base_config = self._write_base_config()
 
     def _write_base_config(self) -> Path:
@@ -98,14 +102,29 @@ class Study:
         folders = {st: wildcards[WILDCARD[st]] for st, _ in STAGES if WILDCARD[st] in wildcards.keys()}
         return cli_sets(sets_for(step, folders))
 
+    def config_of(self, step: str, wildcards) -> dict:
+        """The resolved config a job of ``step`` runs with (base config plus its folders' values)."""
+        folders = {st: wildcards[WILDCARD[st]] for st, _ in STAGES if WILDCARD[st] in wildcards.keys()}
+        return lsconfig.apply_sets(self.cfg, sets_for(step, folders))
+
     def params(self, step: str, wildcards) -> dict:
         """What a step's output depends on besides its input files: the config sections it takes and its code."""
-        folders = {st: wildcards[WILDCARD[st]] for st, _ in STAGES if WILDCARD[st] in wildcards.keys()}
-        cfg = lsconfig.apply_sets(self.cfg, sets_for(step, folders))
+        cfg = self.config_of(step, wildcards)
         sections = {s: cfg[s] for s in STEPS[step].sections}
         if "resection" in sections:         # the selected plan only: a new plan reruns nothing that exists
             sections["resection"] = resection_of_run(cfg["resection"], cfg["domain"])
         return {"config": lsconfig.to_json(sections), "code": code_version(step)}
+
+    def _estimate(self, step: str, cfg: dict) -> job_resources.Estimate:
+        return job_resources.estimate(step, cfg, n_runs=len(self.runs))
+
+    def resources(self, step: str) -> dict:
+        """Snakemake resources of a job of ``step``: mem_mb [MB] and runtime [min] from the fitted model,
+        times the attempt (a retried job asks for twice as much)."""
+        def of(w):
+            return self._estimate(step, self.config_of(step, w) if step not in ("collect", "report") else self.cfg)
+        return {"mem_mb": lambda w, attempt: of(w).mem_mb * attempt,
+                "runtime": lambda w, attempt: of(w).runtime_min * attempt}
 
     def branch_inputs(self, wildcards) -> dict[str, str]:
         """Mesh and trees of a branch: the originals for the healthy branch, the resected ones otherwise."""
