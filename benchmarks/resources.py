@@ -102,9 +102,21 @@ def measured_jobs(study_dir: Path) -> list[dict]:
         with tsv.open() as f:
             row = next(csv.DictReader(f, delimiter="\t"))
         points.append({"study": study_dir.name, "step": step, "file": str(tsv.relative_to(study_dir)),
-                       "size": asdict(resources.size_of(cfg, n_runs)),
+                       "config": {s: cfg[s] for s in ("domain", "trees", "perfusion", "growth")},
+                       "n_runs": n_runs, "size": asdict(resources.size_of(cfg, n_runs)),
                        "mem_mb": float(row["max_rss"]), "seconds": float(row["s"])})
     return points
+
+
+def refit(earlier: Path, model: Path) -> None:
+    old = json.loads(earlier.read_text())
+    points = old["points"]
+    for p in points:
+        cfg = lsconfig.resolve(p["config"], source=f"{earlier}: {p['file']}")
+        p["size"] = asdict(resources.size_of(cfg, p["n_runs"]))
+    fitted = resources.write_model(points, model, old["machine"])
+    print(f"wrote {model}")
+    write("resources", {"studies": old["studies"], "refit_of": str(earlier), "model": fitted, "points": points})
 
 
 def main():
@@ -112,7 +124,11 @@ def main():
     ap.add_argument("--include", nargs="*", default=[], type=Path, help="finished study folders to add")
     ap.add_argument("--quick", action="store_true", help="small cases only (the test suite's check)")
     ap.add_argument("--model", type=Path, default=MODEL, help="where the fitted model goes")
+    ap.add_argument("--refit", type=Path, help="no runs: refit the points of an earlier results/benchmarks/"
+                                                 "resources.json, with their sizes recomputed by today's code")
     args = ap.parse_args()
+    if args.refit:
+        return refit(args.refit, args.model)
     points, studies = [], []
     with tempfile.TemporaryDirectory(prefix="liverstudy-resources-") as tmp:
         flat = flat_model(Path(tmp) / "flat-model.json")

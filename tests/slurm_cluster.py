@@ -199,7 +199,9 @@ AccountingStoreFlags=job_comment
 SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core_Memory
-MpiDefault=none
+# srun steps get PMIx, as on most clusters: Debian's Open MPI cannot start (even as a singleton) in an srun
+# step without it ("OMPI was not built with SLURM's PMI support")
+MpiDefault=pmix
 ReturnToService=2
 SchedulerParameters=sched_interval=2
 NodeName={self.host} NodeAddr=127.0.0.1 CPUs={self.cpus} RealMemory={self.memory_mb} State=UNKNOWN

@@ -19,11 +19,11 @@ from test_workflow import BASE, SNAKEMAKE, _job_counts, _nc_data, _snakemake, _w
 
 pytestmark = [pytest.mark.slurm, pytest.mark.workflow]
 
-CFG = dict(BASE, study={"sweep": {"homogenization.av_radius": [1.0, 5.0], "growth.k_plus": [0.01, 0.02]}})
+CFG = dict(BASE, study={"sweep": {"homogenization.av_radius": [4.0, 6.0], "growth.k_plus": [0.01, 0.02]}})
 JOBS = {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 4, "perfuse": 4, "grow": 4, "collect": 1, "report": 1}
 # one 2-core node: jobs of 2 threads would run one at a time (the tiny disk runs serially anyway)
-SLURM_ARGS = ["--profile", "workflow/profiles/slurm", "--set-threads", "perfuse=1", "grow=1", "trees=1",
-              "homogenize=1", "--slurm-init-seconds-before-status-checks", "5"]
+SLURM_ARGS = ["--profile", "workflow/profiles/slurm", "--set-threads", "perfuse=1", "grow=1",
+              "--slurm-init-seconds-before-status-checks", "5"]
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,8 @@ def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_lo
     assert all(j["state"] == "COMPLETED" for j in run2), run2
     assert Counter(_rule(j) for j in run2) == Counter(missing)
     assert done1 + Counter(_rule(j) for j in run2) == Counter(JOBS)
-    assert "rule perfuse" in out2 and re.search(r"Submitted job \d+ with external jobid '\d+'", out2)
+    submitted = re.findall(r"submitted with SLURM jobid \d+ \(log: \S+/\.snakemake/slurm_logs/rule_", out2)
+    assert len(submitted) == sum(missing.values())
     print("\nSLURM jobs (rule, id, state, elapsed s, MaxRSS MB):")
     for j in run1 + run2:
         print(f"  {_rule(j):<11} {j['id']:>4} {j['state']:<10} {j['elapsed_s']:>4} {j['max_rss_mb']:8.1f}")

@@ -145,7 +145,9 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert (wd / "results/default/study/report-volume.png").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
+    _assert_every_job_stayed_within_its_memory_request(wd / "results/default")
     assert "Nothing to be done" in _snakemake(wd, "-n").stdout
+    assert "Nothing to be done" in _snakemake(wd, "-n", "--config", "resources={mem_factor: 3.0}").stdout
 
     def edit(section, values):
         """Change the config, list what would rerun, then bring the study up to date."""
@@ -167,6 +169,29 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert edit("trees", {"seed": 2}) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, **tail}
     assert edit("domain", {"mesh_size": 0.8}) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2,
                                                   "perfuse": 2, **tail}
+
+
+def _assert_every_job_stayed_within_its_memory_request(study_dir: Path):
+    """Each job's peak RSS (its Snakemake benchmark file) is below the mem_mb its rule requested."""
+    import csv
+    from liverstudy import config as lsconfig
+    from liverstudy.study import resources
+    from liverstudy.study.sweep import values_of_path
+    base = lsconfig.load(next((study_dir / "config").glob("*.yaml")), ["resources.min_mem_mb=1"])  # the fit
+    tsvs = sorted(study_dir.rglob("benchmarks/**/*.tsv"))
+    assert {t.stem for t in tsvs} == set(resources.FEATURES)
+    for tsv in tsvs:
+        cfg = lsconfig.apply_sets(base, values_of_path(tsv.relative_to(study_dir)))
+        requested = resources.estimate(tsv.stem, cfg, n_runs=2).mem_mb
+        used = float(next(csv.DictReader(tsv.open(), delimiter="\t"))["max_rss"])
+        assert used < requested, (str(tsv), used, requested)
+
+
+def test_a_job_larger_than_the_node_stops_the_study_before_any_job(tmp_path):
+    proc = _snakemake(_workdir(tmp_path, dict(BASE, resources={"node_mem_mb": 150})), "-n", check=False)
+    assert proc.returncode != 0
+    assert re.search(r"rule \w+: estimated peak memory [\d,]+ MB exceeds resources.node_mem_mb = 150 MB",
+                     proc.stdout + proc.stderr)
 
 
 def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):

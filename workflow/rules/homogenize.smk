@@ -10,7 +10,8 @@ rule homogenize:
     params:
         sets=lambda w: STUDY.sets("homogenize", w),
         rerun=lambda w: STUDY.params("homogenize", w),
-    threads: 2
+    # one core: the averaging kernels (numba) are serial; measured CPU load 63 % of one core at 216k cells
+    threads: 1
     resources:
         **STUDY.resources("homogenize"),
     shell:

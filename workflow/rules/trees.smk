@@ -10,7 +10,9 @@ rule trees:
     params:
         sets=lambda w: STUDY.sets("trees", w),
         rerun=lambda w: STUDY.params("trees", w),
-    threads: 2
+    # one core: the tree kernels (numba) and the KD-tree queries are serial; measured CPU load 97 % of one
+    # core on the paper-size forest (results/*/benchmarks/**/trees.tsv, mean_load)
+    threads: 1
     resources:
         **STUDY.resources("trees"),
     shell:

@@ -657,6 +657,14 @@ properties:
         default: 10
         units: min
         description: Shortest runtime a job asks for.
+      min_mem_mb:
+        type: integer
+        minimum: 1
+        default: 1000
+        units: MB
+        description: >-
+          Least memory a job asks for (small jobs' peaks are sampled coarsely and vary by
+          a factor of two between runs; clusters grant about this much per core anyway).
       node_mem_mb:
         type: [integer, "null"]
         minimum: 1

@@ -25,15 +25,16 @@ from ..mesh.build import estimated_cells
 MODEL_FILE = "resources.json"
 MODEL_ENV = "LIVERSTUDY_RESOURCES_MODEL"
 
-#: P1 / P2 scalar dofs per cell of gmsh meshes (triangles: V/T = 0.5, E/T = 1.5; tetrahedra: V/T = 0.18,
-#: E/T = 1.2); the perfusion problem has three compartments
-DOFS_PER_CELL = {(2, 1): 0.5, (2, 2): 2.0, (3, 1): 0.18, (3, 2): 1.38}
+#: P1 / P2 scalar dofs per cell of gmsh meshes (triangles: V/T = 0.5, E/T = 1.5; tetrahedra of the liver at
+#: 40k cells: V/T = 0.21, (V + E)/T = 1.52; 1.58 at 14k, 1.43 at 216k); the perfusion problem has three compartments
+DOFS_PER_CELL = {(2, 1): 0.5, (2, 2): 2.0, (3, 1): 0.21, (3, 2): 1.5}
 COMPARTMENTS = 3
 
 #: which size measures each step's memory and time are fitted on
 FEATURES = {
     "mesh": {"mem": ["cells"], "time": ["cells"]},
-    "trees": {"mem": ["terminals", "cells"], "time": ["terminals", "terminals_1_5", "cells"]},
+    # the forest's peak grows faster than its size: 8.6 kB per terminal at 96k terminals, 14 kB at 384k
+    "trees": {"mem": ["terminals", "terminals_1_5", "cells"], "time": ["terminals", "terminals_1_5", "cells"]},
     "resect": {"mem": ["cells", "terminals"], "time": ["cells", "terminals"]},
     "homogenize": {"mem": ["cells", "terminals"], "time": ["cells", "terminals"]},
     "perfuse": {"mem": ["dofs"], "time": ["dofs"]},
@@ -117,7 +118,7 @@ def estimate(step: str, cfg: dict, n_runs: int = 1, fitted: dict | None = None) 
     features = size.features()
     mem = predict(fit["mem"], features) * factors["mem_factor"]
     minutes = predict(fit["time"], features) * factors["runtime_factor"] / 60.0
-    return Estimate(mem_mb=int(math.ceil(mem)),
+    return Estimate(mem_mb=max(factors["min_mem_mb"], int(math.ceil(mem))),
                     runtime_min=max(factors["min_runtime_min"], int(math.ceil(minutes))))
 
 
@@ -132,7 +133,8 @@ def check_node(step: str, est: Estimate, cfg: dict, where: str = "") -> None:
 
 
 def fit(points: list[dict], step: str, dim: int, quantity: str) -> dict:
-    """Non-negative least squares of ``quantity`` ("mem" [MB] or "time" [s]) on the step's features.
+    """Non-negative least squares of ``quantity`` ("mem" [MB] or "time" [s]) on the step's features,
+    in relative terms (each residual divided by the measured value).
 
     ``points``: measured jobs, each ``{"step", "size": Size-as-dict, "mem_mb", "seconds"}``.
     """
@@ -143,12 +145,15 @@ def fit(points: list[dict], step: str, dim: int, quantity: str) -> dict:
         raise ValueError(f"no measured {step} jobs in {dim}D")
     y = np.array([p["mem_mb" if quantity == "mem" else "seconds"] for p in rows])
     X = np.array([[1.0] + [Size(**p["size"]).features()[n] for n in names] for p in rows])
-    scale = np.abs(X).max(axis=0)
+    W = X / y[:, None]                       # relative residuals: a 100 MB job counts as much as a 5 GB one
+    scale = np.abs(W).max(axis=0)
     scale[scale == 0] = 1.0
-    c, _ = nnls(X / scale, y)
+    c, _ = nnls(W / scale, np.ones_like(y))
     c /= scale
+    ratio = y / (X @ c)
     return {"intercept": float(c[0]), "coefficients": dict(zip(names, map(float, c[1:]))),
-            "n_points": len(rows), "max_rel_error": float(np.max(np.abs(X @ c - y) / y))}
+            "n_points": len(rows), "max_rel_error": float(np.max(np.abs(1.0 / ratio - 1.0))),
+            "max_measured_over_fit": float(ratio.max())}
 
 
 def write_model(points: list[dict], path: Path, machine: dict) -> dict:
