@@ -4,23 +4,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
-pkgs=$(grep -vE '^\s*(#|$)' workflow/envs/slurm-packages.txt)
-missing=()
-for p in $pkgs; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
-done
-if ((${#missing[@]})); then
-  echo "setup-slurm: installing Debian packages: ${missing[*]}"
-  [ "$(id -u)" = 0 ] || { echo "setup-slurm: need root to install: ${missing[*]}" >&2; exit 1; }
-  export DEBIAN_FRONTEND=noninteractive
-  apt-get update -q
-  # the tests start their own daemons in a temporary folder, on free ports: system services (if the
-  # packages start any) are left alone
-  apt-get install -y -q --no-install-recommends "${missing[@]}"
-fi
-"$VENV/bin/python" -c "import snakemake_executor_plugin_slurm" 2>/dev/null || {
-  echo "setup-slurm: pip install the SLURM executor plugin (workflow/envs/slurm-constraints.txt)"
+# the tests start their own daemons in a temporary folder, on free ports: system services (if the
+# packages start any) are left alone
+scripts/debian-packages.sh workflow/envs/slurm-packages.txt
+pinned=$(sed -n 's/^snakemake-executor-plugin-slurm==//p' workflow/envs/slurm-constraints.txt)
+have=$("$VENV/bin/python" -c "import importlib.metadata as m; print(m.version('snakemake-executor-plugin-slurm'))" \
+       2>/dev/null || true)
+if [ "$have" != "$pinned" ]; then
+  echo "setup-slurm: pip install the SLURM executor plugin $pinned (workflow/envs/slurm-constraints.txt)"
   PIP_DISABLE_PIP_VERSION_CHECK=1 "$VENV/bin/python" -m pip install -q -c "$VENV/debian-constraints.txt" \
     -r workflow/envs/slurm-constraints.txt
-}
+fi
 echo "setup-slurm: ok ($("$VENV/bin/python" -m pip show snakemake-executor-plugin-slurm | grep ^Version))"

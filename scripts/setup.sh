@@ -6,19 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PY=/usr/bin/python3
-pkgs=$(grep -vE '^\s*(#|$)' workflow/envs/debian-packages.txt)
-
-missing=()
-for p in $pkgs; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
-done
-if ((${#missing[@]})); then
-  echo "setup: installing Debian packages: ${missing[*]}"
-  [ "$(id -u)" = 0 ] || { echo "setup: need root to install Debian packages (run as root or install: ${missing[*]})" >&2; exit 1; }
-  export DEBIAN_FRONTEND=noninteractive
-  apt-get update -q
-  apt-get install -y -q --no-install-recommends "${missing[@]}"
-fi
+scripts/debian-packages.sh workflow/envs/debian-packages.txt
 
 if [ ! -x "$VENV/bin/python" ]; then
   echo "setup: creating $VENV from $PY (--system-site-packages)"

@@ -25,8 +25,8 @@ from ..mesh.build import estimated_cells
 MODEL_FILE = "resources.json"
 MODEL_ENV = "LIVERSTUDY_RESOURCES_MODEL"
 
-#: P1 / P2 scalar dofs per cell of gmsh meshes (triangles: V/T = 0.5, E/T = 1.5; tetrahedra of the liver at
-#: 40k cells: V/T = 0.21, (V + E)/T = 1.52; 1.58 at 14k, 1.43 at 216k); the perfusion problem has three compartments
+#: P1 / P2 scalar dofs per cell of gmsh meshes (triangles: V/T = 0.5, E/T = 1.5; tetrahedra of the liver
+#: at 40k cells: V/T = 0.21, (V + E)/T = 1.52; 1.58 at 14k, 1.43 at 216k); perfusion has three compartments
 DOFS_PER_CELL = {(2, 1): 0.5, (2, 2): 2.0, (3, 1): 0.21, (3, 2): 1.5}
 COMPARTMENTS = 3
 
