@@ -108,6 +108,18 @@ def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vess
     assert np.mean(np.isin(seg, [2, 3])) < 0.01
 
 
+def test_a_plans_volume_at_the_papers_times_and_its_time_to_90_percent():
+    from liverstudy.analysis.study import percent_at, time_to_percent
+    t = np.array([0.0, 15.0, 30.0, 45.0, 60.0])
+    percent = np.array([61.0, 73.0, 84.0, 93.0, 97.0])          # % of the healthy organ
+    assert time_to_percent(t, percent, 90.0) == pytest.approx(30.0 + 15.0 * (90.0 - 84.0) / (93.0 - 84.0))
+    assert time_to_percent(t, percent, 55.0) == 0.0                          # reached at the start
+    assert np.isnan(time_to_percent(t, percent, 98.0))                       # never reached
+    assert percent_at(t, percent, 45.0) == 93.0
+    assert percent_at(t, percent, 50.0) == pytest.approx(93.0 + 4.0 / 3.0)
+    assert np.isnan(percent_at(t, percent, 150.0))                           # after the run's end
+
+
 def test_the_report_ranks_plans_and_flags_small_remnants():
     from liverstudy.analysis.study import plan_rows
     keys = ("remnant_percent", "volume_percent_end", "orphaned_percent_0", "theta_max_end")

@@ -460,3 +460,8 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
     assert [c[1].strip() for c in table] == ranked and [c[0].strip() for c in table] == ["1", "2", "3", "4"]
     low = sorted(k for k in rows if float(rows[k]["remnant_percent"]) < 70.0)
     assert low and f"resection.min_remnant_fraction): {', '.join(k for k in ranked if k in low)}." in md
+    # a 4 h run: no volume at 45 h, and 90 % of the disk reached only by plans that start above it
+    for name, r in rows.items():
+        assert r["volume_percent_45h"] == "nan"
+        assert (r["time_to_90_percent_h"] == "0.0") == (float(r["remnant_percent"]) >= 90.0), name
+    assert "not reached" in md and "| – |" in md

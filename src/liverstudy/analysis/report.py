@@ -3,12 +3,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..io.atomic import atomic_outputs
 from ..io.inputs import InputError
 from ..io.layout import ReportOutputs
 from ..io.netcdf import read_dataset
 from ..logs import get_logger
-from .study import comparison_rows, markdown, plan_rows, plot_comparison, to_csv
+from .study import (PLAN_TIMES_H, RECOVERED_PERCENT, comparison_rows, markdown, plan_rows, plot_comparison,
+                    to_csv)
 
 log = get_logger("report")
 
@@ -19,14 +22,22 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
     ranked = plan_rows(rows, report["rank_by"], resection["min_remnant_fraction"])
     if not ranked:
         return []
-    cols = ["rank", "resection.plan", "remnant_percent", "volume_percent_end", "orphaned_percent_0",
-            "theta_max_end", "remnant_below_min"]
+    timed = f"time_to_{RECOVERED_PERCENT:g}_percent_h"
+    cols = ["rank", "resection.plan", "remnant_percent", *(f"volume_percent_{t:g}h" for t in PLAN_TIMES_H),
+            "volume_percent_end", timed, "orphaned_percent_0", "theta_max_end", "remnant_below_min"]
+    shown = []
+    for r in ranked:
+        row = {c: r[c] for c in cols}
+        row[timed] = "not reached" if np.isnan(row[timed]) else row[timed]
+        shown.append({c: ("–" if isinstance(v, float) and np.isnan(v) else v) for c, v in row.items()})
     low = [r["resection.plan"] for r in ranked if r["remnant_below_min"]]
     note = (f"Below the minimum remnant ({100 * resection['min_remnant_fraction']:g} % of the healthy organ, "
             f"resection.min_remnant_fraction): {', '.join(low)}." if low else
             f"Every plan keeps at least {100 * resection['min_remnant_fraction']:g} % of the healthy organ.")
     return ["## Cut plans", "", f"Ranked by {report['rank_by']} (report.rank_by).", "",
-            markdown([{c: r[c] for c in cols} for r in ranked]), note, ""]
+            markdown(shown), note,
+            f"Volumes in % of the healthy organ; {timed}: first time the volume reaches "
+            f"{RECOVERED_PERCENT:g} % (linear between time steps); – : after the run's end.", ""]
 
 
 def run(study: dict, resection: dict, report: dict, study_file: Path, out: Path) -> ReportOutputs:

@@ -45,6 +45,32 @@ def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
     return xr.concat(flat, dim="run", join="outer")
 
 
+#: output times [h] at which a cut plan's volume is reported (the paper's 45, 150 and 300 h) and the share of
+#: the healthy organ whose first reaching is timed (issue: cut plans)
+PLAN_TIMES_H = (45.0, 150.0, 300.0)
+RECOVERED_PERCENT = 90.0
+
+
+def percent_at(t_h: np.ndarray, percent: np.ndarray, at_h: float) -> float:
+    """Volume [% of the healthy organ] at ``at_h`` [h], linear between time steps; NaN outside the run."""
+    if not t_h[0] <= at_h <= t_h[-1] + 1e-9:
+        return float("nan")
+    return float(np.interp(at_h, t_h, percent))
+
+
+def time_to_percent(t_h: np.ndarray, percent: np.ndarray, target: float) -> float:
+    """First time [h] the volume reaches ``target`` % of the healthy organ, linear between time steps; NaN if
+    the run never does."""
+    above = np.flatnonzero(percent >= target)
+    if not len(above):
+        return float("nan")
+    i = above[0]
+    if i == 0:
+        return float(t_h[0])
+    frac = (target - percent[i - 1]) / (percent[i] - percent[i - 1])
+    return float(t_h[i - 1] + frac * (t_h[i] - t_h[i - 1]))
+
+
 def _by_run(study: xr.Dataset, keys: list[str]) -> xr.Dataset:
     """The study with one ``run`` dimension (grid dimensions stacked; a single run gets one)."""
     if "run" in study.dims:
@@ -69,6 +95,10 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
             row.update({"remnant_percent": float(percent[0]), "volume_percent_end": float(percent[-1]),
                         "orphaned_percent_0": float(100 * r.orphaned_volume[0] / r.volume[0]),
                         "theta_max_end": float(r.step_theta_max[-1])})
+            full = float(r.volume[0]) / (percent[0] / 100.0)
+            t_step, p_step = r.step_time_h.values, 100.0 * r.step_volume.values / full
+            row.update({f"volume_percent_{t:g}h": percent_at(t_step, p_step, t) for t in PLAN_TIMES_H})
+            row[f"time_to_{RECOVERED_PERCENT:g}_percent_h"] = time_to_percent(t_step, p_step, RECOVERED_PERCENT)
         rows.append(row)
     return rows
 
@@ -113,15 +143,29 @@ def _text(value) -> str:
 
 
 def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
+    """Volume curves of all runs in one figure (% of the healthy organ where runs are cuts, with the 90 % line;
+    else relative to t = 0), and their q_supply histograms at t = 0 and at the last output time side by side."""
     from .figures import finish, pyplot
     plt = pyplot()
     flat = _by_run(study, keys)
+    of_full = "volume_percent_of_full" in flat
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    fig2, ax2 = plt.subplots(figsize=(6.5, 4.2))
+    fig2, (ax0, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for i in range(flat.sizes["run"]):
         r = flat.isel(run=i)
         label = ", ".join(f"{k.split('.')[-1]}={_text(r[k].item())}" for k in keys if k in r.coords) or "run"
-        ax.plot(r.step_time_h.values, r.step_volume.values / r.step_volume.values[0], label=label)
+        v = r.step_volume.values
+        scale = float(r.volume_percent_of_full[0] / r.volume[0]) if of_full else 1.0 / v[0]     # 100 / full
+        ax.plot(r.step_time_h.values, v * scale, label=label)
+        ax0.step(r.q_bin_centre.values, r.q_supply_histogram.values[0], where="mid", label=label)
         ax2.step(r.q_bin_centre.values, r.q_supply_histogram.values[-1], where="mid", label=label)
-    finish(fig, ax, volume_png, "t [h]", "volume / volume at t = 0")
-    finish(fig2, ax2, hist_png, r"$q_{supply}$ [1/s] at the last output time", "relative frequency")
+    if of_full:
+        ax.axhline(RECOVERED_PERCENT, color="0.4", lw=0.8, ls="--", label=f"{RECOVERED_PERCENT:g} %")
+    ylabel = "volume [% of the healthy organ]" if of_full else "volume / volume at t = 0"
+    finish(fig, ax, volume_png, "t [h]", ylabel)
+    ax0.set_title("t = 0", fontsize=10)
+    ax2.set_title(f"t = {float(flat.time_h[-1]):g} h", fontsize=10)
+    ax0.set_xlabel(r"$q_{supply}$ [1/s]")
+    ax0.set_ylabel("relative frequency")
+    ax0.grid(alpha=0.3)
+    finish(fig2, ax2, hist_png, r"$q_{supply}$ [1/s]", "")
