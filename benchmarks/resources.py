@@ -3,7 +3,8 @@
 Runs the whole workflow (Snakemake, workflow/profiles/default, 2 cores) on the default disk study
 and on config/liver.yaml at three sizes each, with a short growth, then reads every job's
 Snakemake benchmark file (max_rss [MB], s). Finished studies can be added with ``--include``
-(e.g. results/liver-paper: 216k cells, 3 x 128k terminals). Fits each rule's memory and time,
+(e.g. results/liver-paper: 216k cells, 3 x 128k terminals). A job's memory is the larger of
+Snakemake's sampled max_rss and the peak the step logs itself. Fits each rule's memory and time,
 per dimension, with liverstudy.study.resources.fit and writes the model the workflow's rules
 request from (src/liverstudy/data/resources.json), plus the points and fit errors as JSON.
 
@@ -14,6 +15,7 @@ import argparse
 import csv
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -101,10 +103,12 @@ def measured_jobs(study_dir: Path) -> list[dict]:
         cfg = lsconfig.apply_sets(base, values_of_path(tsv.relative_to(study_dir)))
         with tsv.open() as f:
             row = next(csv.DictReader(f, delimiter="\t"))
+        logged = _logged_peak(study_dir, tsv)
         points.append({"study": study_dir.name, "step": step, "file": str(tsv.relative_to(study_dir)),
                        "config": {s: cfg[s] for s in ("domain", "trees", "perfusion", "growth")},
                        "n_runs": n_runs, "size": asdict(resources.size_of(cfg, n_runs)),
-                       "mem_mb": float(row["max_rss"]), "seconds": float(row["s"])})
+                       "max_rss_sampled_mb": float(row["max_rss"]), "peak_logged_mb": logged,
+                       "mem_mb": max(float(row["max_rss"]), logged or 0.0), "seconds": float(row["s"])})
     return points
 
 
@@ -117,6 +121,18 @@ def refit(earlier: Path, model: Path) -> None:
     fitted = resources.write_model(points, model, old["machine"])
     print(f"wrote {model}")
     write("resources", {"studies": old["studies"], "refit_of": str(earlier), "model": fitted, "points": points})
+
+
+PEAK = re.compile(r"step \w+: peak memory (\d+) MB")
+
+
+def _logged_peak(study_dir: Path, tsv: Path) -> float | None:
+    """The step's own peak RSS from its log (getrusage; Snakemake samples max_rss every 30 s only)."""
+    rel = tsv.relative_to(study_dir)
+    log = study_dir / (Path("logs", *rel.parts[1:]) if rel.parts[0] == "benchmarks" else
+                       Path(rel.parts[0], "logs", *rel.parts[2:])).with_suffix(".log")
+    found = PEAK.findall(log.read_text()) if log.exists() else []
+    return float(found[-1]) if found else None
 
 
 def main():

@@ -66,6 +66,10 @@ def test_mesh_step_writes_mesh_with_provenance(cli, tmp_path):
     assert json.loads(prov["liverstudy_config"])["domain"]["mesh_size"] == 0.5
     assert "meshed disk" in log.read_text()
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]   # no temporaries
+    import re
+    import resource
+    peak = float(re.search(r"step mesh: peak memory (\d+) MB", log.read_text()).group(1))
+    assert 50 < peak <= resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 + 1   # the largest child
 
 
 def test_mesh_step_is_reproducible(cli, tmp_path):

@@ -12,6 +12,7 @@ import argparse
 import importlib
 import logging
 import os
+import resource
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,7 +117,22 @@ def run_step(name: str, cfg: dict, args: argparse.Namespace):
     options = {flag: getattr(args, flag) for flag, _, _ in step.options}
     module = importlib.import_module(f"liverstudy.{step.module}")
     log.info("liverstudy %s: step %s", __version__, name)
-    return module.run(*(cfg[s] for s in step.sections), **inputs, **options, out=args.out)
+    outputs = module.run(*(cfg[s] for s in step.sections), **inputs, **options, out=args.out)
+    log.info("step %s: peak memory %.0f MB%s", name, peak_memory_mb(), _of_ranks())
+    return outputs
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process [MB] (Snakemake's benchmark files sample every 30 s and miss
+    short peaks)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0      # kB on Linux
+
+
+def _of_ranks() -> str:
+    if not launch.launched_by_mpi():
+        return ""
+    from mpi4py import MPI
+    return f" on rank {MPI.COMM_WORLD.rank} of {MPI.COMM_WORLD.size}"
 
 
 def main(argv: list[str] | None = None) -> int:
