@@ -622,6 +622,48 @@ def test_displacement_at_points_is_the_fe_field_inside_and_the_nearest_dof_outsi
     assert np.abs(u_at(far)[:, :d] - (nearest @ A.T + b)).max() < 1e-12
 
 
+DISPLACEMENT_ON_RANKS = """
+import sys
+import numpy as np
+import dolfinx
+from mpi4py import MPI
+from liverstudy.grow.mechanics import Mechanics
+comm = MPI.COMM_WORLD
+mesh = dolfinx.mesh.create_unit_cube(comm, 4, 4, 4)
+A = np.array([[0.11, -0.23, 0.05], [0.31, 0.07, -0.12], [-0.04, 0.19, 0.13]])
+b = np.array([0.3, -0.7, 0.45])
+mech = Mechanics(mesh, 5.0, 0.35, alpha=0.0, u0=1.0)
+mech.u.interpolate(lambda x: A @ x + b[:, None])
+rng = np.random.default_rng(5)
+inner = rng.uniform(0.05, 0.95, (30, 3))
+far = np.array([[1.9, 0.41, 0.12], [-0.7, 0.66, 0.93], [0.29, 1.83, 0.58], [0.37, 0.14, -1.6], [2.2, 2.1, 0.8]])
+u = mech.displacement_at()
+got_in, got_far = u(inner), u(far)
+nearest = np.clip(np.round(far * 4) / 4, 0.0, 1.0)            # the unit cube's nodes are the grid i / 4
+err_in = np.abs(got_in - (inner @ A.T + b)).max()
+err_far = np.abs(got_far - (nearest @ A.T + b)).max()
+if comm.rank == 0:
+    print("SIZE", comm.size, "ERR", err_in, err_far)
+"""
+
+
+def test_displacement_at_points_outside_is_collective_on_two_ranks(tmp_path):
+    """Several points beyond the boundary on 2 ranks (the remodelled liver forest's vessels on the organ wall):
+    every rank gets A x + b inside and the nearest node's value outside (a grid node of the unit cube)."""
+    import re
+    import subprocess
+    import sys
+
+    from conftest import clean_mpi_env
+    script = tmp_path / "displacement.py"
+    script.write_text(DISPLACEMENT_ON_RANKS)
+    proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script)],
+                          capture_output=True, text=True, timeout=120, env=clean_mpi_env())   # a hang: fail
+    found = re.search(r"SIZE 2 ERR (\S+) (\S+)", proc.stdout)
+    assert found, proc.stdout + proc.stderr[-3000:]
+    assert float(found.group(1)) < 1e-12 and float(found.group(2)) < 1e-12
+
+
 def test_the_regrowth_summary_by_hand():
     """Four cells (the last on the boundary), two output times: the full row over the healthy mesh, volume
     shares, interior volume-weighted q statistics, theta and the orphaned volume, all by hand; the paper's

@@ -465,3 +465,14 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
         assert r["volume_percent_45h"] == "nan"
         assert (r["time_to_90_percent_h"] == "0.0") == (float(r["remnant_percent"]) >= 90.0), name
     assert "not reached" in md and "| – |" in md
+    # resected volume and hyperperfusion at t = 0 against each plan's growth file
+    for name, r in rows.items():
+        grown = next((wd / "results/default").glob(f"**/resect-plan~{name}/**/growth.nc"))
+        with xr.open_dataset(grown) as g:
+            V, fed = g["cell_volume"].values, g["q_equi"].values > 0
+            ratio = g["q_supply"].values[0][fed] / g["q_equi"].values[fed]
+            interior = g["on_boundary"].values[fed] == 0
+            assert float(r["hyperperfusion_mean_0"]) == pytest.approx(np.average(ratio, weights=V[fed]), rel=1e-9)
+            assert float(r["hyperperfusion_max_0"]) == pytest.approx(ratio[interior].max(), rel=1e-9)
+            full = g.attrs["full_volume"]
+            assert float(r["resected_volume"]) == pytest.approx(full - float(g["volume"][0]), rel=1e-9)

@@ -23,8 +23,10 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
     if not ranked:
         return []
     timed = f"time_to_{RECOVERED_PERCENT:g}_percent_h"
-    cols = ["rank", "resection.plan", "remnant_percent", *(f"volume_percent_{t:g}h" for t in PLAN_TIMES_H),
-            "volume_percent_end", timed, "orphaned_percent_0", "theta_max_end", "remnant_below_min"]
+    cols = ["rank", "resection.plan", "remnant_percent", "resected_volume", "orphaned_percent_0",
+            "hyperperfusion_mean_0", "hyperperfusion_max_0", *(f"volume_percent_{t:g}h" for t in PLAN_TIMES_H),
+            "volume_percent_end", timed, "theta_max_end", "remnant_below_min"]
+    cols = [c for c in cols if c in ranked[0]]
     shown = []
     for r in ranked:
         row = {c: r[c] for c in cols}
@@ -36,8 +38,10 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
             f"Every plan keeps at least {100 * resection['min_remnant_fraction']:g} % of the healthy organ.")
     return ["## Cut plans", "", f"Ranked by {report['rank_by']} (report.rank_by).", "",
             markdown(shown), note,
-            f"Volumes in % of the healthy organ; {timed}: first time the volume reaches "
-            f"{RECOVERED_PERCENT:g} % (linear between time steps); – : after the run's end.", ""]
+            "Volumes in % of the healthy organ (resected_volume in mm^3); orphaned: cells with q_supply below "
+            f"10 % of q_equi; hyperperfusion: q_supply / q_equi at t = 0 (mean volume-weighted, max over interior "
+            f"cells); {timed}: first time the volume reaches {RECOVERED_PERCENT:g} % (linear between time steps); "
+            "– : after the run's end.", ""]
 
 
 def run(study: dict, resection: dict, report: dict, study_file: Path, out: Path) -> ReportOutputs:

@@ -25,6 +25,13 @@ def run_summary(ds: xr.Dataset) -> xr.Dataset:
     if "full_volume" in ds.attrs:
         keep["volume_percent_of_full"] = 100.0 * ds["volume"] / float(ds.attrs["full_volume"])
         keep["volume_percent_of_full"].attrs = {"units": "%", "long_name": "volume / healthy organ volume"}
+    if "q_equi" in ds:                  # hyperperfusion q_supply / q_equi (cells with a healthy supply)
+        fed = ds["q_equi"] > 0
+        ratio = (ds["q_supply"] / ds["q_equi"]).where(fed)
+        keep["hyperperfusion_mean"] = (ratio * w).sum("cell") / w.where(fed).sum()
+        keep["hyperperfusion_mean"].attrs = {"units": "1", "long_name": "volume-weighted mean q_supply / q_equi"}
+        keep["hyperperfusion_max"] = ratio.where(ds["on_boundary"] == 0).max("cell")
+        keep["hyperperfusion_max"].attrs = {"units": "1", "long_name": "max q_supply / q_equi, interior cells"}
     keep["total_time_s"] = xr.DataArray(float(ds.attrs.get("total_time_s", np.nan)),
                                         attrs={"units": "s", "long_name": "wall time of the grow step"})
     return xr.Dataset(keep)
@@ -92,10 +99,14 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
                     "q_supply_std_end": float(r.q_supply_std[-1]), "grow_time_s": float(r.total_time_s)})
         if "volume_percent_of_full" in r:       # what a cut plan yields (grow steps after the plans issue)
             percent = r.volume_percent_of_full.values
-            row.update({"remnant_percent": float(percent[0]), "volume_percent_end": float(percent[-1]),
+            full = float(r.volume[0]) / (percent[0] / 100.0)
+            row.update({"remnant_percent": float(percent[0]), "resected_volume": full - float(r.volume[0]),
+                        "volume_percent_end": float(percent[-1]),
                         "orphaned_percent_0": float(100 * r.orphaned_volume[0] / r.volume[0]),
                         "theta_max_end": float(r.step_theta_max[-1])})
-            full = float(r.volume[0]) / (percent[0] / 100.0)
+            if "hyperperfusion_mean" in r:
+                row.update({"hyperperfusion_mean_0": float(r.hyperperfusion_mean[0]),
+                            "hyperperfusion_max_0": float(r.hyperperfusion_max[0])})
             t_step, p_step = r.step_time_h.values, 100.0 * r.step_volume.values / full
             row.update({f"volume_percent_{t:g}h": percent_at(t_step, p_step, t) for t in PLAN_TIMES_H})
             row[f"time_to_{RECOVERED_PERCENT:g}_percent_h"] = time_to_percent(t_step, p_step, RECOVERED_PERCENT)

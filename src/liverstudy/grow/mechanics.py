@@ -346,7 +346,9 @@ class Mechanics:
             if len(miss):               # outside every cell: the globally nearest dof
                 dist, k = nearest.query(pts[miss, :d]) if n_owned else (np.full(len(miss), np.inf), None)
                 near = udofs[k] if n_owned else np.zeros((len(miss), d))
-                best = comm.allreduce(dist, op=MPI.MIN) if comm.size > 1 else dist
+                best = np.array(dist, dtype=float)
+                if comm.size > 1:       # buffer reduction: a pickled allreduce of arrays has no MIN
+                    comm.Allreduce(MPI.IN_PLACE, best, op=MPI.MIN)
                 take = np.where((dist == best)[:, None], near, 0.0)
                 count = (dist == best).astype(float)
                 if comm.size > 1:
