@@ -99,3 +99,34 @@ def test_write_errors_name_the_file_and_a_full_disk_but_leave_computations_alone
         with atomic_outputs(target):
             raise ValueError("not a write")
     assert list(tmp_path.iterdir()) == []
+
+
+ONE_RANK_FAILS = """
+import sys
+from pathlib import Path
+from mpi4py import MPI
+from liverstudy.io.atomic import atomic_outputs
+comm = MPI.COMM_WORLD
+out = Path(sys.argv[1])
+try:
+    with atomic_outputs(out, comm=comm) as (tmp,):
+        if comm.rank == 1:
+            raise ValueError("only rank 1 fails")
+        comm.barrier()              # rank 0 waits in a collective call that rank 1 never joins
+        tmp.write_text("x")
+except ValueError:
+    comm.Abort(1)                   # what liverstudy.cli does on a failed step under MPI
+"""
+
+
+def test_a_step_failing_on_one_rank_ends_the_mpi_job_instead_of_hanging(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import clean_mpi_env
+    script = tmp_path / "fail.py"
+    script.write_text(ONE_RANK_FAILS)
+    cmd = ["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), str(tmp_path / "o.txt")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=clean_mpi_env())
+    assert proc.returncode != 0
+    assert not (tmp_path / "o.txt").exists()

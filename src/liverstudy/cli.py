@@ -166,7 +166,14 @@ def main(argv: list[str] | None = None) -> int:
     code, failure = _run(args), log_failure()
     if failure:
         sys.stderr.write(f"liverstudy {args.step}: {failure}\n")
-    return code or (1 if failure else 0)
+    code = code or (1 if failure else 0)
+    if code and launch.launched_by_mpi():
+        from mpi4py import MPI
+        if MPI.COMM_WORLD.size > 1:         # the other ranks may wait in a collective call: end them all
+            logging.shutdown()
+            sys.stderr.flush()
+            MPI.COMM_WORLD.Abort(code)
+    return code
 
 
 def _ranks_for_mesh(args: argparse.Namespace) -> int:

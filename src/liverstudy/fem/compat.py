@@ -150,7 +150,8 @@ class XDMFWriter:
 
     def __init__(self, mesh, path: str | Path, comm=None):
         self.mesh = mesh
-        self.file = dolfinx.io.XDMFFile(comm or mesh.comm, str(path), "w")
+        self.comm = comm or mesh.comm
+        self.file = dolfinx.io.XDMFFile(self.comm, str(path), "w")
         self.file.write_mesh(mesh)
         self._p1 = {}
 
@@ -176,7 +177,9 @@ class XDMFWriter:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
+        if exc_type is not None and self.comm.size > 1:
+            return              # closing is collective: a failed rank must not wait for the others
         self.close()
 
 

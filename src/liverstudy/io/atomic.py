@@ -70,19 +70,25 @@ def atomic_outputs(*targets: str | Path, comm=None):
     if comm is not None and comm.size > 1:
         tmpdir = comm.bcast(tmpdir, root=0)
     tmpdir = Path(tmpdir)
-    ok = False
+    ok = raised = False
     try:
         tmps = [tmpdir / t.name for t in targets]
         try:
             yield tmps
         except (OSError, RuntimeError) as exc:      # NetCDF/HDF5 report a full disk as a RuntimeError
+            raised = True
             err = write_error(exc, targets[0])
             if err is exc:
                 raise
             raise err from exc
+        except BaseException:
+            raised = True
+            raise
         ok = True
     finally:
-        if comm is not None and comm.size > 1:
+        # a rank that failed does not wait for the others (they may be inside another collective call): it
+        # exits, and mpirun ends the job
+        if comm is not None and comm.size > 1 and not raised:
             ok = comm.allreduce(ok, op=_mpi_land())
         try:
             if rank == 0 and ok:
