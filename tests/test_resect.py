@@ -68,8 +68,25 @@ def test_sealed_end():
     removed = lambda p: (np.asarray(p)[..., 0] > 1.5) & (np.asarray(p)[..., 1] > -1.5)
     with pytest.raises(ResectionError, match="without an active terminal"):
         resect_forest(f, removed, 1.0, ETA)
-    with pytest.raises(ResectionError, match="removes the root"):
-        resect_forest(f, plane_indicator([-0.5, 0, 0], [-1, 0, 0], offset=-1.0), 1.0, ETA)
+    with pytest.raises(ResectionError, match="removes the root of tree supply and everything it supplies"):
+        resect_forest(f, plane_indicator([-1.0, 0, 0], [1, 0, 0]), 1.0, ETA)
+
+
+def test_the_hilar_trunk_feeding_the_remnant_is_kept():
+    """x < 2.5 and y > -0.5 removes the root 0, node 1 and terminal 2: 0 -> 1 lead to the kept subtree of 3
+    (terminals 4, 5), so they stay, as a surgeon keeps the hilar vessels of the remnant; vessel 1 -> 2 is
+    ligated at node 1 (no stump: node 1 lies in the removed region itself)."""
+    f = _hand_forest()
+    removed = lambda p: (np.asarray(p)[..., 0] < 2.5) & (np.asarray(p)[..., 1] > -0.5)       # noqa: E731
+    out, (row,) = resect_forest(f, removed, 1.0, ETA, vessel_response="fixed_radius")
+    assert row["N_removed"] == 1 and row["N_term"] == 2 and row["N_orphan"] == 0 and row["N_sealed"] == 0
+    assert out.n_nodes == 5
+    assert np.array_equal(out.position[:5], f.position[[0, 1, 3, 4, 5]])     # root and trunk in place
+    assert out.parent[:5].tolist() == [-1, 0, 1, 2, 2] and out.active.all()
+    assert np.allclose(out.flow[[2, 3, 4]], [3.0, 1.5, 1.5], rtol=1e-14)    # the tree's flow, two terminals
+    # removing only the root's surroundings keeps the whole tree
+    same, (row,) = resect_forest(f, plane_indicator([0.5, 0, 0], [-1, 0, 0]), 1.0, ETA)
+    assert row["N_removed"] == 0 and row["N_term"] == 3 and same.n_nodes == f.n_nodes
 
 
 def test_cut_mesh_keeps_cells_on_one_side():

@@ -12,6 +12,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from conftest import clean_mpi_env
 from slurm_cluster import ClusterUnavailable, SlurmCluster
@@ -19,10 +20,12 @@ from test_workflow import BASE, SNAKEMAKE, _job_counts, _nc_data, _snakemake, _w
 
 pytestmark = [pytest.mark.slurm, pytest.mark.workflow]
 
-CFG = dict(BASE, study={"sweep": {"homogenization.av_radius": [4.0, 6.0], "growth.k_plus": [0.01, 0.02]}})
+# grow on its rule's 2 threads as 2 MPI ranks (mpirun inside the SLURM allocation): 761 cells, 100 per rank
+CFG = dict(BASE, study={"sweep": {"homogenization.av_radius": [4.0, 6.0], "growth.k_plus": [0.01, 0.02]}},
+           perfusion={"degree": 1, "min_cells_per_rank": 100})
 JOBS = {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 4, "perfuse": 4, "grow": 4, "collect": 1, "report": 1}
-# one 2-core node: jobs of 2 threads would run one at a time (the tiny disk runs serially anyway)
-SLURM_ARGS = ["--profile", "workflow/profiles/slurm", "--set-threads", "perfuse=1", "grow=1",
+# one 2-core node: perfuse on one thread, so that two run at once
+SLURM_ARGS = ["--profile", "workflow/profiles/slurm", "--set-threads", "perfuse=1",
               "--slurm-init-seconds-before-status-checks", "5"]
 
 
@@ -97,6 +100,12 @@ def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_lo
     print("\nSLURM jobs (rule, id, state, elapsed s, MaxRSS MB):")
     for j in run1 + run2:
         print(f"  {_rule(j):<11} {j['id']:>4} {j['state']:<10} {j['elapsed_s']:>4} {j['max_rss_mb']:8.1f}")
+
+    grown = sorted((wd / "results").glob("**/growth.nc"))
+    assert len(grown) == 4
+    for path in grown:
+        with xr.open_dataset(path) as g:
+            assert g.attrs["mpi_ranks"] == 2, path
 
     # the same numbers as on the local executor, file by file
     remote, reference = _nc_data(wd / "results"), _nc_data(local / "results")

@@ -78,15 +78,17 @@ def crossing_points(a: np.ndarray, b: np.ndarray, removed: Callable[[np.ndarray]
     return a + lo[:, None] * (b - a)
 
 
-def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
+def _split_at_the_cut(f: Forest, gone: np.ndarray, removed, hilar: np.ndarray) -> tuple:
     """Kept nodes (in order) and one new node per vessel crossing the cut, at the crossing.
 
-    A vessel from a kept node into the removed region ends at a new node on the cut (a sealed end);
-    a vessel coming out of it starts at a new node on the cut with parent -1 (the top of an orphan).
+    A vessel from a kept node into the removed region ends at a new node on the cut (a sealed end); from a
+    hilar node (kept, but inside the removed region) it is ligated at the node and leaves no stump. A vessel
+    coming out of the removed region starts at a new node on the cut with parent -1 (the top of an orphan).
     Returns position, parent, tree, radius and the old index of each kept node.
     """
     seg = f.parent >= 0
-    into = np.flatnonzero(seg & gone & ~gone[np.maximum(f.parent, 0)])        # kept parent, removed child
+    up = np.maximum(f.parent, 0)
+    into = np.flatnonzero(seg & gone & ~gone[up] & ~hilar[up])              # kept parent, removed child
     out_of = np.flatnonzero(seg & ~gone & gone[np.maximum(f.parent, 0)])      # removed parent, kept child
     keep = np.flatnonzero(~gone)
     k = len(keep)
@@ -102,6 +104,20 @@ def _split_at_the_cut(f: Forest, gone: np.ndarray, removed) -> tuple:
     tree = np.concatenate([f.tree[keep], f.tree[into], f.tree[out_of]])
     radius = np.concatenate([f.radius[keep], f.radius[into], np.full(len(out_of), np.nan)])
     return position, parent, tree, radius, keep
+
+
+def hilar_vessels(parent: np.ndarray, gone: np.ndarray) -> np.ndarray:
+    """Removed nodes that a surgeon keeps: those reached from a tree's root through removed nodes only (the
+    root itself included) that still lead to kept tissue. They are the hilar trunks feeding the remnant, as
+    when a left hepatectomy keeps the portal vein and hepatic artery proper up to the right branches.
+    Everything else in the removed region goes; its vessels into the remnant become orphans as before."""
+    lv = levels(parent)
+    from_root = np.zeros(len(parent), bool)       # removed, with only removed nodes up to the root
+    for nodes in lv:
+        up = parent[nodes]
+        from_root[nodes] = gone[nodes] & np.where(up < 0, True, from_root[np.maximum(up, 0)])
+    leads_to_kept = accumulate_up(parent, (~gone).astype(float), lv) > 0
+    return from_root & leads_to_kept
 
 
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,
@@ -120,10 +136,13 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
     gone = removed(f.position)
     if vessel_response == "source_only":
         return _source_only(f, gone, inflow_factor)
+    hilar = hilar_vessels(f.parent, gone & f.active)
+    gone &= ~hilar
     for r in np.flatnonzero(f.parent < 0):
         if gone[r] and f.active[r]:
-            raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name}")
-    x, parent, tree, radius, keep = _split_at_the_cut(f, gone, removed)
+            raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name} and everything "
+                                 "it supplies")
+    x, parent, tree, radius, keep = _split_at_the_cut(f, gone, removed, hilar)
     n = len(parent)
     was_leaf = (np.bincount(f.parent[f.parent >= 0], minlength=f.n_nodes) == 0) & (f.parent >= 0)
     was_root = np.zeros(n, bool)
