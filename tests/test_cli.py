@@ -234,7 +234,7 @@ def test_mismatched_inputs_and_impossible_cuts_are_refused(cli, tmp_path, disk_m
     meta = json.loads(summary.read_text())
     summary.write_text(json.dumps({k: v for k, v in meta.items() if k != "domain_hash"}))
     proc = cli("homogenize", "--mesh", small, "--trees", trees, "--out", out)
-    assert proc.returncode == 1 and "active nodes lie outside the bounding box of --mesh" in proc.stderr
+    assert proc.returncode == 1 and "active terminals lie outside the bounding box of --mesh" in proc.stderr
     from liverstudy.io.forest_files import read_forest, write_forest
     forest = read_forest(trees)                   # same bounding box, but terminals in the corners, off the disk
     corner = forest.terminals()[:3]

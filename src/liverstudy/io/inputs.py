@@ -31,10 +31,11 @@ def mesh_and_forest(mesh_path: Path, trees_path: Path) -> tuple[Mesh, Forest, fl
                          f"(domain config hash {theirs} vs {ours})")
     lo, hi = mesh.bounding_box()
     slack = 0.05 * float(np.max(hi - lo))
-    x = forest.position[forest.active][:, :mesh.dim]
+    # terminals only: a cut keeps the hilar trunk that feeds the remnant, which lies outside the remnant
+    x = forest.position[np.intersect1d(forest.terminals(), np.flatnonzero(forest.active))][:, :mesh.dim]
     out = np.any((x < lo - slack) | (x > hi + slack), axis=1)
     if out.any():
-        raise InputError(f"--trees {trees_path}: {int(out.sum())} of {len(x)} active nodes lie outside the "
+        raise InputError(f"--trees {trees_path}: {int(out.sum())} of {len(x)} active terminals lie outside the "
                          f"bounding box of --mesh {mesh_path} ({lo.round(3).tolist()} .. "
                          f"{hi.round(3).tolist()} mm): trees of another domain")
     far = _terminals_far_outside(mesh, forest)
