@@ -352,6 +352,22 @@ def test_a_3d_cut_remeshes_the_remnant_and_maps_its_cells_to_the_healthy_mesh(cl
     assert f.position[:, 0].max() <= 4.0 and np.sum(np.abs(f.position[:, 0] - 4.0) < 1e-9) >= 2
 
 
+@pytest.mark.parametrize("env,launched", [
+    ({}, False),
+    ({"OMPI_COMM_WORLD_SIZE": "2", "PMIX_RANK": "1"}, True),              # Open MPI's mpirun
+    ({"PMI_SIZE": "1"}, True),                                            # MPICH's, one rank
+    ({"PMIX_RANK": "0", "SLURM_STEP_ID": "0", "SLURM_STEP_NUM_TASKS": "1"}, False),   # srun -n1 (a SLURM job)
+    ({"PMIX_RANK": "1", "SLURM_STEP_ID": "0", "SLURM_STEP_NUM_TASKS": "3"}, True),    # srun -n3
+    ({"PMIX_RANK": "0"}, True)])                                          # another PMIx launcher
+def test_which_environments_are_an_mpi_launch(monkeypatch, env, launched):
+    from liverstudy import launch
+    for v in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "SLURM_STEP_ID", "SLURM_STEP_NUM_TASKS"):
+        monkeypatch.delenv(v, raising=False)
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    assert launch.launched_by_mpi() is launched
+
+
 def test_ranks_restart_the_step_under_mpirun(cli, tmp_path, monkeypatch):
     """--ranks N becomes `mpirun -n N ... python -m liverstudy <the same arguments>`; N < 1 is refused."""
     from liverstudy import launch

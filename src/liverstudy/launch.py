@@ -11,9 +11,6 @@ import shutil
 import subprocess
 import sys
 
-# set by Open MPI, MPICH/hydra and PMIx launchers in every rank they start
-RANK_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
-
 
 class LaunchError(RuntimeError):
     """No MPI launcher for a step asked to run on more than one rank."""
@@ -36,7 +33,14 @@ def ranks_for(requested: int, n_cells: int, min_cells_per_rank: int) -> int:
 
 
 def launched_by_mpi() -> bool:
-    return any(v in os.environ for v in RANK_VARIABLES)
+    """Started by mpirun (Open MPI, MPICH), or as one of several tasks of a PMIx launch such as srun. A
+    one-task srun step, the way SLURM executors start every job, sets PMIX_RANK too but launches no MPI job:
+    --ranks then starts mpirun inside it."""
+    if "OMPI_COMM_WORLD_SIZE" in os.environ or "PMI_SIZE" in os.environ:
+        return True
+    if "PMIX_RANK" in os.environ:
+        return os.environ.get("SLURM_STEP_NUM_TASKS") != "1"
+    return False
 
 
 def mpi_command(ranks: int, argv: list[str]) -> list[str]:
