@@ -113,7 +113,9 @@ def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_lo
     for name, ds in reference.items():
         for var in ds.data_vars:
             a, b = ds[var].values, remote[name][var].values
-            if np.issubdtype(a.dtype, np.number):
+            if var.endswith("_iterations"):     # solver diagnostics: MPI's reductions differ in the last bits
+                assert np.all(np.abs(a - b) <= np.maximum(3, 0.1 * a)), f"{name}:{var}"
+            elif np.issubdtype(a.dtype, np.number):
                 np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=f"{name}:{var}")
             else:
                 assert (a == b).all(), f"{name}:{var}"
