@@ -1,8 +1,10 @@
 # A planning study on the built-in liver (issue: cut plans): the four built-in anatomical plans
 # and a family of five left-lateral planes 10 mm apart, each regrown for 300 h. One mesh, one
 # forest and one healthy perfusion serve all nine plans. report.md ranks them by the volume at
-# 300 h (report.rank_by) and names the plans that leave less than 25 % of the organ. Sized for
-# about 40 min on 2 cores (config/liver.yaml's setup on a coarser organ with smaller trees):
+# 300 h (report.rank_by) and names the plans that leave less than 25 % of the organ.
+# config/liver.yaml's setup on a coarser organ with smaller trees: 21 min on 2 cores, but only
+# five plans regrow to 300 h at this size; the three hepatectomies stop at impossible remnant
+# pressures and one plane at a mechanics failure (README, "A planning study"):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml
 study:
   name: liver-plans
