@@ -45,15 +45,15 @@ class Study:
         self.root = Path(cfg["study"]["results_dir"]) / self.name
         self.runs: list[Run] = grid(cfg)
         for run in self.runs:          # keys that must agree, for every swept combination, before any job
-            if run.values:
-                lsconfig.check_semantics(lsconfig.apply_sets(cfg, run.values), f" (study run {run.values})")
             run_cfg = lsconfig.apply_sets(cfg, run.values)
+            where = f" (study run {run.values})" if run.values else ""
+            if run.values:
+                lsconfig.check_semantics(run_cfg, where)
             try:
                 resolve_cut(run_cfg["resection"], run_cfg["domain"])
             except ResectionError as exc:
-                raise lsconfig.ConfigError(f"invalid configuration (study run {run.values}): {exc}") from None
+                raise lsconfig.ConfigError(f"invalid configuration{where}: {exc}") from None
             for step in job_resources.FEATURES:     # a job larger than a node stops the study before submission
-                where = f" (study run {run.values})" if run.values else ""
                 job_resources.check_node(step, self._estimate(step, run_cfg), run_cfg, where)
         self.base_config = self._write_base_config()
 
