@@ -49,6 +49,8 @@ def test_the_estimate_is_the_fit_on_the_configs_size_times_the_safety_factors():
     est = resources.estimate("grow", cfg, fitted=fitted)
     assert est.mem_mb == math.ceil((210.0 + 0.004 * dofs + 0.02 * 2000) * 1.3)
     assert est.runtime_min == max(3, math.ceil((4.0 + 1.1e-4 * dofs * 12) * 2.5 / 60))
+    on_3 = resources.estimate("grow", cfg, fitted=fitted, ranks=3)   # each further rank: the per-process part
+    assert on_3.mem_mb == math.ceil((210.0 * 3 + 0.004 * dofs + 0.02 * 2000) * 1.3)
     small = dict(cfg, domain=dict(cfg["domain"], radius=1.0), trees={"networks": {}})
     assert resources.estimate("grow", small, fitted=fitted).mem_mb == 400          # resources.min_mem_mb
 

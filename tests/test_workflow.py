@@ -182,7 +182,8 @@ def _assert_every_job_stayed_within_its_memory_request(study_dir: Path):
     assert {t.stem for t in tsvs} == set(resources.FEATURES)
     for tsv in tsvs:
         cfg = lsconfig.apply_sets(base, values_of_path(tsv.relative_to(study_dir)))
-        requested = resources.estimate(tsv.stem, cfg, n_runs=2).mem_mb
+        ranks = resources.ranks_of(tsv.stem, cfg, threads=2)           # the rules' threads
+        requested = resources.estimate(tsv.stem, cfg, n_runs=2, ranks=ranks).mem_mb
         used = float(next(csv.DictReader(tsv.open(), delimiter="\t"))["max_rss"])
         assert used < requested, (str(tsv), used, requested)
 

@@ -110,13 +110,26 @@ def predict(fit: dict, features: dict[str, float]) -> float:
     return fit["intercept"] + sum(c * features[name] for name, c in fit["coefficients"].items())
 
 
-def estimate(step: str, cfg: dict, n_runs: int = 1, fitted: dict | None = None) -> Estimate:
-    """Peak memory [MB] and wall time [min] a job of ``step`` asks for on ``cfg`` (one run's config)."""
+#: steps that run their rule's threads as MPI ranks (liverstudy.cli Step.mpi)
+MPI_STEPS = ("perfuse", "grow")
+
+
+def ranks_of(step: str, cfg: dict, threads: int) -> int:
+    """MPI ranks a job of ``step`` runs on with ``threads`` (as the CLI bounds --ranks, on estimated cells)."""
+    if step not in MPI_STEPS:
+        return 1
+    from ..launch import ranks_for
+    return ranks_for(threads, int(size_of(cfg).cells), cfg["perfusion"]["min_cells_per_rank"])
+
+
+def estimate(step: str, cfg: dict, n_runs: int = 1, fitted: dict | None = None, ranks: int = 1) -> Estimate:
+    """Peak memory [MB] and wall time [min] a job of ``step`` asks for on ``cfg`` (one run's config); on
+    ``ranks`` MPI ranks every further rank adds the fit's per-process part (its intercept: Python, DOLFINx)."""
     size = size_of(cfg, n_runs)
     fit = (fitted or model())[step][f"{size.dim}d"]
     factors = cfg["resources"]
     features = size.features()
-    mem = predict(fit["mem"], features) * factors["mem_factor"]
+    mem = (predict(fit["mem"], features) + (ranks - 1) * fit["mem"]["intercept"]) * factors["mem_factor"]
     minutes = predict(fit["time"], features) * factors["runtime_factor"] / 60.0
     return Estimate(mem_mb=max(factors["min_mem_mb"], int(math.ceil(mem))),
                     runtime_min=max(factors["min_runtime_min"], int(math.ceil(minutes))))

@@ -115,16 +115,17 @@ class Study:
             sections["resection"] = resection_of_run(cfg["resection"], cfg["domain"])
         return {"config": lsconfig.to_json(sections), "code": code_version(step)}
 
-    def _estimate(self, step: str, cfg: dict) -> job_resources.Estimate:
-        return job_resources.estimate(step, cfg, n_runs=len(self.runs))
+    def _estimate(self, step: str, cfg: dict, ranks: int = 1) -> job_resources.Estimate:
+        return job_resources.estimate(step, cfg, n_runs=len(self.runs), ranks=ranks)
 
     def resources(self, step: str) -> dict:
         """Snakemake resources of a job of ``step``: mem_mb [MB] and runtime [min] from the fitted model,
         times the attempt (a retried job asks for twice as much)."""
-        def of(w):
-            return self._estimate(step, self.config_of(step, w) if step not in ("collect", "report") else self.cfg)
-        return {"mem_mb": lambda w, attempt: of(w).mem_mb * attempt,
-                "runtime": lambda w, attempt: of(w).runtime_min * attempt}
+        def of(w, threads):
+            cfg = self.config_of(step, w) if step not in ("collect", "report") else self.cfg
+            return self._estimate(step, cfg, job_resources.ranks_of(step, cfg, threads))
+        return {"mem_mb": lambda w, attempt, threads: of(w, threads).mem_mb * attempt,
+                "runtime": lambda w, attempt, threads: of(w, threads).runtime_min * attempt}
 
     def branch_inputs(self, wildcards) -> dict[str, str]:
         """Mesh and trees of a branch: the originals for the healthy branch, the resected ones otherwise."""
