@@ -8,8 +8,11 @@ from liverstudy.config import ConfigError
 
 def test_defaults_fill_every_section():
     cfg = lsconfig.load(None)
-    assert set(cfg) == {"study", "domain", "trees", "resection", "homogenization", "perfusion", "growth", "report"}
+    assert set(cfg) == {"study", "domain", "trees", "resection", "homogenization", "perfusion", "growth", "report",
+                        "resources"}
     assert cfg["report"]["rank_by"] == "volume_percent_end" and cfg["resection"]["min_remnant_fraction"] == 0.25
+    assert cfg["resources"] == {"mem_factor": 1.5, "runtime_factor": 4.0, "min_runtime_min": 10,
+                                "min_mem_mb": 1000, "node_mem_mb": None}
     assert cfg["perfusion"]["K_micro"] == pytest.approx(1 / 180)
     assert cfg["trees"]["eta"] == 3.6e-6 and cfg["trees"]["m_b"] == 0.6
     assert cfg["growth"]["theta_plus"] == 2.0 and cfg["growth"]["dt_h"] == 2.0
