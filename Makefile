@@ -31,8 +31,11 @@ study: setup
 dry-run: setup
 	$(SNAKEMAKE) --profile workflow/profiles/default --cores $(CORES) -n $(SNAKEMAKE_ARGS)
 
+# Tests that start no Snakemake study share the cores (pytest-xdist); the workflow tests then run one at a
+# time, each study on all $(CORES) cores.
 test: setup lint
-	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+	$(VENV)/bin/python -m pytest -n $(CORES) -m "not workflow" $(PYTEST_ARGS)
+	$(VENV)/bin/python -m pytest -m workflow $(PYTEST_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -226,11 +226,17 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
 
 
-def _has_file(root: Path, name: str) -> bool:
-    """A file ``name`` somewhere below ``root``, while a running study creates and removes folders there
-    (os.walk skips a folder that vanishes; Path.glob raises)."""
+def _new_log(root: Path, rule: str, since: float) -> bool:
+    """A ``<rule>.log`` below ``root`` written after ``since`` (a job of ``rule`` has started), while a running
+    study creates and removes folders there (os.walk skips a folder that vanishes; Path.glob raises)."""
     import os
-    return any(name in files for _, _, files in os.walk(root))
+    for folder, _, files in os.walk(root):
+        try:
+            if f"{rule}.log" in files and os.stat(os.path.join(folder, f"{rule}.log")).st_mtime >= since:
+                return True
+        except FileNotFoundError:
+            pass
+    return False
 
 
 def _disk_permeability(forest, segs, centres, R, eta=3.6e-6):
@@ -357,28 +363,33 @@ def uninterrupted(tmp_path_factory):
     return _nc_data(wd / "results")
 
 
-@pytest.mark.parametrize("rule", ["mesh", "trees", "resect", "homogenize", "perfuse", "grow", "collect", "report"])
-def test_kill_9_during_a_rule_then_the_readme_resume_reproduces_the_study(tmp_path, rule, uninterrupted):
-    """Snakemake killed hard while a job of ``rule`` runs; --unlock and the README's resume command give
-    the same data in every .nc file as an uninterrupted run, and no temporary folder is left."""
+KILLED_RULES = ("mesh", "trees", "resect", "homogenize", "perfuse", "grow", "collect", "report")
+
+
+def test_kill_9_during_each_rule_then_the_readme_resume_reproduces_the_study(tmp_path, uninterrupted):
+    """Snakemake killed hard while a job of each rule runs in turn, each time followed by --unlock and the
+    README's resume command: every .nc file holds the same data as an uninterrupted run, and no temporary
+    folder is left."""
     import os
     import signal
     import time
     wd = _workdir(tmp_path, KILL_CFG)
-    proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "2"], cwd=wd, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.time() + 300
     results = wd / "results/default"                 # logs/<run folders>/<rule>.log, study/logs/<rule>.log
-    while time.time() < deadline and proc.poll() is None and not _has_file(results, f"{rule}.log"):
-        time.sleep(0.05)
-    time.sleep(0.3)                                # inside the job
-    assert proc.poll() is None, "Snakemake ended before the job could be killed"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=60)
-    assert not (wd / "results/default/study/report.md").exists(), "killed too late"
-    locked = _snakemake(wd, "--rerun-incomplete", check=False)
-    assert locked.returncode != 0 and "cannot be locked" in locked.stdout + locked.stderr
-    _snakemake(wd, "--unlock")
+    for rule in KILLED_RULES:
+        started = time.time()
+        proc = subprocess.Popen([str(SNAKEMAKE), "--cores", "2", "--rerun-incomplete"], cwd=wd,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        deadline = started + 300
+        while time.time() < deadline and proc.poll() is None and not _new_log(results, rule, started):
+            time.sleep(0.05)
+        time.sleep(0.3)                            # inside the job
+        assert proc.poll() is None, f"Snakemake ended before a {rule} job could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        assert not (results / "study/report.md").exists(), f"killed too late for {rule}"
+        locked = _snakemake(wd, "--rerun-incomplete", check=False)
+        assert locked.returncode != 0 and "cannot be locked" in locked.stdout + locked.stderr
+        _snakemake(wd, "--unlock")
     _snakemake(wd, "--rerun-incomplete")
     done = _nc_data(wd / "results")
     assert sorted(done) == sorted(uninterrupted) and len(done) >= 10
