@@ -347,8 +347,9 @@ properties:
         default: {}
         description: >-
           Named cut plans. Each is a plane (plane, optional offset, tilt_deg,
-          azimuth_deg, pivot) or a set of Couinaud segments (segments; built-in liver
-          only); a name here replaces a built-in plan of that name.
+          azimuth_deg, pivot), a set of Couinaud segments (segments; built-in liver
+          only) or a set of perfusion territories (territories; any organ); a name here
+          replaces a built-in plan of that name.
         additionalProperties:
           type: object
           additionalProperties: false
@@ -366,10 +367,33 @@ properties:
               items: {type: integer, minimum: 1, maximum: 8}
               minItems: 1
               description: Couinaud segments removed.
+            territories:
+              type: array
+              items: {type: integer, minimum: 1}
+              minItems: 1
+              description: >-
+                Perfusion territories of resection.territory_tree removed (numbers 1 to
+                resection.territory_count).
             offset: {type: number, units: mm}
             tilt_deg: {type: number, minimum: -90, maximum: 90, units: deg}
             azimuth_deg: {type: number, units: deg}
             pivot: {type: array, items: {type: number}, minItems: 3, maxItems: 3, units: mm}
+      territory_tree:
+        type: string
+        default: portal_vein
+        description: >-
+          The tree whose subtrees define perfusion territories (trees/territories.py): the
+          territory_count disjoint subtrees of most flow below its root, each with the tissue
+          nearest to its terminals. Written as the remnant mesh's cell label "territory"
+          wherever the forest has this tree; territory plans remove them.
+      territory_count:
+        type: integer
+        minimum: 2
+        default: 8
+        description: >-
+          Number of perfusion territories. With 8 on a mesh with Couinaud labels (the built-in
+          liver), territories take the numbers of the segments they overlap most; otherwise
+          1, 2, ... by decreasing volume.
       remesh:
         type: boolean
         default: true

@@ -35,12 +35,14 @@ def section_polygons(points: np.ndarray, cells: np.ndarray, z: float) -> tuple[n
 
 
 def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str | Path,
-                     ncols: int = 3, title: str | None = None, log: tuple[str, ...] = ()) -> None:
-    """One panel per (label, values) with a colour bar; labels in ``log`` use a log colour scale."""
+                     ncols: int = 3, title: str | None = None, log: tuple[str, ...] = (),
+                     categorical: tuple[str, ...] = ()) -> None:
+    """One panel per (label, values) with a colour bar; labels in ``log`` use a log colour scale, those in
+    ``categorical`` (integer labels) one colour per value."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
+    from matplotlib.colors import BoundaryNorm, LogNorm
     from matplotlib.tri import Triangulation
 
     nrows = -(-len(fields) // ncols)
@@ -52,19 +54,24 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
         poly, keep = section_polygons(mesh.points, mesh.cells, z)
     for ax, (label, values) in zip(axes.flat, fields):
         v = np.asarray(values, dtype=float)
-        norm = None
+        norm, cmap = None, "viridis"
         if label in log:
             pos = v[v > 0]
             norm = LogNorm(vmin=pos.min(), vmax=pos.max()) if len(pos) else None
+        if label in categorical:
+            edges = np.arange(v.min(), v.max() + 2) - 0.5
+            norm, cmap = BoundaryNorm(edges, len(edges) - 1), plt.get_cmap("tab10", len(edges) - 1)
         if mesh.dim == 2:
-            im = ax.tripcolor(tri, facecolors=v, cmap="viridis", norm=norm)
+            im = ax.tripcolor(tri, facecolors=v, cmap=cmap, norm=norm)
         else:
-            im = _section(ax, poly, v[keep], norm)
+            im = _section(ax, poly, v[keep], norm, cmap=cmap)
         ax.set_aspect("equal")
         ax.set_title(label)
         ax.set_xticks([])
         ax.set_yticks([])
-        fig.colorbar(im, ax=ax, shrink=0.8)
+        bar = fig.colorbar(im, ax=ax, shrink=0.8)
+        if label in categorical:
+            bar.set_ticks(np.arange(v.min(), v.max() + 1))
     for ax in list(axes.flat)[len(fields):]:
         ax.axis("off")
     if title or mesh.dim == 3:
@@ -75,9 +82,9 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
     plt.close(fig)
 
 
-def _section(ax, poly: np.ndarray, values: np.ndarray, norm=None, vmax=None):
+def _section(ax, poly: np.ndarray, values: np.ndarray, norm=None, vmax=None, cmap="viridis"):
     from matplotlib.collections import PolyCollection
-    pc = PolyCollection(poly, array=values, cmap="viridis", norm=norm, edgecolors="face", linewidths=0.2)
+    pc = PolyCollection(poly, array=values, cmap=cmap, norm=norm, edgecolors="face", linewidths=0.2)
     if vmax is not None and norm is None:
         pc.set_clim(0.0, vmax)
     ax.add_collection(pc)

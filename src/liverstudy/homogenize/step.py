@@ -9,6 +9,7 @@ from ..io.atomic import atomic_outputs
 from ..io.coefficients_files import write_coefficients
 from ..io.inputs import mesh_and_forest
 from ..io.layout import HomogenizeOutputs
+from ..io.mesh_files import read_cell_labels
 from ..io.provenance import attributes
 from ..logs import get_logger
 from .compute import homogenize
@@ -27,7 +28,7 @@ def run(homogenization: dict, mesh: Path, trees: Path, out: Path) -> HomogenizeO
     c.attrs["time_s"] = time.perf_counter() - t0
     with atomic_outputs(*outs.paths()) as (nc, xdmf, _h5, png):
         plot_coefficients(m, c, png)
-        write_coefficients(c, m, nc, xdmf, attributes("homogenize", {"homogenization": h}))
+        write_coefficients(c, m, nc, xdmf, attributes("homogenize", {"homogenization": h}), read_cell_labels(mesh))
     a = c.attrs
     log.info("homogenized %d cells, AV %g mm, r_thresh %g mm in %.1f s: inflow %.6g (error %.2e), "
              "%d/%d outlets", len(m.cells), h["av_radius"], h["r_thresh"], a["time_s"], a["inflow"],

@@ -51,12 +51,17 @@ def from_dataset(ds: xr.Dataset, source: str = "coefficients") -> Coefficients:
 
 
 def write_coefficients(c: Coefficients, mesh: Mesh, nc_path: Path, xdmf_path: Path,
-                       provenance: dict | None = None) -> None:
-    """homogenized.nc and homogenized.xdmf/.h5 (cell data for ParaView), atomically."""
+                       provenance: dict | None = None, cell_labels: dict[str, np.ndarray] | None = None) -> None:
+    """homogenized.nc and homogenized.xdmf/.h5 (cell data for ParaView), atomically, with the mesh's
+    ``cell_labels`` (``couinaud_segment``, ``territory``) as integer cell variables."""
     ds = to_dataset(c, provenance)
+    labels = {k: np.asarray(v, np.int32) for k, v in (cell_labels or {}).items() if k != "gmsh:physical"}
+    for name, v in labels.items():
+        ds[name] = ("cell", v, {"long_name": f"cell label {name} of the mesh"})
     with atomic_outputs(nc_path, xdmf_path, xdmf_path.with_suffix(".h5")) as (nc, xdmf, _h5):
         ds.to_netcdf(nc, engine="netcdf4")
         cell_data = {name: [getattr(c, name)] for name in FIELDS if getattr(c, name) is not None}
+        cell_data.update({name: [v] for name, v in labels.items()})
         for name in TENSORS:       # as 3 x 3 tensors (zero z row/column in 2D)
             K = np.zeros((len(mesh.cells), 3, 3))
             K[:, :mesh.dim, :mesh.dim] = getattr(c, name)

@@ -60,16 +60,18 @@ class TreesOutputs(StepOutputs):
 
 @dataclass(frozen=True)
 class ResectOutputs(StepOutputs):
-    """The resected forest (+ .vtp, table) and the remnant mesh (mesh.msh and its siblings) beside it."""
+    """The resected forest (+ .vtp, table, picture), the remnant mesh (mesh.msh and its siblings) beside it, and
+    a map of the cut on the healthy organ (removed cells, territories)."""
 
     MAIN: ClassVar[str] = "trees.nc"
     NAMES: ClassVar[dict[str, str]] = {"trees": "{stem}.nc", "vtp": "{stem}.vtp", "table": "{stem}-resection.md",
-                                       "picture": "{stem}-resection.png", "mesh": "mesh.msh",
+                                       "picture": "{stem}-resection.png", "cut_map": "cut.png", "mesh": "mesh.msh",
                                        "xdmf": "mesh.xdmf", "h5": "mesh.h5", "summary": "mesh.json"}
     trees: Path
     vtp: Path
     table: Path
     picture: Path
+    cut_map: Path
     mesh: Path
     xdmf: Path
     h5: Path

@@ -121,8 +121,11 @@ def hilar_vessels(parent: np.ndarray, gone: np.ndarray) -> np.ndarray:
 
 
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,
-                  eta: float, vessel_response: str = "vasodilation") -> tuple[Forest, list[dict]]:
+                  eta: float, vessel_response: str = "vasodilation",
+                  gone: np.ndarray | None = None) -> tuple[Forest, list[dict]]:
     """The resected forest and, per tree, the counts of the paper's resected-tree table.
+
+    gone: the removed nodes, where not ``removed(position)`` (a territory cut removes its subtrees whole).
 
     vessel_response: ``vasodilation`` recomputes the radii of the vessels that carry flow so that the
     redistributed flows pass with the tree's pressure drop (paper, section "Volumetric growth vs. lobular
@@ -133,7 +136,7 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
     if vessel_response not in VESSEL_RESPONSES:
         raise ValueError(f"resection.vessel_response = {vessel_response!r}: expected one of {VESSEL_RESPONSES}")
     f = forest
-    gone = removed(f.position)
+    gone = removed(f.position) if gone is None else np.array(gone, bool)
     if vessel_response == "source_only":
         return _source_only(f, gone, inflow_factor)
     hilar = hilar_vessels(f.parent, gone & f.active)

@@ -1,8 +1,10 @@
 """Cut plans: what `resection.plan` names, turned into the removed region of one cut.
 
 A plan is a plane (point, normal), moved as a family by numbers a sweep can vary (``offset`` mm
-along the normal, ``tilt_deg`` and ``azimuth_deg`` turning the normal about ``pivot``), or a set
-of Couinaud segments (``segments: [2, 3]``). The built-in organ brings the resections surgeons
+along the normal, ``tilt_deg`` and ``azimuth_deg`` turning the normal about ``pivot``), a set
+of Couinaud segments (``segments: [2, 3]``, the built-in liver's geometric labels), or a set of
+perfusion territories of `resection.territory_tree` (``territories: [2, 3]``, trees/territories.py).
+The built-in organ brings the resections surgeons
 name (:data:`LIVER_PLANS`); `resection.plans` adds or replaces plans by name. Without
 `resection.plan` the cut is `resection.plane` moved by the same numbers.
 """
@@ -14,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from ..mesh import liver
+from ..trees.territories import Territories
 from .cut import ResectionError, plane_indicator
 
 #: resections of the built-in organ (domain.kind = liver) by the Couinaud segments they remove
@@ -29,21 +32,28 @@ FAMILY = ("offset", "tilt_deg", "azimuth_deg")
 
 @dataclass(frozen=True)
 class Cut:
-    """The removed region of one cut: a plane {(x - point) . normal > 0} or a set of segments."""
+    """The removed region of one cut: a plane {(x - point) . normal > 0}, a set of segments or of territories."""
 
     name: str
     point: np.ndarray | None = None       # mm, on the (moved) plane
     normal: np.ndarray | None = None      # unit, into the removed part
     segments: tuple[int, ...] = ()        # Couinaud segments removed
+    territories: tuple[int, ...] = ()     # perfusion territories removed
 
     @property
     def is_plane(self) -> bool:
         return self.normal is not None
 
-    def indicator(self, domain: dict) -> Callable[[np.ndarray], np.ndarray]:
-        """removed(x) for points (..., 2 | 3) [mm]."""
+    def indicator(self, domain: dict,
+                  territories: Territories | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        """removed(x) for points (..., 2 | 3) [mm]; a territory plan needs the ``territories`` of the forest."""
         if self.is_plane:
             return plane_indicator(self.point, self.normal)
+        if self.territories:
+            if territories is None:
+                raise ResectionError(f"resection plan {self.name!r} removes territories: they need the trees")
+            wanted_territories = np.array(self.territories)
+            return lambda x: np.isin(territories.of(x), wanted_territories)
         if domain["kind"] != "liver":
             raise ResectionError(f"resection plan {self.name!r} removes segments {list(self.segments)}: segment "
                                  f"labels exist on the built-in liver only (domain.kind = liver), not on "
@@ -61,7 +71,17 @@ class Cut:
         """JSON-able record for provenance."""
         if self.is_plane:
             return {"plan": self.name, "point": self.point.tolist(), "normal": self.normal.tolist()}
+        if self.territories:
+            return {"plan": self.name, "territories": list(self.territories)}
         return {"plan": self.name, "segments": list(self.segments)}
+
+    def what(self) -> str:
+        """The removed region in words, for messages."""
+        if self.is_plane:
+            return f"point {np.round(self.point, 6).tolist()}, normal {np.round(self.normal, 6).tolist()}"
+        if self.territories:
+            return f"territories {list(self.territories)}"
+        return f"segments {list(self.segments)}"
 
 
 def moved_plane(point, normal, offset: float = 0.0, tilt_deg: float = 0.0, azimuth_deg: float = 0.0,
@@ -111,11 +131,12 @@ def resolve_cut(resection: dict, domain: dict) -> Cut | None:
     plane plan's own, so a sweep over them moves the named plane."""
     name, plan = selected_plan(resection, domain)
     source = plan if plan is not None else {"plane": resection["plane"], "pivot": resection.get("pivot")}
-    if plan is not None and "segments" in plan:
-        if any(resection.get(k) for k in FAMILY):
-            raise ResectionError(f"resection plan {name!r} removes segments: 'resection.offset', 'tilt_deg' and "
-                                 "'azimuth_deg' move planes only")
-        return Cut(name, segments=tuple(int(s) for s in plan["segments"]))
+    for labels in ("segments", "territories"):
+        if plan is not None and labels in plan:
+            if any(resection.get(k) for k in FAMILY):
+                raise ResectionError(f"resection plan {name!r} removes {labels}: 'resection.offset', 'tilt_deg' "
+                                     "and 'azimuth_deg' move planes only")
+            return Cut(name, **{labels: tuple(int(s) for s in plan[labels])})
     plane = source.get("plane")
     if plane is None:
         return None

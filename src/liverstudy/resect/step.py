@@ -5,7 +5,10 @@ from pathlib import Path
 
 import numpy as np
 
+
+from ..analysis.maps import plot_cell_fields
 from ..analysis.tree_figures import plot_forest
+from ..io.atomic import atomic_outputs
 from ..io.forest_files import write_forest
 from ..io.inputs import mesh_and_forest
 from ..io.layout import ResectOutputs
@@ -13,6 +16,7 @@ from ..io.mesh_files import read_cell_labels, read_summary, write_mesh
 from ..io.provenance import attributes
 from ..logs import get_logger
 from ..trees.stats import to_markdown
+from ..trees.territories import TerritoryError, Territories, territories
 from .cut import ResectionError, cut_mesh, nothing_removed, resect_forest
 from .plans import resection_of_run, resolve_cut
 from .remesh import remeshed_remnant
@@ -24,28 +28,28 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     """Cut the mesh and the trees by resection.plan (or resection.plane), mark orphans, redistribute flow x
     resection.inflow_factor: trees.nc (+ .vtp, table) and mesh.msh beside it. A 3D remnant of a plane cut is
     meshed anew along the clipped and capped surface at domain.mesh_size (resection.remesh); its cells map to the
-    healthy cells holding their centroids. A segment plan keeps the cells outside its segments."""
+    healthy cells holding their centroids. A segment or territory plan keeps the cells outside its segments or
+    territories. The remnant mesh carries the territories of resection.territory_tree as a cell label."""
     outs = ResectOutputs.at(out)
     m, forest, eta = mesh_and_forest(mesh, trees)
+    labels = read_cell_labels(mesh)
     cut = resolve_cut(resection, domain)
-    removed = nothing_removed if cut is None else cut.indicator(domain)
+    territories = _territories(forest, m, labels, resection, required=cut is not None and bool(cut.territories))
+    removed = nothing_removed if cut is None else cut.indicator(domain, territories)
     if cut is not None and not removed(m.centroids()).any():
-        what = (f"point {np.round(cut.point, 6).tolist()}, normal {np.round(cut.normal, 6).tolist()}"
-                if cut.is_plane else f"segments {list(cut.segments)}")
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
-        raise ResectionError(f"{which} ({what}) removes no cell of --mesh {mesh}: it misses the domain")
+        raise ResectionError(f"{which} ({cut.what()}) removes no cell of --mesh {mesh}: it misses the domain")
     remeshed = cut is not None and cut.is_plane and m.dim == 3 and resection["remesh"]
     if remeshed:
         log.info("remeshing the remnant along the cut at mesh_size %g mm", domain["mesh_size"])
         remnant, kept_cells = remeshed_remnant(m, cut.point, cut.normal, 0.0, domain["mesh_size"])
     else:
         if cut is not None and not cut.is_plane:
-            log.info("plan %r removes segments %s: the cells of those segments (remeshing is for planes)",
-                     cut.name, list(cut.segments))
+            log.info("plan %r removes %s: their cells (remeshing is for planes)", cut.name, cut.what())
         remnant, kept_cells = cut_mesh(m, removed)
     try:
         resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
-                                      resection["vessel_response"])
+                                      resection["vessel_response"], _gone(forest, removed, cut, territories))
     except ResectionError as exc:
         if cut is None or cut.name == "plane":
             raise
@@ -57,7 +61,18 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
              "remeshed": remeshed, "cut": None if cut is None else cut.describe(),
              "remnant_fraction": remnant.volume() / m.volume(),
              "domain_hash": read_summary(mesh).get("domain_hash")}
-    labels = {k: v[kept_cells] for k, v in read_cell_labels(mesh).items() if k != "gmsh:physical"}
+    if territories is not None:
+        healthy = territories.of(m.centroids())
+        labels["territory"] = healthy
+        extra["territory_tree"] = territories.tree
+        extra["territory_subtree_roots"] = territories.subtree_root.tolist()      # healthy forest's nodes
+        extra["territory_volumes_mm3"] = {int(k): float(m.cell_volumes()[healthy == k].sum())
+                                          for k in range(1, len(territories.subtree_root) + 1)}
+        log.info("territories of %s (volume fraction): %s", territories.tree, ", ".join(
+            f"{k}: {v / m.volume():.3f}" for k, v in extra["territory_volumes_mm3"].items()))
+    _plot_cut(m, kept_cells, labels, outs.cut_map, f"{'no cut' if cut is None else cut.name}: remnant "
+              f"{100 * extra['remnant_fraction']:.1f} % of the healthy volume")
+    labels = {k: v[kept_cells] for k, v in labels.items() if k != "gmsh:physical"}
     write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra=extra, cell_labels=labels)
     for r in rows:
         log.info("%s: %d -> %d vessels, %d -> %d terminals, %d orphans, %d sealed, Q_perf %.6g mm^3/s",
@@ -67,3 +82,41 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
              remnant.volume(), m.volume())
     return outs
 
+
+
+def _plot_cut(m, kept_cells, labels: dict, path: Path, title: str) -> None:
+    """The healthy organ (a mid-height section in 3D): removed cells, and its territories and segments."""
+    removed = np.ones(len(m.cells))
+    removed[kept_cells] = 0.0
+    panels = [("removed (1) / kept (0)", removed)]
+    panels += [(name.replace("_", " "), labels[name]) for name in ("territory", "couinaud_segment")
+               if name in labels]
+    with atomic_outputs(path) as (png,):
+        plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
+
+
+def _gone(forest, removed, cut, territories: Territories | None):
+    """Removed nodes: those in the removed region, and for a territory cut the territory tree's removed subtrees
+    whole and nothing else of that tree (its other vessels may cross a removed territory)."""
+    if cut is None or not cut.territories:
+        return None
+    gone = removed(forest.position)
+    mine = forest.tree == [t.name for t in forest.trees].index(territories.tree)
+    gone[mine] = np.isin(territories.node_number[mine], cut.territories)
+    return gone
+
+
+def _territories(forest, m, labels: dict, resection: dict, required: bool) -> Territories | None:
+    """The territories of resection.territory_tree on the healthy mesh, numbered after its Couinaud labels where
+    it has them; None where the forest has no such tree (an error if the plan removes territories)."""
+    tree = resection["territory_tree"]
+    if not required and tree not in [t.name for t in forest.trees]:
+        return None
+    try:
+        return territories(forest, tree, resection["territory_count"], m.centroids(), m.cell_volumes(),
+                           labels.get("couinaud_segment") if resection["territory_count"] == 8 else None)
+    except TerritoryError as exc:
+        if required:
+            raise ResectionError(f"resection.plan removes territories: {exc}") from None
+        log.info("no territories of %s: %s", tree, exc)
+        return None
