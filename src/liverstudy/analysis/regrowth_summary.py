@@ -31,6 +31,24 @@ COLUMNS = ("state", "t_h", "volume_mm3", "volume_percent", "q_max", "q_mean", "q
            "theta_mean", "theta_max", "orphaned_volume_mm3", "orphaned_percent")
 
 
+def orphaned(growth: xr.Dataset, i: int = 0) -> np.ndarray:
+    """Cells orphaned (hypoperfused) at output ``i``: q_supply < ORPHANED_FRACTION x q_equi."""
+    return growth.q_supply.values[i] < ORPHANED_FRACTION * growth.q_equi.values
+
+
+def plot_orphaned(mesh, growth: xr.Dataset, path) -> None:
+    """The remnant at t = 0 (a mid-height section in 3D): its orphaned cells and q_supply / q_equi."""
+    from .maps import plot_cell_fields
+    cut = orphaned(growth).astype(float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(growth.q_equi.values > 0, growth.q_supply.values[0] / growth.q_equi.values, np.nan)
+    label = f"orphaned: q_supply < {ORPHANED_FRACTION:g} q_equi"
+    share = float((growth.cell_volume.values * cut).sum() / growth.cell_volume.values.sum())
+    title = f"t = {float(growth.time_h.values[0]):g} h: {100 * share:.1f} % of the remnant orphaned"
+    plot_cell_fields(mesh, [(label, cut), ("q_supply / q_equi", ratio)], path, ncols=2, categorical=(label,),
+                     title=title)
+
+
 def summary_rows(growth: xr.Dataset, reference: xr.Dataset) -> list[dict]:
     """One row for the full organ (the healthy perfusion ``reference`` over its own mesh) and one per output
     time of ``growth``; volumes in mm^3 (mm^2 in 2D), q in 1/s. q and theta are weighted by the cells'
@@ -41,18 +59,17 @@ def summary_rows(growth: xr.Dataset, reference: xr.Dataset) -> list[dict]:
              "q_max": full["max"], "q_mean": full["mean"], "q_std": full["std"]}]
     v0 = growth.cell_volume.values
     boundary = growth.on_boundary.values
-    q_equi = growth.q_equi.values
     for i, t in enumerate(growth.time_h.values):
         q = growth.q_supply.values[i]
         theta = growth.theta.values[i]
         s = interior_stats(q, v0, boundary)
-        orphaned = float((v0 * growth.J.values[i])[q < ORPHANED_FRACTION * q_equi].sum())
+        orphaned_volume = float((v0 * growth.J.values[i])[orphaned(growth, i)].sum())
         volume = float(growth.volume.values[i])
         rows.append({"state": "resected", "t_h": float(t), "volume_mm3": volume,
                      "volume_percent": 100.0 * volume / full_volume, "q_max": s["max"], "q_mean": s["mean"],
                      "q_std": s["std"], "theta_min": float(theta.min()),
                      "theta_mean": float(np.average(theta, weights=v0)), "theta_max": float(theta.max()),
-                     "orphaned_volume_mm3": orphaned, "orphaned_percent": 100.0 * orphaned / volume})
+                     "orphaned_volume_mm3": orphaned_volume, "orphaned_percent": 100.0 * orphaned_volume / volume})
     return rows
 
 

@@ -9,7 +9,7 @@ from mpi4py import MPI
 
 from ..analysis.growth_figures import plot_growth, plot_regrowth_histograms, q_table
 from ..analysis.maps import plot_cell_fields, plot_sections
-from ..analysis.regrowth_summary import summary_rows
+from ..analysis.regrowth_summary import plot_orphaned, summary_rows
 from ..analysis.regrowth_summary import to_csv as summary_csv
 from ..analysis.regrowth_summary import to_markdown as summary_markdown
 from ..fem import compat
@@ -125,6 +125,7 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
                 plot_cell_fields(mesh_np, [(f"q_supply [1/s], t = {t:g} h", gds.q_supply.values[i])
                                            for i, t in enumerate(gds.time_h.values)], tmp.sections_png,
                                  ncols=len(gds.time_h), title="q_supply on the reference configuration")
+            plot_orphaned(mesh_np, gds, tmp.orphaned_png)
             tmp.summary.write_text(summary_markdown(rows, with_paper=domain["kind"] == "liver"))
             tmp.summary_csv.write_text(summary_csv(rows))
     v = hist.volume

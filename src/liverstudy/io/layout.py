@@ -102,8 +102,8 @@ class PerfuseOutputs(StepOutputs):
 
 @dataclass(frozen=True)
 class GrowOutputs(StepOutputs):
-    """growth.nc, the XDMF time series, PNGs, the q_supply table, the regrowth summary (Markdown, CSV) and a
-    folder of remodelled forests."""
+    """growth.nc, the XDMF time series, PNGs (with a map of the orphaned region at t = 0), the q_supply table,
+    the regrowth summary (Markdown, CSV) and a folder of remodelled forests."""
 
     MAIN: ClassVar[str] = "growth.nc"
     NAMES: ClassVar[dict[str, str]] = {"growth": "{stem}.nc", "xdmf": "{stem}.xdmf", "h5": "{stem}.h5",
@@ -111,6 +111,7 @@ class GrowOutputs(StepOutputs):
                                        "histograms_png": "{stem}-histograms.png", "q_table": "{stem}-q_supply.md",
                                        "regrowth_histograms_png": "{stem}-regrowth-histograms.png",
                                        "sections_png": "{stem}-sections.png",
+                                       "orphaned_png": "{stem}-orphaned.png",
                                        "summary": "{stem}-summary.md", "summary_csv": "{stem}-summary.csv",
                                        "remodelled": "remodelled-trees"}
     DIRECTORIES: ClassVar[tuple[str, ...]] = ("remodelled",)
@@ -123,6 +124,7 @@ class GrowOutputs(StepOutputs):
     q_table: Path
     regrowth_histograms_png: Path
     sections_png: Path
+    orphaned_png: Path
     summary: Path
     summary_csv: Path
     remodelled: Path
