@@ -63,7 +63,7 @@ def test_segment_plans_exist_on_the_built_in_liver_only_and_unknown_plans_are_na
 
 
 @pytest.mark.parametrize("sets, message", [
-    (["resection.plans={p: {offset: 2}}"], "'resection.plans.p' needs one of plane, segments, territories"),
+    (["resection.plans={p: {offset: 2}}"], "'resection.plans.p' needs one of plane, segments, territories, tumo"),
     (["resection.plans={p: {territories: [2, 9]}}"], "numbered 1 to 'resection.territory_count' = 8"),
     (["resection.plans={p: {segments: [2], plane: {point: [0, 0, 0], normal: [1, 0, 0]}}}"], "needs one of"),
     (["resection.plans={p: {plane: {point: [0, 0, 0], normal: [0, 0, 0]}}}"], "plans.p.plane.normal' must not"),

@@ -126,3 +126,113 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     inner = inner[~np.isin(inner, split) & (f.parent[inner] >= 0)]      # the removed subtrees' other nodes
     d_inner = np.sqrt(((f.position[inner][:, None] - active[None]) ** 2).sum(-1)).min(axis=1)
     assert np.all(d_inner > 1e-6)
+
+
+def _clipped_area(rect, normal, level):
+    """Exact area of the rectangle (x0, x1, y0, y1) where x . normal > level (Sutherland-Hodgman)."""
+    x0, x1, y0, y1 = rect
+    poly = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    out = []
+    for a, b in zip(poly, poly[1:] + poly[:1]):
+        da, db = np.dot(a, normal) - level, np.dot(b, normal) - level
+        if da > 0:
+            out.append(a)
+        if da * db < 0:
+            t = da / (da - db)
+            out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+    if len(out) < 3:
+        return 0.0
+    x, y = np.array(out).T
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def test_the_tumour_plane_removes_the_least_tissue_and_no_root():
+    """A 100 x 20 mm strip of 0.25 mm cells, a tumour of radius 3 at (90, 13) with a 2 mm margin, a root at
+    (96, 2): the plane's removed area against the exact minimum over all tangent half-planes that leave the root
+    (polygon clipping, 20,000 angles)."""
+    from liverstudy.resect.plans import Tumour, least_tissue_plane
+    h = 0.25
+    xs, ys = np.meshgrid(np.arange(h / 2, 100, h), np.arange(h / 2, 20, h), indexing="ij")
+    centroids = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    volumes = np.full(len(centroids), h * h)
+    tumour = Tumour(np.array([90.0, 13.0, 0.0]), 3.0, 2.0, "plane")
+    root = np.array([[96.0, 2.0, 0.0]])
+    point, normal, removed = least_tissue_plane(tumour, centroids, volumes, root)
+    angles = np.linspace(0, 2 * np.pi, 20000, endpoint=False)
+    best = np.inf
+    for a in angles:
+        n = np.array([np.cos(a), np.sin(a)])
+        level = n @ tumour.center[:2] - 5.0
+        if root[0, :2] @ n > level:
+            continue
+        best = min(best, _clipped_area((0, 100, 0, 20), n, level))
+    assert removed == pytest.approx(best, rel=0.01)
+    assert (root[0] - point) @ normal <= 0                              # the root stays
+    assert abs(np.linalg.norm(normal) - 1) < 1e-12 and normal[2] == 0
+    # the ball lies in the removed part, touching the plane
+    assert (tumour.center - point) @ normal == pytest.approx(5.0, abs=1e-12)
+    assert _clipped_area((0, 100, 0, 20), normal[:2], point[:2] @ normal[:2]) == pytest.approx(removed, rel=0.01)
+
+
+def test_a_tumour_plan_removes_the_territories_or_the_plane_around_tumour_and_margin(cli, tmp_path):
+    """Built-in liver, mesh_size 14: a tumour of radius 6 mm with a 9 mm margin in segment III. Anatomically the
+    cut removes exactly the territories that a brute-force nearest-terminal search finds for points of the ball
+    (the centre, a 7 mm grid, the cell centroids inside); by plane it removes every cell inside the ball, no
+    tree root, and less tissue than any of the six axis-aligned tangent planes that keep the roots."""
+    from liverstudy.io.forest_files import read_forest
+    from liverstudy.io.mesh_files import read_cell_labels, read_mesh
+    sets = ["--set", "domain.kind=liver", "--set", "domain.mesh_size=14",
+            "--set", "resection.territory_tree=supply"]
+    for name in ("supply", "drain"):
+        sets += ["--set", f"trees.networks.{name}.terminals=400"]
+    mesh, trees = tmp_path / "mesh.msh", tmp_path / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    healthy = read_mesh(mesh)
+    x, V = healthy.centroids(), healthy.cell_volumes()
+    seg3 = read_cell_labels(mesh)["couinaud_segment"] == 3
+    centre = np.round(x[seg3][np.argmin(np.linalg.norm(x[seg3] - x[seg3].mean(axis=0), axis=1))], 6)
+    reach = 15.0
+    tumour = f"{{center: [{centre[0]:.6f}, {centre[1]:.6f}, {centre[2]:.6f}], radius: 6, margin: 9"
+    summaries = {}
+    for method in ("anatomical", "plane"):
+        out = tmp_path / method / "trees.nc"
+        cli("resect", *sets, "--set", f"resection.plans={{t: {{tumour: {tumour}, method: {method}}}}}}}",
+            "--set", "resection.plan=t", "--mesh", mesh, "--trees", trees, "--out", out, check=True)
+        summaries[method] = json.loads((out.parent / "mesh.json").read_text())
+    f = read_forest(trees)
+    inside = np.linalg.norm(x - centre, axis=1) <= reach
+    assert inside.sum() >= 3
+    # anatomical: the territories of the ball's points, by brute force from the forest and the mesh labels
+    a = summaries["anatomical"]
+    assert a["cut"]["tumour"] == {"center": centre.tolist(), "radius": 6.0, "margin": 9.0, "method": "anatomical"}
+    label = read_cell_labels(tmp_path / "anatomical" / "mesh.msh")["territory"]
+    kept = np.array(a["source_cells"])
+    terminal_label = {}                   # territory of each supply terminal: that of the cell it lies nearest
+    (tree,) = [i for i, t in enumerate(f.trees) if t.name == "supply"]
+    ends = np.intersect1d(f.terminals(), np.flatnonzero(f.tree == tree))
+    roots = np.array(a["territory_subtree_roots"])
+    for t in ends:
+        n = t
+        while n not in roots:
+            n = f.parent[n]
+        terminal_label[t] = int(np.flatnonzero(roots == n)[0]) + 1
+    g = np.arange(-reach, reach + 1e-9, 7.0)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    pts = np.vstack([centre, centre + grid[np.linalg.norm(grid, axis=1) <= reach]])
+    nearest = np.argmin(((pts[:, None] - f.position[ends][None]) ** 2).sum(-1), axis=1)
+    held = sorted({terminal_label[ends[i]] for i in nearest})
+    assert a["cut"]["territories"] == held
+    assert not np.isin(label, held).any() and len(kept) < len(x)
+    assert not np.isin(kept, np.flatnonzero(inside)).any()             # the tumour's cells are gone
+    # plane: the tumour's cells gone, the roots kept, less tissue than the axis-aligned tangent planes
+    p = summaries["plane"]
+    point, normal = np.array(p["cut"]["point"]), np.array(p["cut"]["normal"])
+    assert (centre - point) @ normal == pytest.approx(reach, abs=1e-9)
+    assert np.all((f.position[f.roots()] - point) @ normal <= 0)
+    removed = V.sum() - V[p["source_cells"]].sum() if not p["remeshed"] else V[(x - point) @ normal > 0].sum()
+    for axis in np.vstack([np.eye(3), -np.eye(3)]):
+        level = axis @ centre - reach
+        if np.all(f.position[f.roots()] @ axis <= level):
+            assert removed <= V[x @ axis > level].sum() * (1 + 1e-9)
+    assert V[(x - point) @ normal > 0].sum() == pytest.approx(removed, rel=1e-12)

@@ -228,8 +228,8 @@ def check_semantics(cfg: dict, where: str = "") -> None:
     if plane is not None and not any(plane["normal"]):
         problems.append("'resection.plane.normal' must not be zero")
     for name, plan in res["plans"].items():
-        if sum(k in plan for k in ("plane", "segments", "territories")) != 1:
-            problems.append(f"'resection.plans.{name}' needs one of plane, segments, territories")
+        if sum(k in plan for k in ("plane", "segments", "territories", "tumour")) != 1:
+            problems.append(f"'resection.plans.{name}' needs one of plane, segments, territories, tumour")
         elif any(t > res["territory_count"] for t in plan.get("territories", ())):
             problems.append(f"'resection.plans.{name}.territories' = {plan['territories']}: territories are "
                             f"numbered 1 to 'resection.territory_count' = {res['territory_count']}")

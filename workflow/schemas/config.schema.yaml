@@ -348,8 +348,9 @@ properties:
         description: >-
           Named cut plans. Each is a plane (plane, optional offset, tilt_deg,
           azimuth_deg, pivot), a set of Couinaud segments (segments; built-in liver
-          only) or a set of perfusion territories (territories; any organ); a name here
-          replaces a built-in plan of that name.
+          only), a set of perfusion territories (territories; any organ) or a tumour
+          (tumour: center, radius, margin, method); a name here replaces a built-in plan
+          of that name.
         additionalProperties:
           type: object
           additionalProperties: false
@@ -374,6 +375,27 @@ properties:
               description: >-
                 Perfusion territories of resection.territory_tree removed (numbers 1 to
                 resection.territory_count).
+            tumour:
+              type: object
+              additionalProperties: false
+              required: [center, radius]
+              description: >-
+                A tumour removed with its margin: anatomically (the territories of
+                resection.territory_tree holding any point of tumour + margin) or by the plane
+                tangent to tumour + margin that removes the least tissue and no tree root.
+              properties:
+                center: {type: array, items: {type: number}, minItems: 3, maxItems: 3, units: mm}
+                radius: {type: number, exclusiveMinimum: 0, units: mm}
+                margin:
+                  type: number
+                  minimum: 0
+                  default: 10.0
+                  units: mm
+                  description: Resection margin around the tumour (surgeons aim at 1 cm).
+                method:
+                  type: string
+                  enum: [anatomical, plane]
+                  default: anatomical
             offset: {type: number, units: mm}
             tilt_deg: {type: number, minimum: -90, maximum: 90, units: deg}
             azimuth_deg: {type: number, units: deg}

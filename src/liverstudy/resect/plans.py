@@ -3,7 +3,9 @@
 A plan is a plane (point, normal), moved as a family by numbers a sweep can vary (``offset`` mm
 along the normal, ``tilt_deg`` and ``azimuth_deg`` turning the normal about ``pivot``), a set
 of Couinaud segments (``segments: [2, 3]``, the built-in liver's geometric labels), or a set of
-perfusion territories of `resection.territory_tree` (``territories: [2, 3]``, trees/territories.py).
+perfusion territories of `resection.territory_tree` (``territories: [2, 3]``, trees/territories.py), or
+a tumour (``tumour: {center, radius, margin}``) resected anatomically (the territories that hold
+tumour + margin) or by the plane that removes tumour + margin and the least tissue (``method: plane``).
 The built-in organ brings the resections surgeons
 name (:data:`LIVER_PLANS`); `resection.plans` adds or replaces plans by name. Without
 `resection.plan` the cut is `resection.plane` moved by the same numbers.
@@ -31,6 +33,69 @@ FAMILY = ("offset", "tilt_deg", "azimuth_deg")
 
 
 @dataclass(frozen=True)
+class Tumour:
+    """A ball to resect with a margin: centre [mm], radius [mm], margin [mm], method anatomical | plane."""
+
+    center: np.ndarray
+    radius: float
+    margin: float
+    method: str
+
+    @property
+    def reach(self) -> float:
+        """Radius of tumour + margin [mm]."""
+        return self.radius + self.margin
+
+    def describe(self) -> dict:
+        return {"center": self.center.tolist(), "radius": self.radius, "margin": self.margin,
+                "method": self.method}
+
+
+def ball_points(center: np.ndarray, radius: float, spacing: float, dim: int) -> np.ndarray:
+    """The centre and the points of a grid of ``spacing`` [mm] inside the ball (disk in 2D) [mm]."""
+    n = int(np.ceil(radius / spacing))
+    axis = np.arange(-n, n + 1) * spacing
+    grid = np.stack(np.meshgrid(*[axis] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+    grid = grid[np.linalg.norm(grid, axis=1) <= radius]
+    return center[:dim] + np.vstack([np.zeros((1, dim)), grid])
+
+
+def directions(dim: int, n: int) -> np.ndarray:
+    """n unit vectors spread evenly over the sphere (Fibonacci lattice) or the circle (z = 0), (n, 3)."""
+    i = np.arange(n) + 0.5
+    if dim == 2:
+        a = 2 * np.pi * i / n
+        return np.stack([np.cos(a), np.sin(a), np.zeros(n)], axis=1)
+    z = 1 - 2 * i / n
+    a = np.pi * (1 + 5 ** 0.5) * i
+    r = np.sqrt(1 - z * z)
+    return np.stack([r * np.cos(a), r * np.sin(a), z], axis=1)
+
+
+def least_tissue_plane(tumour: Tumour, centroids: np.ndarray, volumes: np.ndarray, keep: np.ndarray,
+                       n_directions: int = 2000) -> tuple[np.ndarray, np.ndarray, float]:
+    """(point, unit normal, removed volume [mm^3]) of the plane tangent to tumour + margin, on the far side of
+    the ball from the removed part, that removes the least cell volume and none of the ``keep`` points (the
+    trees' roots) among ``n_directions`` normals."""
+    dim = centroids.shape[1]
+    n = directions(dim, n_directions)[:, :dim]
+    c = tumour.center[:dim]
+    level = n @ c - tumour.reach                    # removed: x . n > level
+    removed_volume = np.concatenate([volumes @ ((centroids @ n[i:i + 64].T) > level[i:i + 64])
+                                     for i in range(0, len(n), 64)])
+    allowed = ~((keep[:, :dim] @ n.T) > level).any(axis=0)
+    if not allowed.any():
+        raise ResectionError(f"no plane removes the tumour at {c.tolist()} with its margin ({tumour.reach:g} mm) "
+                             "without removing a tree's root")
+    best = np.flatnonzero(allowed)[np.argmin(removed_volume[allowed])]
+    normal = np.zeros(3)
+    normal[:dim] = n[best]
+    point = np.zeros(3)
+    point[:dim] = c - tumour.reach * n[best]
+    return point, normal, float(removed_volume[best])
+
+
+@dataclass(frozen=True)
 class Cut:
     """The removed region of one cut: a plane {(x - point) . normal > 0}, a set of segments or of territories."""
 
@@ -39,10 +104,29 @@ class Cut:
     normal: np.ndarray | None = None      # unit, into the removed part
     segments: tuple[int, ...] = ()        # Couinaud segments removed
     territories: tuple[int, ...] = ()     # perfusion territories removed
+    tumour: Tumour | None = None          # what the cut removes with its margin (then a plane or territories)
 
     @property
     def is_plane(self) -> bool:
         return self.normal is not None
+
+    def for_tumour(self, territories: Territories | None, centroids: np.ndarray, volumes: np.ndarray,
+                   roots: np.ndarray, spacing: float) -> "Cut":
+        """The cut of a tumour plan: the territories holding tumour + margin (points of a grid of ``spacing``
+        mm in the ball), or the least-tissue plane; raises where the ball misses the organ's cells."""
+        t = self.tumour
+        dim = centroids.shape[1]
+        if not (np.linalg.norm(centroids - t.center[:dim], axis=1) <= t.reach + spacing).any():
+            raise ResectionError(f"resection plan {self.name!r}: the tumour at {t.center.tolist()} with its "
+                                 f"margin ({t.reach:g} mm) lies outside the organ")
+        if t.method == "plane":
+            point, normal, _ = least_tissue_plane(t, centroids, volumes, roots)
+            return Cut(self.name, point=point, normal=normal, tumour=t)
+        if territories is None:
+            raise ResectionError(f"resection plan {self.name!r} resects its tumour anatomically: that needs the "
+                                 "territories of 'resection.territory_tree' (or method: plane)")
+        held = np.unique(territories.of(ball_points(t.center, t.reach, spacing, dim)))
+        return Cut(self.name, territories=tuple(int(k) for k in held), tumour=t)
 
     def indicator(self, domain: dict,
                   territories: Territories | None = None) -> Callable[[np.ndarray], np.ndarray]:
@@ -69,10 +153,11 @@ class Cut:
 
     def describe(self) -> dict:
         """JSON-able record for provenance."""
+        tumour = {} if self.tumour is None else {"tumour": self.tumour.describe()}
         if self.is_plane:
-            return {"plan": self.name, "point": self.point.tolist(), "normal": self.normal.tolist()}
+            return {"plan": self.name, "point": self.point.tolist(), "normal": self.normal.tolist(), **tumour}
         if self.territories:
-            return {"plan": self.name, "territories": list(self.territories)}
+            return {"plan": self.name, "territories": list(self.territories), **tumour}
         return {"plan": self.name, "segments": list(self.segments)}
 
     def what(self) -> str:
@@ -131,6 +216,13 @@ def resolve_cut(resection: dict, domain: dict) -> Cut | None:
     plane plan's own, so a sweep over them moves the named plane."""
     name, plan = selected_plan(resection, domain)
     source = plan if plan is not None else {"plane": resection["plane"], "pivot": resection.get("pivot")}
+    if plan is not None and "tumour" in plan:
+        if any(resection.get(k) for k in FAMILY):
+            raise ResectionError(f"resection plan {name!r} removes a tumour: 'resection.offset', 'tilt_deg' "
+                                 "and 'azimuth_deg' move planes only")
+        t = plan["tumour"]
+        return Cut(name, tumour=Tumour(np.asarray(t["center"], float), float(t["radius"]), float(t["margin"]),
+                                       t["method"]))
     for labels in ("segments", "territories"):
         if plan is not None and labels in plan:
             if any(resection.get(k) for k in FAMILY):

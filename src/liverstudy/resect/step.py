@@ -34,7 +34,14 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     m, forest, eta = mesh_and_forest(mesh, trees)
     labels = read_cell_labels(mesh)
     cut = resolve_cut(resection, domain)
-    territories = _territories(forest, m, labels, resection, required=cut is not None and bool(cut.territories))
+    anatomical = cut is not None and (bool(cut.territories) or (cut.tumour is not None
+                                                                 and cut.tumour.method == "anatomical"))
+    territories = _territories(forest, m, labels, resection, required=anatomical)
+    if cut is not None and cut.tumour is not None:
+        cut = cut.for_tumour(territories, m.centroids(), m.cell_volumes(), forest.position[forest.roots()],
+                             spacing=0.5 * domain["mesh_size"])
+        log.info("plan %r: tumour at %s, radius %g mm, margin %g mm, resected %s: %s", cut.name,
+                 cut.tumour.center.tolist(), cut.tumour.radius, cut.tumour.margin, cut.tumour.method, cut.what())
     removed = nothing_removed if cut is None else cut.indicator(domain, territories)
     if cut is not None and not removed(m.centroids()).any():
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
