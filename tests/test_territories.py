@@ -236,3 +236,51 @@ def test_a_tumour_plan_removes_the_territories_or_the_plane_around_tumour_and_ma
         if np.all(f.position[f.roots()] @ axis <= level):
             assert removed <= V[x @ axis > level].sum() * (1 + 1e-9)
     assert V[(x - point) @ normal > 0].sum() == pytest.approx(removed, rel=1e-12)
+
+
+def test_the_tumour_plane_in_an_ellipsoid_cuts_the_cap_beyond_the_tumour():
+    """Ellipsoid (30, 20, 15) mm, tumour radius 2 mm + margin 3 mm at (22, 0, 0), root at (-25, 0, 0): the best
+    plane is x = 17 (the cap at the tip of the long axis). Its removed volume is within 3 % of the cap's
+    closed form pi b c / a^2 [a^2 (a - h) - (a^3 - h^3) / 3] and no larger than the best tangent plane of a
+    brute-force search over the 98 normals of a 5 x 5 x 5 grid's surface."""
+    from liverstudy.mesh import generate
+    from liverstudy.resect.plans import Tumour, least_tissue_plane
+    a, b, c, h = 30.0, 20.0, 15.0, 17.0
+    m = generate.ellipsoid((a, b, c), 2.0)
+    x, V = m.centroids(), m.cell_volumes()
+    tumour = Tumour(np.array([22.0, 0.0, 0.0]), 2.0, 3.0, "plane")
+    root = np.array([[-25.0, 0.0, 0.0]])
+    point, normal, removed = least_tissue_plane(tumour, x, V, root)
+    cap = np.pi * b * c / a**2 * (a**2 * (a - h) - (a**3 - h**3) / 3)
+    assert removed == pytest.approx(cap, rel=0.03)
+    assert np.degrees(np.arccos(normal[0])) < 4.0
+    g = np.arange(-2, 3)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(float)
+    coarse = grid[np.abs(grid).max(axis=1) == 2]
+    coarse /= np.linalg.norm(coarse, axis=1, keepdims=True)
+    best = min(V[x @ n > n @ tumour.center - 5.0].sum() for n in coarse if root[0] @ n <= n @ tumour.center - 5.0)
+    assert removed <= best * (1 + 1e-12)
+
+
+def test_a_territory_plan_on_an_ellipsoid_numbers_by_volume_and_removes_exactly_its_cells(cli, tmp_path):
+    """Ellipsoid, no Couinaud labels: 4 territories of the supply tree numbered 1 ... 4 by decreasing volume; the
+    plan removing territory 1 keeps exactly the cells of the others."""
+    from liverstudy.io.mesh_files import read_cell_labels, read_mesh
+    sets = ["--set", "domain.kind=ellipsoid", "--set", "domain.semi_axes=[30, 20, 15]",
+            "--set", "domain.mesh_size=4", "--set", "resection.territory_tree=supply",
+            "--set", "resection.territory_count=4"]
+    for name in ("supply", "drain"):
+        sets += ["--set", f"trees.networks.{name}.terminals=200"]
+    mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    cli("resect", *sets, "--set", "resection.plans={big: {territories: [1]}}", "--set", "resection.plan=big",
+        "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
+    summary = json.loads((cut.parent / "mesh.json").read_text())
+    volumes = [summary["territory_volumes_mm3"][str(k)] for k in range(1, 5)]
+    assert volumes == sorted(volumes, reverse=True) and min(volumes) > 0
+    healthy = read_mesh(mesh)
+    assert sum(volumes) == pytest.approx(healthy.volume(), rel=1e-12)
+    label = read_cell_labels(cut.parent / "mesh.msh")["territory"]
+    assert set(label.tolist()) == {2, 3, 4}
+    assert summary["remnant_fraction"] == pytest.approx(1 - volumes[0] / sum(volumes), rel=1e-12)

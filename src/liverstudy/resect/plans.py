@@ -76,23 +76,50 @@ def least_tissue_plane(tumour: Tumour, centroids: np.ndarray, volumes: np.ndarra
                        n_directions: int = 2000) -> tuple[np.ndarray, np.ndarray, float]:
     """(point, unit normal, removed volume [mm^3]) of the plane tangent to tumour + margin, on the far side of
     the ball from the removed part, that removes the least cell volume and none of the ``keep`` points (the
-    trees' roots) among ``n_directions`` normals."""
+    trees' roots): the best of ``n_directions`` normals spread over the sphere and the coordinate axes, then a
+    pattern search around it with halving steps down to 0.01 degrees."""
     dim = centroids.shape[1]
-    n = directions(dim, n_directions)[:, :dim]
     c = tumour.center[:dim]
-    level = n @ c - tumour.reach                    # removed: x . n > level
-    removed_volume = np.concatenate([volumes @ ((centroids @ n[i:i + 64].T) > level[i:i + 64])
-                                     for i in range(0, len(n), 64)])
-    allowed = ~((keep[:, :dim] @ n.T) > level).any(axis=0)
-    if not allowed.any():
+
+    def cost(n: np.ndarray) -> np.ndarray:
+        """Removed volume per normal (k, dim); inf where a keep point would go."""
+        level = n @ c - tumour.reach                 # removed: x . n > level
+        vol = np.concatenate([volumes @ ((centroids @ n[i:i + 16].T) > level[i:i + 16])
+                              for i in range(0, len(n), 16)])
+        return np.where(((keep[:, :dim] @ n.T) > level).any(axis=0), np.inf, vol)
+
+    candidates = np.vstack([directions(dim, n_directions)[:, :dim], np.eye(dim), -np.eye(dim)])
+    costs = cost(candidates)
+    if not np.isfinite(costs).any():
         raise ResectionError(f"no plane removes the tumour at {c.tolist()} with its margin ({tumour.reach:g} mm) "
                              "without removing a tree's root")
-    best = np.flatnonzero(allowed)[np.argmin(removed_volume[allowed])]
+    best, best_cost = candidates[np.argmin(costs)], float(costs.min())
+    step = np.sqrt(4 * np.pi / n_directions) if dim == 3 else np.pi / n_directions
+    while step > np.radians(0.01):
+        tangent = _tangents(best)
+        trial = np.cos(step) * best + np.sin(step) * tangent
+        trial /= np.linalg.norm(trial, axis=1, keepdims=True)
+        trial_cost = cost(trial)
+        if trial_cost.min() < best_cost:
+            best, best_cost = trial[np.argmin(trial_cost)], float(trial_cost.min())
+        else:
+            step /= 2
     normal = np.zeros(3)
-    normal[:dim] = n[best]
+    normal[:dim] = best
     point = np.zeros(3)
-    point[:dim] = c - tumour.reach * n[best]
-    return point, normal, float(removed_volume[best])
+    point[:dim] = c - tumour.reach * best
+    return point, normal, best_cost
+
+
+def _tangents(n: np.ndarray) -> np.ndarray:
+    """Unit vectors perpendicular to the unit vector n: 2 in 2D, 8 (every 45 degrees) in 3D."""
+    if len(n) == 2:
+        return np.array([[-n[1], n[0]], [n[1], -n[0]]])
+    e1 = np.cross(n, np.eye(3)[np.argmin(np.abs(n))])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    a = np.radians(np.arange(0, 360, 45))
+    return np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
 
 
 @dataclass(frozen=True)
