@@ -57,8 +57,8 @@ STEPS = {
                  mpi=True),
     "collect": Step("analysis.collect", ("study",), {"inputs": "inputs"},
                     "gather the growth runs into study.nc (one dimension per swept key, time_h, step, bin)"),
-    "report": Step("analysis.report", ("study", "resection", "report"), {"study": "study_file"},
-                   "Markdown/CSV comparison table and PNG plots of the study"),
+    "report": Step("analysis.report", ("study", "resection", "report", "growth"), {"study": "study_file"},
+                   "Markdown/CSV comparison table, sensitivity analysis, 0D baseline and PNG plots of the study"),
     "calibrate": Step("grow.calibrate_step", ("growth",), {},
                       "fit k_plus, m_plus of the growth law to regeneration data: calibration.json (+ .png)",
                       options=(("data", Path, "time_h, percent_of_preoperative|relative_mass[, group] table "

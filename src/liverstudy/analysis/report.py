@@ -10,6 +10,7 @@ from ..io.inputs import InputError
 from ..io.layout import ReportOutputs
 from ..io.netcdf import read_dataset
 from ..logs import get_logger
+from .sensitivity import SEED, histogram_effects, main_effects, outcomes, variance_shares, zero_d_volume
 from .study import (PLAN_TIMES_H, RECOVERED_PERCENT, comparison_rows, markdown, plan_rows, plot_comparison,
                     to_csv)
 
@@ -44,8 +45,61 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
             "– : after the run's end.", ""]
 
 
-def run(study: dict, resection: dict, report: dict, study_file: Path, out: Path) -> ReportOutputs:
-    """Markdown/CSV comparison table and PNG plots of the study; with resection.plan swept, the plans ranked."""
+def sensitivity_section(ds, keys: list[str]) -> list[str]:
+    """Markdown lines of the sensitivity analysis of a full-grid study (analysis/sensitivity.py): main effects
+    with the spread over seeds, the variance shares and the q_supply histogram distances."""
+    if not keys or "run" in ds.dims:
+        return ["## Sensitivity", "", "Not computed: the runs do not form a full grid of the swept keys.", ""]
+    found = outcomes(ds)
+    effects = []
+    for key in keys:
+        per = {name: main_effects(v, key) for name, v in found.items()}
+        for i, value in enumerate(ds[key].values):
+            row = {"key": key, "value": value.item() if hasattr(value, "item") else value}
+            for name, e in per.items():
+                row[name] = f"{e[i].mean:.4g} ± {e[i].seed_spread:.2g}" if SEED in keys else f"{e[i].mean:.4g}"
+            effects.append(row)
+    shares = [{"outcome": name, **{k: round(v, 4) for k, v in variance_shares(v).items()}}
+              for name, v in found.items()]
+    distances = histogram_effects(ds, keys)
+    spread = " ± the standard deviation over tree seeds of the per-seed means" if SEED in keys else ""
+    return ["## Sensitivity", "",
+            f"Main effects: each outcome's mean over the other swept keys{spread}.", "", markdown(effects),
+            "Share of the variance explained by each swept key's main effect (balanced-grid ANOVA: the sum over "
+            "all runs of (mean at the key's level - grand mean)^2 over the total sum of squares); interactions: "
+            "the rest.", "", markdown(shares),
+            "1-Wasserstein distance [1/s] between q_supply histograms at t = 0: of each value against the key's "
+            "first value (the other keys and the seed equal), between seeds of the same parameters, and their "
+            "ratio (effect / seed spread).", "", markdown(distances) if distances else "No key but the seed.\n",
+            "![main effects]({main_effects})", ""]
+
+
+def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: dict) -> list[np.ndarray]:
+    """The 0D baseline of each run (analysis/sensitivity.zero_d_volume at its growth parameters, remnant fraction
+    and inflow factor) at its step times, in the units of the volume figure; adds ``volume_0d_end`` and
+    ``volume_minus_0d_end`` to the rows."""
+    from .study import _by_run
+    flat = _by_run(ds, keys)
+    curves = []
+    for i, row in enumerate(rows):
+        r = flat.isel(run=i)
+        g = {k: (row[f"growth.{k}"] if f"growth.{k}" in row else growth[k]) for k in ("k_plus", "m_plus",
+                                                                                       "theta_plus")}
+        inflow = row.get("resection.inflow_factor", resection["inflow_factor"])
+        cut = "volume_percent_of_full" in r
+        f = float(r.volume_percent_of_full[0]) / 100.0 if cut else 1.0
+        v = zero_d_volume(r.step_time_h.values, f, g["k_plus"], g["m_plus"], g["theta_plus"], inflow)
+        curve = 100.0 * v if cut else v / f
+        row["volume_0d_end"] = float(curve[-1])
+        measured = row["volume_percent_end"] if cut else row["volume_ratio_end"]
+        row["volume_minus_0d_end"] = float(measured - curve[-1])
+        curves.append(curve)
+    return curves
+
+
+def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Path, out: Path) -> ReportOutputs:
+    """Markdown/CSV comparison table, the sensitivity analysis, the 0D baseline and PNG plots of the study; with
+    resection.plan swept, the plans ranked."""
     outs = ReportOutputs.at(out)
     keys = list(study["sweep"])
     ds = read_dataset(study_file, "study file")
@@ -53,13 +107,49 @@ def run(study: dict, resection: dict, report: dict, study_file: Path, out: Path)
     if missing:
         raise InputError(f"--study {study_file}: no coordinate for swept key(s) {', '.join(missing)}")
     rows = comparison_rows(ds, keys)
-    with atomic_outputs(*outs.paths()) as (md, csv, vol_png, hist_png):
-        plot_comparison(ds, keys, vol_png, hist_png)
+    baseline = zero_d_rows(ds, keys, rows, growth, resection)
+    sensitivity = [line.replace("{main_effects}", outs.effects_png.name) for line in sensitivity_section(ds, keys)]
+    with atomic_outputs(*outs.paths()) as (md, csv, vol_png, hist_png, effects_png):
+        plot_comparison(ds, keys, vol_png, hist_png, baseline)
+        plot_main_effects(ds, keys, effects_png)
         md.write_text("\n".join([
             f"# Study {study['name']}", "", f"{len(rows)} runs; swept: {', '.join(keys) or 'nothing'}.", "",
             "## Comparison", "", markdown(rows),
+            "volume_0d_end: the 0D baseline (the growth law with the spatially averaged stimulus "
+            "q_supply / q_equi = inflow factor / (remnant fraction x theta)) at the last step, in the units of "
+            "volume_percent_end or volume_ratio_end; volume_minus_0d_end: the simulation minus the baseline "
+            "(dashed in the volume figure).", "",
             *(plans_section(rows, resection, report) if "resection.plan" in keys else []),
+            *sensitivity,
             f"![volume]({outs.volume_png.name})", "", f"![histograms]({outs.histograms_png.name})", ""]))
         csv.write_text(to_csv(rows))
     log.info("report of %d runs: %s", len(rows), ", ".join(str(p) for p in outs.paths()))
     return outs
+
+
+def plot_main_effects(ds, keys: list[str], path: Path) -> None:
+    """One panel per outcome: its main effect against each swept key's values (by index), with the spread over
+    seeds as error bars."""
+    from .figures import pyplot
+    plt = pyplot()
+    found = outcomes(ds) if keys and "run" not in ds.dims else {}
+    ncols = min(4, max(len(found), 1))
+    nrows = -(-max(len(found), 1) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols, 3.2 * nrows), squeeze=False)
+    for ax in list(axes.flat)[len(found):]:
+        ax.set_axis_off()
+    for ax, (name, values) in zip(axes.flat, found.items()):
+        for key in keys:
+            e = main_effects(values, key)
+            ax.errorbar(range(len(e)), [x.mean for x in e], yerr=[x.seed_spread for x in e], marker="o",
+                        capsize=3, label=key.split(".")[-1])
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("value index")
+        ax.grid(alpha=0.3)
+    if found:
+        axes.flat[0].legend(fontsize=8)
+    else:
+        axes.flat[0].text(0.5, 0.5, "no full grid of swept keys", ha="center", va="center")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)

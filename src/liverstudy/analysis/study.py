@@ -153,23 +153,38 @@ def _text(value) -> str:
     return f"{value:g}" if isinstance(value, (int, float)) else str(value)
 
 
-def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png) -> None:
+def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png, baseline=None) -> None:
     """Volume curves of all runs in one figure (% of the healthy organ where runs are cuts, with the 90 % line;
-    else relative to t = 0), and their q_supply histograms at t = 0 and at the last output time side by side."""
+    else relative to t = 0), runs that differ only in trees.seed as their mean with a band from the lowest to
+    the highest seed, each with its ``baseline`` curve dashed where given; and the (seed-mean) q_supply
+    histograms at t = 0 and at the last output time side by side."""
     from .figures import finish, pyplot
     plt = pyplot()
     flat = _by_run(study, keys)
     of_full = "volume_percent_of_full" in flat
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    fig2, (ax0, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    groups: dict[str, list[int]] = {}
     for i in range(flat.sizes["run"]):
         r = flat.isel(run=i)
-        label = ", ".join(f"{k.split('.')[-1]}={_text(r[k].item())}" for k in keys if k in r.coords) or "run"
-        v = r.step_volume.values
-        scale = float(r.volume_percent_of_full[0] / r.volume[0]) if of_full else 1.0 / v[0]     # 100 / full
-        ax.plot(r.step_time_h.values, v * scale, label=label)
-        ax0.step(r.q_bin_centre.values, r.q_supply_histogram.values[0], where="mid", label=label)
-        ax2.step(r.q_bin_centre.values, r.q_supply_histogram.values[-1], where="mid", label=label)
+        label = ", ".join(f"{k.split('.')[-1]}={_text(r[k].item())}" for k in keys
+                          if k in r.coords and k != "trees.seed") or "run"
+        groups.setdefault(label, []).append(i)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig2, (ax0, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for n, (label, members) in enumerate(groups.items()):
+        runs = [flat.isel(run=i) for i in members]
+        t = runs[0].step_time_h.values
+        curves = np.array([r.step_volume.values * (float(r.volume_percent_of_full[0] / r.volume[0]) if of_full
+                                                   else 1.0 / r.step_volume.values[0]) for r in runs])
+        seeds = f" ({len(members)} seeds)" if len(members) > 1 else ""
+        line, = ax.plot(t, curves.mean(axis=0), label=label + seeds)
+        if len(members) > 1:
+            ax.fill_between(t, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2, lw=0)
+        if baseline is not None:
+            ax.plot(t, baseline[members[0]], ls="--", lw=0.9, color=line.get_color(),
+                    label="0D baseline" if n == 0 else None)
+        hist = np.mean([r.q_supply_histogram.values for r in runs], axis=0)
+        ax0.step(runs[0].q_bin_centre.values, hist[0], where="mid", label=label + seeds)
+        ax2.step(runs[0].q_bin_centre.values, hist[-1], where="mid", label=label + seeds)
     if of_full:
         ax.axhline(RECOVERED_PERCENT, color="0.4", lw=0.8, ls="--", label=f"{RECOVERED_PERCENT:g} %")
     ylabel = "volume [% of the healthy organ]" if of_full else "volume / volume at t = 0"

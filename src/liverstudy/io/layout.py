@@ -146,11 +146,13 @@ class ReportOutputs(StepOutputs):
     MAIN: ClassVar[str] = "report.md"
     NAMES: ClassVar[dict[str, str]] = {"report": "{stem}.md", "csv": "{stem}.csv",
                                        "volume_png": "{stem}-volume.png",
-                                       "histograms_png": "{stem}-histograms.png"}
+                                       "histograms_png": "{stem}-histograms.png",
+                                       "effects_png": "{stem}-main-effects.png"}
     report: Path
     csv: Path
     volume_png: Path
     histograms_png: Path
+    effects_png: Path
 
 
 @dataclass(frozen=True)
