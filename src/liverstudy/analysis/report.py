@@ -48,7 +48,9 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
 def sensitivity_section(ds, keys: list[str]) -> list[str]:
     """Markdown lines of the sensitivity analysis of a full-grid study (analysis/sensitivity.py): main effects
     with the spread over seeds, the variance shares and the q_supply histogram distances."""
-    if not keys or "run" in ds.dims:
+    if not keys:
+        return ["## Sensitivity", "", "Not computed: nothing is swept.", ""]
+    if "run" in ds.dims:
         return ["## Sensitivity", "", "Not computed: the runs do not form a full grid of the swept keys.", ""]
     found = outcomes(ds)
     effects = []
