@@ -23,6 +23,16 @@ PARENT = np.array([-1, 0, 1, 1, 2, 2, 3, 3, 5, 5])
 FLOW = np.array([np.nan, 8.0, 5.0, 3.0, 2.0, 3.0, 1.0, 2.0, 1.0, 2.0])
 
 
+def _organ(cli, tmp_path, sets: list, terminals: int):
+    """The mesh and a supply + drain forest of ``terminals`` each, by the CLI: (sets, mesh.msh, trees.nc)."""
+    for name in ("supply", "drain"):
+        sets = [*sets, "--set", f"trees.networks.{name}.terminals={terminals}"]
+    mesh, trees = tmp_path / "mesh.msh", tmp_path / "trees.nc"
+    cli("mesh", *sets, "--out", mesh, check=True)
+    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    return sets, mesh, trees
+
+
 @pytest.mark.parametrize("k, roots", [
     (1, [1]),
     (2, [2, 3]),
@@ -65,11 +75,8 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     from liverstudy.io.mesh_files import read_cell_labels, read_mesh
     sets = ["--set", "domain.kind=liver", "--set", "domain.mesh_size=14",
             "--set", "resection.territory_tree=supply"]
-    for name in ("supply", "drain"):
-        sets += ["--set", f"trees.networks.{name}.terminals=400"]
-    mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
-    cli("mesh", *sets, "--out", mesh, check=True)
-    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    sets, mesh, trees = _organ(cli, tmp_path, sets, terminals=400)
+    cut = tmp_path / "r" / "trees.nc"
     cli("resect", *sets, "--set", "resection.plans={lateral: {territories: [2, 3]}}", "--set",
         "resection.plan=lateral", "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
     summary = json.loads((cut.parent / "mesh.json").read_text())
@@ -183,11 +190,7 @@ def test_a_tumour_plan_removes_the_territories_or_the_plane_around_tumour_and_ma
     from liverstudy.io.mesh_files import read_cell_labels, read_mesh
     sets = ["--set", "domain.kind=liver", "--set", "domain.mesh_size=14",
             "--set", "resection.territory_tree=supply"]
-    for name in ("supply", "drain"):
-        sets += ["--set", f"trees.networks.{name}.terminals=400"]
-    mesh, trees = tmp_path / "mesh.msh", tmp_path / "trees.nc"
-    cli("mesh", *sets, "--out", mesh, check=True)
-    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    sets, mesh, trees = _organ(cli, tmp_path, sets, terminals=400)
     healthy = read_mesh(mesh)
     x, V = healthy.centroids(), healthy.cell_volumes()
     seg3 = read_cell_labels(mesh)["couinaud_segment"] == 3
@@ -269,11 +272,8 @@ def test_a_territory_plan_on_an_ellipsoid_numbers_by_volume_and_removes_exactly_
     sets = ["--set", "domain.kind=ellipsoid", "--set", "domain.semi_axes=[30, 20, 15]",
             "--set", "domain.mesh_size=4", "--set", "resection.territory_tree=supply",
             "--set", "resection.territory_count=4"]
-    for name in ("supply", "drain"):
-        sets += ["--set", f"trees.networks.{name}.terminals=200"]
-    mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
-    cli("mesh", *sets, "--out", mesh, check=True)
-    cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
+    sets, mesh, trees = _organ(cli, tmp_path, sets, terminals=200)
+    cut = tmp_path / "r" / "trees.nc"
     cli("resect", *sets, "--set", "resection.plans={big: {territories: [1]}}", "--set", "resection.plan=big",
         "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
     summary = json.loads((cut.parent / "mesh.json").read_text())
