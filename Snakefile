@@ -13,6 +13,8 @@ from liverstudy.study.sweep import HEALTHY
 
 min_version("8.0")
 
+report: "workflow/report/workflow.rst"
+
 
 # A --configfile stands alone over the schema defaults; without one the default study is
 # config/config.yaml. --config KEY=VALUE overrides either, key by key.

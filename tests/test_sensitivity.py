@@ -95,7 +95,7 @@ def _growth(av, r_thresh, seed, k_plus=0.012):
     centres = np.linspace(0.0, 0.05, 150)
     hist = np.stack([np.exp(-((centres - q0 * s) / 0.002) ** 2) for s in (1.0, 0.8, 0.7)])
     hist /= hist.sum(axis=1, keepdims=True)
-    volume_steps = 700.0 * (1 + 0.3 * (1 - np.exp(-steps / 100.0)))
+    volume_steps = 714.0 * (1 + 0.3 * (1 - np.exp(-steps / 100.0)))     # 2 % poroelastic swelling at t = 0
     return xr.Dataset({
         "volume": ("time_h", np.interp(t, steps, volume_steps)), "q_supply_max": ("time_h", 2 * q0 * np.ones(3)),
         "q_supply_mean": ("time_h", q0 * np.array([1.0, 0.8, 0.7])),
@@ -112,7 +112,8 @@ def _growth(av, r_thresh, seed, k_plus=0.012):
 def test_the_report_of_30_runs_has_the_sensitivity_tables_and_the_0d_baseline(tmp_path):
     """3 AV radii x 2 r_thresh x 5 seeds, collected and reported in under 30 s: the main effect of the AV radius on
     q_supply mean at t = 0 is 0.010 + 0.001 av - 0.002 x mean r_thresh + the mean seed offset; the seeds'
-    spread is that of the offsets; every run's 0D baseline is the growth law's volume from 70 %."""
+    spread is that of the offsets; every run's 0D baseline is the growth law's volume from the undeformed remnant
+    (70 % of the organ; the volume at t = 0 is 2 % above it)."""
     import time
 
     from liverstudy import config as lsconfig

@@ -77,9 +77,9 @@ def sensitivity_section(ds, keys: list[str]) -> list[str]:
 
 
 def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: dict) -> list[np.ndarray]:
-    """The 0D baseline of each run (analysis/sensitivity.zero_d_volume at its growth parameters, remnant fraction
-    and inflow factor) at its step times, in the units of the volume figure; adds ``volume_0d_end`` and
-    ``volume_minus_0d_end`` to the rows."""
+    """The 0D baseline of each run (analysis/sensitivity.zero_d_volume at its growth parameters, undeformed
+    remnant fraction and inflow factor) at its step times, in the units of the volume figure; adds
+    ``volume_0d_end`` and ``volume_minus_0d_end`` to the rows."""
     from .study import _by_run
     flat = _by_run(ds, keys)
     curves = []
@@ -89,7 +89,8 @@ def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: 
                                                                                        "theta_plus")}
         inflow = row.get("resection.inflow_factor", resection["inflow_factor"])
         cut = "volume_percent_of_full" in r
-        f = float(r.volume_percent_of_full[0]) / 100.0 if cut else 1.0
+        # the remnant's undeformed volume over the healthy organ's (the volume at t = 0 is already deformed)
+        f = float(r.volume_percent_of_full[0]) / 100.0 / float(r.volume_ratio[0]) if cut else 1.0
         v = zero_d_volume(r.step_time_h.values, f, g["k_plus"], g["m_plus"], g["theta_plus"], inflow)
         curve = 100.0 * v if cut else v / f
         row["volume_0d_end"] = float(curve[-1])
