@@ -8,7 +8,7 @@ export PATH := $(abspath $(VENV))/bin:$(PATH)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: setup setup-slurm study test test-slurm test-other lint mutation dry-run clean help
+.PHONY: setup setup-test setup-slurm study test test-slurm test-other lint mutation dry-run clean help
 
 help:
 	@echo "make study        set up (Debian packages, .venv) and run the default study (config/config.yaml)"
@@ -22,6 +22,9 @@ help:
 setup:
 	@VENV=$(VENV) scripts/setup.sh
 
+setup-test: setup
+	@scripts/debian-packages.sh workflow/envs/test-packages.txt
+
 setup-slurm: setup
 	@VENV=$(VENV) scripts/setup-slurm.sh
 
@@ -33,7 +36,7 @@ dry-run: setup
 
 # Tests that start no Snakemake study share the cores (pytest-xdist); the workflow tests then run one at a
 # time, each study on all $(CORES) cores.
-test: setup lint
+test: setup-test lint
 	$(VENV)/bin/python -m pytest -n $(CORES) -m "not workflow" $(PYTEST_ARGS)
 	$(VENV)/bin/python -m pytest -m workflow $(PYTEST_ARGS)
 

@@ -146,6 +146,7 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
     assert (wd / "results/default/benchmarks/mesh-base/trees-base/trees.tsv").exists()
     _assert_every_job_stayed_within_its_memory_request(wd / "results/default")
+    _assert_the_html_report_shows_the_figures(wd)
     assert "Nothing to be done" in _snakemake(wd, "-n").stdout
     assert "Nothing to be done" in _snakemake(wd, "-n", "--config", "resources={mem_factor: 3.0}").stdout
 
@@ -169,6 +170,51 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert edit("trees", {"seed": 2}) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, **tail}
     assert edit("domain", {"mesh_size": 0.8}) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2,
                                                   "perfuse": 2, **tail}
+
+
+#: injected into a copy of the HTML report: console errors and uncaught exceptions are logged with a marker
+#: (before the report's own scripts); after loading, Study > figures > the eye of report-volume.png is clicked
+WATCH = """<script>
+const _error = console.error;
+console.error = (...a) => { console.log("REPORT-CONSOLE-ERROR " + a.join(" ")); _error(...a); };
+window.addEventListener("error", e => console.log("REPORT-UNCAUGHT " + e.message));
+</script>"""
+CLICK = """<script>
+const find = t => [...document.querySelectorAll("a,span,td,div,li")].reverse()
+                      .find(e => e.textContent.trim() === t);
+const hit = e => e.dispatchEvent(new MouseEvent("click", {bubbles: true}));
+setTimeout(() => hit(find("Study")), 500);
+setTimeout(() => hit(find("figures")), 1500);
+setTimeout(() => { const td = find("results/default/study/report-volume.png");
+                   hit(td.parentElement.querySelectorAll("a")[0]); console.log("REPORT-SHOWN volume"); }, 2500);
+</script>"""
+
+
+def _assert_the_html_report_shows_the_figures(wd: Path):
+    """`snakemake --report` (the README's command) embeds the study's and every run's figures; headless Chromium
+    loads it without a console error, and once the volume figure is opened the screenshot shows its curves
+    (matplotlib's first two line colours) on the right of the page."""
+    import matplotlib.image
+    _snakemake(wd, "--report", "report.html")
+    html = (wd / "report.html").read_text()
+    for name in ("report-volume.png", "report-main-effects.png", "report-histograms.png", "report.csv", "cut.png",
+                 "trees-resection.png", "perfusion.png", "growth-volume.png", "growth-sections.png",
+                 "growth-orphaned.png", "growth-regrowth-histograms.png"):
+        assert name in html, name
+    head, tail = html.split("<head>", 1)
+    body, end = tail.rsplit("</body>", 1)
+    (wd / "watched.html").write_text(head + "<head>" + WATCH + body + CLICK + "</body>" + end)
+    shot = wd / "report.png"
+    proc = subprocess.run(["chromium", "--headless=new", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                           "--window-size=1400,1000", "--virtual-time-budget=8000", "--enable-logging=stderr",
+                           "--v=0", f"--screenshot={shot}", (wd / "watched.html").as_uri()],
+                          capture_output=True, text=True, timeout=180)
+    console = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
+    assert not [c for c in console if "REPORT-CONSOLE-ERROR" in c or "REPORT-UNCAUGHT" in c], console
+    assert any("REPORT-SHOWN volume" in c for c in console), proc.stderr[-2000:]
+    rgb = (matplotlib.image.imread(shot)[:, 450:, :3] * 255).round().astype(int)     # right of the menu
+    for colour in ((31, 119, 180), (255, 127, 14)):                  # the two runs' curves (C0, C1)
+        assert (np.abs(rgb - colour).max(axis=-1) <= 12).sum() > 200, colour
 
 
 def _assert_every_job_stayed_within_its_memory_request(study_dir: Path):
