@@ -266,6 +266,15 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     dry = _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout)
     expected = {"perfuse": 2 - len(perfusion), "grow": 2 - len(growth), "collect": 1, "report": 1, "all": 1}
     assert dry == {k: v for k, v in expected.items() if v}      # nothing that finished is redone
+    if growth:                          # the partial report: the finished run, the other named as missing
+        _snakemake(wd, "report_partial")
+        partial = (wd / "results/default/study/partial/report.md").read_text()
+        done = "0.01" if "k_plus~0.01" in str(growth[0]) else "0.02"
+        missing = "0.02" if done == "0.01" else "0.01"
+        assert "1 runs; swept: growth.k_plus." in partial
+        assert "## Missing runs\n\nA partial study: 1 of the 2 runs" in partial
+        assert f"| growth.k_plus |\n|---:|\n| {missing} |" in partial
+        assert _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout) == dry     # it changed nothing
     _snakemake(wd, "--rerun-incomplete")
     assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
     assert (wd / "results/default/study/report.md").exists()

@@ -92,7 +92,7 @@ def parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=f"{name} step ({step.help})", description=f"liverstudy {name}: {step.help}")
         _common(p)
         for flag in step.inputs:
-            p.add_argument(f"--{flag}", required=True, nargs="+" if flag == "inputs" else None, metavar="PATH",
+            p.add_argument(f"--{flag}", required=True, nargs="*" if flag == "inputs" else None, metavar="PATH",
                            type=Path, help=INPUT_HELP[flag])
         for flag, typ, text in step.options:
             p.add_argument(f"--{flag}", type=typ, help=text)

@@ -32,3 +32,46 @@ rule report:
         **STUDY.resources("report"),
     shell:
         "{LS} report --config {STUDY.base_config} --study {input.study} --out {output.report} --log {log}"
+
+
+# `snakemake report_partial`: the report over the runs that have finished, naming those that have not
+# (after a failed run with --keep-going, or while a study is under way), in study/partial/.
+def finished_runs(wildcards):
+    return [p for p in STUDY.targets("grow") if Path(p).exists()]
+
+
+def partial(files):
+    folder = STUDY.study_file("")
+    return {k: str(v).replace(folder, str(Path(folder) / "partial"), 1) for k, v in files.items()}
+
+
+rule collect_partial:
+    input:
+        finished_runs,
+    output:
+        **partial(outputs("collect")),
+    log:
+        STUDY.study_file("logs/collect_partial.log"),
+    params:
+        rerun=lambda w: STUDY.params("collect", w),
+    threads: 1
+    resources:
+        **STUDY.resources("collect"),
+    shell:
+        "{LS} collect --config {STUDY.base_config} --inputs {input} --out {output.study} --log {log}"
+
+
+rule report_partial:
+    input:
+        study=STUDY.study_file("partial/study.nc"),
+    output:
+        **partial(outputs("report")),
+    log:
+        STUDY.study_file("logs/report_partial.log"),
+    params:
+        rerun=lambda w: STUDY.params("report", w),
+    threads: 1
+    resources:
+        **STUDY.resources("report"),
+    shell:
+        "{LS} report --config {STUDY.base_config} --study {input.study} --out {output.report} --log {log}"

@@ -29,6 +29,8 @@ def run(study: dict, inputs: list[Path], out: Path) -> CollectOutputs:
     """Gather the growth runs into study.nc (one dimension per swept key, time_h, step, bin)."""
     outs = CollectOutputs.at(out)
     keys = list(study["sweep"])
+    if not inputs:
+        raise InputError("--inputs: no growth file to collect (no run of the study has finished)")
     runs = [(run_values(Path(p), keys), read_growth(p)) for p in inputs]
     ds = collect(runs, keys)
     ds.attrs.update(attributes("collect", {"study": study}), n_runs=len(runs), swept_keys=",".join(keys))

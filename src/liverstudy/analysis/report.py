@@ -100,6 +100,19 @@ def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: 
     return curves
 
 
+def missing_runs(study: dict, ds, keys: list[str]) -> list[dict]:
+    """The runs of study.sweep (every combination of its values) that the study file does not hold."""
+    import itertools
+
+    from .study import _by_run, _text
+    if not keys:
+        return []
+    flat = _by_run(ds, keys)
+    present = {tuple(_text(flat.isel(run=i)[k].item()) for k in keys) for i in range(flat.sizes["run"])}
+    grid = itertools.product(*[study["sweep"][k] for k in keys])
+    return [dict(zip(keys, combo)) for combo in grid if tuple(_text(v) for v in combo) not in present]
+
+
 def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Path, out: Path) -> ReportOutputs:
     """Markdown/CSV comparison table, the sensitivity analysis, the 0D baseline and PNG plots of the study; with
     resection.plan swept, the plans ranked."""
@@ -110,6 +123,10 @@ def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Pa
     if missing:
         raise InputError(f"--study {study_file}: no coordinate for swept key(s) {', '.join(missing)}")
     rows = comparison_rows(ds, keys)
+    missing = missing_runs(study, ds, keys)
+    if missing:
+        log.warning("the study file holds %d of %d runs: missing %s", len(rows), len(rows) + len(missing),
+                    "; ".join(", ".join(f"{k}={v}" for k, v in m.items()) for m in missing))
     baseline = zero_d_rows(ds, keys, rows, growth, resection)
     sensitivity = [line.replace("{main_effects}", outs.effects_png.name) for line in sensitivity_section(ds, keys)]
     with atomic_outputs(*outs.paths()) as (md, csv, vol_png, hist_png, effects_png):
@@ -117,6 +134,9 @@ def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Pa
         plot_main_effects(ds, keys, effects_png)
         md.write_text("\n".join([
             f"# Study {study['name']}", "", f"{len(rows)} runs; swept: {', '.join(keys) or 'nothing'}.", "",
+            *(["## Missing runs", "", f"A partial study: {len(missing)} of the {len(rows) + len(missing)} runs of "
+               "study.sweep have no growth file (failed or not run yet); everything below is over the others.",
+               "", markdown(missing)] if missing else []),
             "## Comparison", "", markdown(rows),
             "volume_0d_end: the 0D baseline (the growth law with the spatially averaged stimulus "
             "q_supply / q_equi = inflow factor / (remnant fraction x theta)) at the last step, in the units of "
