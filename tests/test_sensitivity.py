@@ -137,7 +137,7 @@ def test_the_report_of_30_runs_has_the_sensitivity_tables_and_the_0d_baseline(tm
         expected = 0.010 + 0.001 * av - 0.002 * 0.25 + mean_offset
         spread = np.std([0.0002, -0.0001, 0.0, 0.0003, -0.0004], ddof=1)
         assert f"| homogenization.av_radius | {av:g} | {expected:.4g} ± {spread:.2g} |" in text
-    assert "## Sensitivity" in text and outs.effects_png.exists()
+    assert "## Sensitivity" in text and outs.effects_png.exists() and outs.by_value_png.exists()
     import csv
     rows = list(csv.DictReader(outs.csv.open()))
     assert len(rows) == 30

@@ -129,9 +129,10 @@ def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Pa
                     "; ".join(", ".join(f"{k}={v}" for k, v in m.items()) for m in missing))
     baseline = zero_d_rows(ds, keys, rows, growth, resection)
     sensitivity = [line.replace("{main_effects}", outs.effects_png.name) for line in sensitivity_section(ds, keys)]
-    with atomic_outputs(*outs.paths()) as (md, csv, vol_png, hist_png, effects_png):
+    with atomic_outputs(*outs.paths()) as (md, csv, vol_png, hist_png, effects_png, by_value_png):
         plot_comparison(ds, keys, vol_png, hist_png, baseline)
         plot_main_effects(ds, keys, effects_png)
+        plot_histograms_by_value(ds, keys, by_value_png)
         md.write_text("\n".join([
             f"# Study {study['name']}", "", f"{len(rows)} runs; swept: {', '.join(keys) or 'nothing'}.", "",
             *(["## Missing runs", "", f"A partial study: {len(missing)} of the {len(rows) + len(missing)} runs of "
@@ -144,10 +145,48 @@ def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Pa
             "(dashed in the volume figure).", "",
             *(plans_section(rows, resection, report) if "resection.plan" in keys else []),
             *sensitivity,
-            f"![volume]({outs.volume_png.name})", "", f"![histograms]({outs.histograms_png.name})", ""]))
+            f"![volume]({outs.volume_png.name})", "", f"![histograms]({outs.histograms_png.name})", "",
+            f"![histograms per value]({outs.by_value_png.name})", ""]))
         csv.write_text(to_csv(rows))
     log.info("report of %d runs: %s", len(rows), ", ".join(str(p) for p in outs.paths()))
     return outs
+
+
+def plot_histograms_by_value(ds, keys: list[str], path: Path) -> None:
+    """Small multiples: one row per swept key (the seed left out), one panel per value, each with the q_supply
+    histogram at t = 0 and at the last output time averaged over the runs at that value."""
+    from .figures import pyplot
+    plt = pyplot()
+    shown = [k for k in keys if k != SEED] if keys and "run" not in ds.dims else []
+    ncols = max([ds.sizes[k] for k in shown], default=1)
+    fig, axes = plt.subplots(max(len(shown), 1), ncols, figsize=(3.2 * ncols, 2.6 * max(len(shown), 1)),
+                             squeeze=False, sharex=True)
+    for ax in axes.flat:
+        ax.set_axis_off()
+    for row, key in enumerate(shown):
+        others = [d for d in ds.q_supply_histogram.dims if d in keys and d != key]
+        hist = ds.q_supply_histogram.mean(others) if others else ds.q_supply_histogram
+        centres = ds.q_bin_centre.mean(others) if others and set(others) & set(ds.q_bin_centre.dims) \
+            else ds.q_bin_centre
+        for col, value in enumerate(ds[key].values):
+            ax = axes[row, col]
+            ax.set_axis_on()
+            c = centres.sel({key: value}).values if key in centres.dims else centres.values
+            h = hist.sel({key: value})
+            ax.step(c, h.isel(time_h=0).values, where="mid", label="t = 0")
+            ax.step(c, h.isel(time_h=-1).values, where="mid", label=f"t = {float(ds.time_h[-1]):g} h")
+            ax.set_title(f"{key.split('.')[-1]} = {value.item() if hasattr(value, 'item') else value}", fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[row, 0].set_ylabel("relative frequency")
+    if shown:
+        axes[0, 0].legend(fontsize=7)
+        for ax in axes[-1]:
+            ax.set_xlabel(r"$q_{supply}$ [1/s]")
+    else:
+        axes[0, 0].text(0.5, 0.5, "no full grid of swept keys", ha="center", va="center")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
 
 
 def plot_main_effects(ds, keys: list[str], path: Path) -> None:

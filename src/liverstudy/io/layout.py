@@ -147,12 +147,14 @@ class ReportOutputs(StepOutputs):
     NAMES: ClassVar[dict[str, str]] = {"report": "{stem}.md", "csv": "{stem}.csv",
                                        "volume_png": "{stem}-volume.png",
                                        "histograms_png": "{stem}-histograms.png",
-                                       "effects_png": "{stem}-main-effects.png"}
+                                       "effects_png": "{stem}-main-effects.png",
+                                       "by_value_png": "{stem}-histograms-by-value.png"}
     report: Path
     csv: Path
     volume_png: Path
     histograms_png: Path
     effects_png: Path
+    by_value_png: Path
 
 
 @dataclass(frozen=True)
