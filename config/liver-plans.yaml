@@ -1,5 +1,6 @@
-# A planning study on the built-in liver (issue: cut plans): the four built-in anatomical plans
-# and a family of five left-lateral planes 10 mm apart, each regrown for 300 h. One mesh, one
+# A planning study on the built-in liver (issue: cut plans): the four built-in anatomical plans,
+# a family of five left-lateral planes 10 mm apart, a territory plan of the portal vein and a
+# tumour in segment III resected anatomically or by a plane, each regrown for 300 h. One mesh, one
 # forest and one healthy perfusion serve all nine plans. report.md ranks them by the volume at
 # 300 h (report.rank_by) and names the plans that leave less than 25 % of the organ.
 # config/liver.yaml's setup on a coarser organ with smaller trees: 21 min on 2 cores, but only
@@ -19,6 +20,9 @@ study:
       - left-lateral-plane+0
       - left-lateral-plane+10
       - left-lateral-plane+20
+      - portal-territories-2-3         # the portal vein's territories numbered II and III
+      - tumour-iii-anatomical          # a 10 mm tumour in segment III, 10 mm margin: its territories
+      - tumour-iii-plane               # ... or the least-tissue plane
 
 domain:
   kind: liver
@@ -43,6 +47,9 @@ resection:
     left-lateral-plane+0:  {plane: {point: [11.099, 0.0, 0.0], normal: [1.0, 0.0, 0.0]}, offset: 0.0}
     left-lateral-plane+10: {plane: {point: [11.099, 0.0, 0.0], normal: [1.0, 0.0, 0.0]}, offset: 10.0}
     left-lateral-plane+20: {plane: {point: [11.099, 0.0, 0.0], normal: [1.0, 0.0, 0.0]}, offset: 20.0}
+    portal-territories-2-3: {territories: [2, 3]}
+    tumour-iii-anatomical: {tumour: {center: [49.4, 37.8, 31.0], radius: 10.0, margin: 10.0, method: anatomical}}
+    tumour-iii-plane:      {tumour: {center: [49.4, 37.8, 31.0], radius: 10.0, margin: 10.0, method: plane}}
   remesh: false       # staircase cuts: segment plans are cell sets, and the coarse cells are as large as the AV
   inflow_factor: 1.0
   vessel_response: vasodilation
