@@ -521,7 +521,7 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
         assert float(r["volume_percent_end"]) > float(r["remnant_percent"])
         assert 0.0 <= float(r["orphaned_percent_0"]) < 100.0 and float(r["theta_max_end"]) >= 1.0
     # report.md ranks the plans by the volume at the last output time and names those below 70 %
-    md = (wd / "results/default/study/report.md").read_text().split("## Cut plans")[1]
+    md = (wd / "results/default/study/report.md").read_text().split("## Cut plans")[1].split("\n## ")[0]
     table = [line.split("|")[1:-1] for line in md.splitlines() if line.startswith("| ") and "rank" not in line]
     ranked = sorted(rows, key=lambda k: -float(rows[k]["volume_percent_end"]))
     assert [c[1].strip() for c in table] == ranked and [c[0].strip() for c in table] == ["1", "2", "3", "4"]
