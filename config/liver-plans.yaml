@@ -3,10 +3,12 @@
 # tumour in segment III resected anatomically or by a plane, each regrown for 300 h. One mesh, one
 # forest and one healthy perfusion serve all nine plans. report.md ranks them by the volume at
 # 300 h (report.rank_by) and names the plans that leave less than 25 % of the organ.
-# config/liver.yaml's setup on a coarser organ with smaller trees: 21 min on 2 cores, but only
-# five plans regrow to 300 h at this size; the three hepatectomies stop at impossible remnant
-# pressures and one plane at a mechanics failure (README, "A planning study"):
-#   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml
+# config/liver.yaml's setup on a coarser organ with smaller trees: the first nine plans took 21 min
+# on 2 cores, but only five of them regrow to 300 h at this size; the three hepatectomies stop at
+# impossible remnant pressures and one plane at a mechanics failure (README, "A planning study").
+# With --keep-going the others finish, and report_partial ranks them and names the missing ones:
+#   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml --keep-going
+#   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml report_partial
 study:
   name: liver-plans
   sweep:
