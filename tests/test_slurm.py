@@ -113,8 +113,11 @@ def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_lo
     for name, ds in reference.items():
         for var in ds.data_vars:
             a, b = ds[var].values, remote[name][var].values
-            if var.endswith("_iterations"):     # solver diagnostics: MPI's reductions differ in the last bits
-                assert np.all(np.abs(a - b) <= np.maximum(3, 0.1 * a)), f"{name}:{var}"
+            # solver diagnostics, not results: both runs use 2 ranks, but MPI's reductions differ in the last
+            # bits, and where the mechanics GMRES stalls near its tolerance that moves the count (seen: 64 vs 73
+            # while every result agreed to 2e-10); a broken solver setup would change it several-fold
+            if var.endswith("_iterations"):
+                assert np.all(np.abs(a - b) <= np.maximum(3, 0.25 * a)), f"{name}:{var}"
             elif np.issubdtype(a.dtype, np.number):
                 np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=f"{name}:{var}")
             else:
