@@ -112,7 +112,7 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     score = overlap[np.arange(8)[None, :], perms].sum(axis=1)
     assert score.max() - overlap.trace() <= 1e-9 * score.max()      # the identity: numbers as they are
     # and they resemble the segments: 3x the overlap a random numbering gets on average (1/8 of the volume);
-    # measured 0.50 (Debian 12) and 0.498 (Debian 13, another mesh) at these 400 terminals
+    # measured: above 0.5 on Debian 12, 0.498 on Debian 13 (another mesh), at these 400 terminals
     assert overlap.trace() > 3 * V.sum() / 8
     kept = ~np.isin(label, [2, 3])
     assert summary["source_cells"] == np.flatnonzero(kept).tolist()
