@@ -43,6 +43,8 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
         log.info("plan %r: tumour at %s, radius %g mm, margin %g mm, resected %s: %s", cut.name,
                  cut.tumour.center.tolist(), cut.tumour.radius, cut.tumour.margin, cut.tumour.method, cut.what())
     removed = nothing_removed if cut is None else cut.indicator(domain, territories)
+    if cut is not None and cut.territories:
+        removed = _cellwise(removed, m.centroids())
     if cut is not None and not removed(m.centroids()).any():
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
         raise ResectionError(f"{which} ({cut.what()}) removes no cell of --mesh {mesh}: it misses the domain")
@@ -100,6 +102,21 @@ def _plot_cut(m, kept_cells, labels: dict, path: Path, title: str) -> None:
                if name in labels]
     with atomic_outputs(path) as (png,):
         plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
+
+
+def _cellwise(removed, centroids: np.ndarray):
+    """removed(x) of the cell whose centroid is nearest: vessels are cut where they leave the kept cells of a
+    staircase cut, so no kept node lies beyond the remnant mesh (a point's own territory may differ from
+    that of its cell's centroid)."""
+    from scipy.spatial import cKDTree
+    cells_removed = removed(centroids)
+    kd = cKDTree(centroids)
+
+    def cellwise(x):
+        x = np.asarray(x, float)
+        _, nearest = kd.query(x.reshape(-1, x.shape[-1])[:, :centroids.shape[1]])
+        return cells_removed[nearest].reshape(x.shape[:-1])
+    return cellwise
 
 
 def _gone(forest, removed, cut, territories: Territories | None):
