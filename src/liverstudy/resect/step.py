@@ -44,7 +44,7 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
                  cut.tumour.center.tolist(), cut.tumour.radius, cut.tumour.margin, cut.tumour.method, cut.what())
     removed = nothing_removed if cut is None else cut.indicator(domain, territories)
     if cut is not None and cut.territories:
-        removed = _cellwise(removed, m.centroids())
+        removed = _cellwise(removed, m.centroids(), _kept_terminals(forest, cut, territories))
     if cut is not None and not removed(m.centroids()).any():
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
         raise ResectionError(f"{which} ({cut.what()}) removes no cell of --mesh {mesh}: it misses the domain")
@@ -104,13 +104,23 @@ def _plot_cut(m, kept_cells, labels: dict, path: Path, title: str) -> None:
         plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
 
 
-def _cellwise(removed, centroids: np.ndarray):
-    """removed(x) of the cell whose centroid is nearest: vessels are cut where they leave the kept cells of a
+def _kept_terminals(forest, cut, territories: Territories) -> np.ndarray:
+    """Positions [mm] of the territory tree's terminals that a territory cut keeps."""
+    mine = forest.tree == [t.name for t in forest.trees].index(territories.tree)
+    ends = np.intersect1d(forest.terminals(), np.flatnonzero(mine & forest.active))
+    return forest.position[ends[~np.isin(territories.node_number[ends], cut.territories)]]
+
+
+def _cellwise(removed, centroids: np.ndarray, keep: np.ndarray):
+    """removed(x) of the cell whose centroid is nearest, a cell that holds a ``keep`` point (a kept terminal of
+    the territory tree, by nearest centroid) kept: vessels are cut where they leave the kept cells of a
     staircase cut, so no kept node lies beyond the remnant mesh (a point's own territory may differ from
     that of its cell's centroid)."""
     from scipy.spatial import cKDTree
     cells_removed = removed(centroids)
     kd = cKDTree(centroids)
+    if len(keep):
+        cells_removed[kd.query(keep[:, :centroids.shape[1]])[1]] = False
 
     def cellwise(x):
         x = np.asarray(x, float)
