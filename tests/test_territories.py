@@ -23,15 +23,6 @@ PARENT = np.array([-1, 0, 1, 1, 2, 2, 3, 3, 5, 5])
 FLOW = np.array([np.nan, 8.0, 5.0, 3.0, 2.0, 3.0, 1.0, 2.0, 1.0, 2.0])
 
 
-def _debian() -> str:
-    """The Debian release this runs on (bookworm, trixie, ...)."""
-    import re
-    from pathlib import Path
-    text = Path("/etc/os-release").read_text() if Path("/etc/os-release").exists() else ""
-    found = re.search(r"^VERSION_CODENAME=(\w+)", text, re.M)
-    return found.group(1) if found else ""
-
-
 def _organ(cli, tmp_path, sets: list, terminals: int):
     """The mesh and a supply + drain forest of ``terminals`` each, by the CLI: (sets, mesh.msh, trees.nc)."""
     for name in ("supply", "drain"):
@@ -133,9 +124,6 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     hom = tmp_path / "h" / "homogenized.nc"
     proc = cli("homogenize", *sets, "--set", "homogenization.av_radius=20", "--set", "homogenization.r_thresh=1.5",
                "--mesh", cut.parent / "mesh.msh", "--trees", cut, "--out", hom)
-    if proc.returncode != 0 and "lie outside" in proc.stderr and _debian() == "trixie":
-        pytest.xfail("known bug, open (issue 14): on Debian 13's mesh the territory cut leaves 2 terminals "
-                     "beyond the remnant by more than a cell size, and homogenize refuses the forest")
     assert proc.returncode == 0, proc.stderr
     with xr.open_dataset(hom) as h:
         assert np.array_equal(h["territory"].values, label[kept])
@@ -147,6 +135,12 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     d = np.sqrt(((f.position[terminals][:, None] - active[None]) ** 2).sum(-1)).min(axis=1)
     gone = np.isin(number, [2, 3])
     assert gone.sum() > 20 and np.all(d[gone] > 1e-6) and np.all(d[~gone] == 0.0)
+    # its vessels into the removed subtrees are tied off at their branch points: no stump, so its active
+    # leaves are exactly the kept terminals (a stump at a branch point deep in II + III lies beyond the remnant)
+    leaves = np.setdiff1d(np.flatnonzero((after.tree == tree_after) & after.active & (after.parent >= 0)),
+                          after.parent)
+    assert len(leaves) == (~gone).sum()
+    assert np.array_equal(np.sort(after.position[leaves], axis=0), np.sort(f.position[terminals[~gone]], axis=0))
     inner = np.unique(np.concatenate([ancestors[t][:-1] for t in terminals[gone]]))
     inner = inner[~np.isin(inner, split) & (f.parent[inner] >= 0)]      # the removed subtrees' other nodes
     d_inner = np.sqrt(((f.position[inner][:, None] - active[None]) ** 2).sum(-1)).min(axis=1)

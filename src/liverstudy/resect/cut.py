@@ -16,9 +16,12 @@ from typing import Callable
 
 import numpy as np
 
+from scipy.spatial import cKDTree
+
 from ..mesh.domain import Mesh
 from ..trees.forest import Forest, accumulate_up, levels
 from ..trees.hydraulics import fixed_radius_pressures, solve_hydraulics
+from ..trees.territories import Territories
 
 
 VESSEL_RESPONSES = ("vasodilation", "fixed_radius", "source_only")
@@ -51,9 +54,33 @@ def plane_indicator(point, normal, offset: float = 0.0) -> Callable[[np.ndarray]
     return removed
 
 
+def territory_indicator(territories: Territories, numbers,
+                        centroids: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """removed(x) of a territory cut, cell by cell: x is removed with the cell whose centroid is nearest, a cell
+    of one of the territories ``numbers`` unless it holds (by nearest centroid) a kept terminal of the
+    territory tree. Vessels of the other trees are thus cut where they leave the kept cells, and no kept node
+    lies beyond the staircase remnant (a point's own territory may differ from its cell's)."""
+    kd = cKDTree(centroids)
+    cells_removed = np.isin(territories.cell_number, numbers)
+    kept_ends = territories.terminals[~np.isin(territories.number, numbers)]
+    if len(kept_ends):
+        cells_removed[kd.query(kept_ends[:, :centroids.shape[1]])[1]] = False
+
+    def removed(x):
+        x = np.asarray(x, float)
+        _, nearest = kd.query(x.reshape(-1, x.shape[-1])[:, :centroids.shape[1]])
+        return cells_removed[nearest].reshape(x.shape[:-1])
+    return removed
+
+
 def cut_mesh(mesh: Mesh, removed: Callable[[np.ndarray], np.ndarray]) -> tuple[Mesh, np.ndarray]:
     """Cells whose centroid is not removed, renumbered; returns (mesh, kept cell indices)."""
-    keep = np.flatnonzero(~removed(mesh.centroids()))
+    return remnant_of(mesh, removed(mesh.centroids()))
+
+
+def remnant_of(mesh: Mesh, cells_removed: np.ndarray) -> tuple[Mesh, np.ndarray]:
+    """The mesh without the ``cells_removed`` (bool per cell), renumbered; returns (mesh, kept cell indices)."""
+    keep = np.flatnonzero(~cells_removed)
     if len(keep) == 0:
         raise ResectionError("the cut removes the whole mesh")
     cells = mesh.cells[keep]
@@ -78,17 +105,18 @@ def crossing_points(a: np.ndarray, b: np.ndarray, removed: Callable[[np.ndarray]
     return a + lo[:, None] * (b - a)
 
 
-def _split_at_the_cut(f: Forest, gone: np.ndarray, removed, hilar: np.ndarray) -> tuple:
+def _split_at_the_cut(f: Forest, gone: np.ndarray, removed, ligated: np.ndarray) -> tuple:
     """Kept nodes (in order) and one new node per vessel crossing the cut, at the crossing.
 
     A vessel from a kept node into the removed region ends at a new node on the cut (a sealed end); from a
-    hilar node (kept, but inside the removed region) it is ligated at the node and leaves no stump. A vessel
+    ``ligated`` node (a hilar node, kept but inside the removed region, or a branch point of a subtree cut
+    out whole) it is tied off at the node and leaves no stump. A vessel
     coming out of the removed region starts at a new node on the cut with parent -1 (the top of an orphan).
     Returns position, parent, tree, radius and the old index of each kept node.
     """
     seg = f.parent >= 0
     up = np.maximum(f.parent, 0)
-    into = np.flatnonzero(seg & gone & ~gone[up] & ~hilar[up])              # kept parent, removed child
+    into = np.flatnonzero(seg & gone & ~gone[up] & ~ligated[up])              # kept parent, removed child
     out_of = np.flatnonzero(seg & ~gone & gone[np.maximum(f.parent, 0)])      # removed parent, kept child
     keep = np.flatnonzero(~gone)
     k = len(keep)
@@ -122,10 +150,12 @@ def hilar_vessels(parent: np.ndarray, gone: np.ndarray) -> np.ndarray:
 
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,
                   eta: float, vessel_response: str = "vasodilation",
-                  gone: np.ndarray | None = None) -> tuple[Forest, list[dict]]:
+                  gone: np.ndarray | None = None, ligated: np.ndarray | None = None) -> tuple[Forest, list[dict]]:
     """The resected forest and, per tree, the counts of the paper's resected-tree table.
 
-    gone: the removed nodes, where not ``removed(position)`` (a territory cut removes its subtrees whole).
+    gone: the removed nodes, where not ``removed(position)`` (a territory cut removes its subtrees whole);
+    ligated: kept nodes whose vessels into removed nodes end at the node, without a stump on the cut (the
+    branch points of subtrees removed whole).
 
     vessel_response: ``vasodilation`` recomputes the radii of the vessels that carry flow so that the
     redistributed flows pass with the tree's pressure drop (paper, section "Volumetric growth vs. lobular
@@ -145,7 +175,8 @@ def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], i
         if gone[r] and f.active[r]:
             raise ResectionError(f"the cut removes the root of tree {f.trees[f.tree[r]].name} and everything "
                                  "it supplies")
-    x, parent, tree, radius, keep = _split_at_the_cut(f, gone, removed, hilar)
+    ligated = hilar if ligated is None else hilar | ligated
+    x, parent, tree, radius, keep = _split_at_the_cut(f, gone, removed, ligated)
     n = len(parent)
     was_leaf = (np.bincount(f.parent[f.parent >= 0], minlength=f.n_nodes) == 0) & (f.parent >= 0)
     was_root = np.zeros(n, bool)

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..mesh import liver
 from ..trees.territories import Territories
-from .cut import ResectionError, plane_indicator
+from .cut import ResectionError, plane_indicator, territory_indicator
 
 #: resections of the built-in organ (domain.kind = liver) by the Couinaud segments they remove
 LIVER_PLANS = {
@@ -155,16 +155,16 @@ class Cut:
         held = np.unique(territories.of(ball_points(t.center, t.reach, spacing, dim)))
         return Cut(self.name, territories=tuple(int(k) for k in held), tumour=t)
 
-    def indicator(self, domain: dict,
-                  territories: Territories | None = None) -> Callable[[np.ndarray], np.ndarray]:
-        """removed(x) for points (..., 2 | 3) [mm]; a territory plan needs the ``territories`` of the forest."""
+    def indicator(self, domain: dict, territories: Territories | None = None,
+                  centroids: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        """removed(x) for points (..., 2 | 3) [mm]; a territory plan needs the ``territories`` of the forest on
+        the cells of ``centroids`` (it removes whole cells)."""
         if self.is_plane:
             return plane_indicator(self.point, self.normal)
         if self.territories:
             if territories is None:
                 raise ResectionError(f"resection plan {self.name!r} removes territories: they need the trees")
-            wanted_territories = np.array(self.territories)
-            return lambda x: np.isin(territories.of(x), wanted_territories)
+            return territory_indicator(territories, self.territories, centroids)
         if domain["kind"] != "liver":
             raise ResectionError(f"resection plan {self.name!r} removes segments {list(self.segments)}: segment "
                                  f"labels exist on the built-in liver only (domain.kind = liver), not on "

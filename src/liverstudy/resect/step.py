@@ -15,9 +15,10 @@ from ..io.layout import ResectOutputs
 from ..io.mesh_files import read_cell_labels, read_summary, write_mesh
 from ..io.provenance import attributes
 from ..logs import get_logger
+from ..trees.forest import accumulate_up
 from ..trees.stats import to_markdown
 from ..trees.territories import TerritoryError, Territories, territories
-from .cut import ResectionError, cut_mesh, nothing_removed, resect_forest
+from .cut import ResectionError, nothing_removed, remnant_of, resect_forest
 from .plans import resection_of_run, resolve_cut
 from .remesh import remeshed_remnant
 
@@ -37,15 +38,15 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     anatomical = cut is not None and (bool(cut.territories) or (cut.tumour is not None
                                                                  and cut.tumour.method == "anatomical"))
     territories = _territories(forest, m, labels, resection, required=anatomical)
+    centroids = m.centroids()
     if cut is not None and cut.tumour is not None:
-        cut = cut.for_tumour(territories, m.centroids(), m.cell_volumes(), forest.position[forest.roots()],
+        cut = cut.for_tumour(territories, centroids, m.cell_volumes(), forest.position[forest.roots()],
                              spacing=0.5 * domain["mesh_size"])
         log.info("plan %r: tumour at %s, radius %g mm, margin %g mm, resected %s: %s", cut.name,
                  cut.tumour.center.tolist(), cut.tumour.radius, cut.tumour.margin, cut.tumour.method, cut.what())
-    removed = nothing_removed if cut is None else cut.indicator(domain, territories)
-    if cut is not None and cut.territories:
-        removed = _cellwise(removed, m.centroids(), _kept_terminals(forest, cut, territories))
-    if cut is not None and not removed(m.centroids()).any():
+    removed = nothing_removed if cut is None else cut.indicator(domain, territories, centroids)
+    cells_removed = removed(centroids)
+    if cut is not None and not cells_removed.any():
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
         raise ResectionError(f"{which} ({cut.what()}) removes no cell of --mesh {mesh}: it misses the domain")
     remeshed = cut is not None and cut.is_plane and m.dim == 3 and resection["remesh"]
@@ -55,10 +56,11 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     else:
         if cut is not None and not cut.is_plane:
             log.info("plan %r removes %s: their cells (remeshing is for planes)", cut.name, cut.what())
-        remnant, kept_cells = cut_mesh(m, removed)
+        remnant, kept_cells = remnant_of(m, cells_removed)
+    gone, ligated = _subtrees_gone(forest, removed, cut, territories)
     try:
         resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
-                                      resection["vessel_response"], _gone(forest, removed, cut, territories))
+                                      resection["vessel_response"], gone, ligated)
     except ResectionError as exc:
         if cut is None or cut.name == "plane":
             raise
@@ -71,12 +73,10 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
              "remnant_fraction": remnant.volume() / m.volume(),
              "domain_hash": read_summary(mesh).get("domain_hash")}
     if territories is not None:
-        healthy = territories.of(m.centroids())
-        labels["territory"] = healthy
+        labels["territory"] = territories.cell_number
         extra["territory_tree"] = territories.tree
         extra["territory_subtree_roots"] = territories.subtree_root.tolist()      # healthy forest's nodes
-        extra["territory_volumes_mm3"] = {int(k): float(m.cell_volumes()[healthy == k].sum())
-                                          for k in range(1, len(territories.subtree_root) + 1)}
+        extra["territory_volumes_mm3"] = territories.volumes(m.cell_volumes())
         log.info("territories of %s (volume fraction): %s", territories.tree, ", ".join(
             f"{k}: {v / m.volume():.3f}" for k, v in extra["territory_volumes_mm3"].items()))
     _plot_cut(m, kept_cells, labels, outs.cut_map, f"{'no cut' if cut is None else cut.name}: remnant "
@@ -104,40 +104,21 @@ def _plot_cut(m, kept_cells, labels: dict, path: Path, title: str) -> None:
         plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
 
 
-def _kept_terminals(forest, cut, territories: Territories) -> np.ndarray:
-    """Positions [mm] of the territory tree's terminals that a territory cut keeps."""
-    mine = forest.tree == [t.name for t in forest.trees].index(territories.tree)
-    ends = np.intersect1d(forest.terminals(), np.flatnonzero(mine & forest.active))
-    return forest.position[ends[~np.isin(territories.node_number[ends], cut.territories)]]
-
-
-def _cellwise(removed, centroids: np.ndarray, keep: np.ndarray):
-    """removed(x) of the cell whose centroid is nearest, a cell that holds a ``keep`` point (a kept terminal of
-    the territory tree, by nearest centroid) kept: vessels are cut where they leave the kept cells of a
-    staircase cut, so no kept node lies beyond the remnant mesh (a point's own territory may differ from
-    that of its cell's centroid)."""
-    from scipy.spatial import cKDTree
-    cells_removed = removed(centroids)
-    kd = cKDTree(centroids)
-    if len(keep):
-        cells_removed[kd.query(keep[:, :centroids.shape[1]])[1]] = False
-
-    def cellwise(x):
-        x = np.asarray(x, float)
-        _, nearest = kd.query(x.reshape(-1, x.shape[-1])[:, :centroids.shape[1]])
-        return cells_removed[nearest].reshape(x.shape[:-1])
-    return cellwise
-
-
-def _gone(forest, removed, cut, territories: Territories | None):
-    """Removed nodes: those in the removed region, and for a territory cut the territory tree's removed subtrees
-    whole and nothing else of that tree (its other vessels may cross a removed territory)."""
+def _subtrees_gone(forest, removed, cut, territories: Territories | None):
+    """(gone, ligated) nodes of a territory cut, else (None, None). Gone: the nodes in the removed region, and of
+    the territory tree its removed subtrees whole and the branches that lead to none of its kept terminals,
+    nothing else (its other vessels may cross a removed territory). Ligated: the territory tree's kept nodes,
+    so its vessels into removed subtrees end at their branch point, without a stump."""
     if cut is None or not cut.territories:
-        return None
+        return None, None
     gone = removed(forest.position)
-    mine = forest.tree == [t.name for t in forest.trees].index(territories.tree)
-    gone[mine] = np.isin(territories.node_number[mine], cut.territories)
-    return gone
+    mine = forest.tree == territories.tree_index
+    kept_ends = territories.terminal_nodes[~np.isin(territories.number, cut.territories)]
+    feeds_kept = np.zeros(forest.n_nodes)
+    feeds_kept[kept_ends] = 1.0
+    feeds_kept = accumulate_up(forest.parent, feeds_kept) > 0
+    gone[mine] = (np.isin(territories.node_number, cut.territories) | ~feeds_kept)[mine]
+    return gone, mine & ~gone
 
 
 def _territories(forest, m, labels: dict, resection: dict, required: bool) -> Territories | None:

@@ -79,13 +79,17 @@ def number_by_overlap(territory: np.ndarray, volume: np.ndarray, k: int,
 
 @dataclass(frozen=True)
 class Territories:
-    """The territories of one tree: its active terminals [mm] with their territory numbers (1 … k)."""
+    """The territories of one tree: its active terminals with their territory numbers (1 … k), and the number
+    of each cell they were computed on."""
 
     tree: str
-    terminals: np.ndarray       # (n, dim) mm
+    tree_index: int             # index of the tree in the forest
+    terminal_nodes: np.ndarray  # (n,) forest nodes of the tree's active terminals
+    terminals: np.ndarray       # (n, dim) mm, their positions
     number: np.ndarray          # (n,) territory of each terminal
     subtree_root: np.ndarray    # (k,) node of each territory's subtree, in the order of ``number`` 1 … k
     node_number: np.ndarray     # (forest nodes,) territory of each node of the tree's subtrees, 0 elsewhere
+    cell_number: np.ndarray     # (cells,) territory of each cell: the one of the terminal nearest its centroid
 
     def __post_init__(self):
         object.__setattr__(self, "_kd", cKDTree(self.terminals))
@@ -95,6 +99,11 @@ class Territories:
         x = np.asarray(points, float)
         _, nearest = self._kd.query(x.reshape(-1, x.shape[-1])[:, :self.terminals.shape[1]])
         return self.number[nearest].reshape(x.shape[:-1])
+
+    def volumes(self, cell_volumes: np.ndarray) -> dict[int, float]:
+        """Volume [mm^3] of each territory 1 … k from the cells' volumes."""
+        per = np.bincount(self.cell_number, weights=cell_volumes, minlength=len(self.subtree_root) + 1)
+        return {k: float(per[k]) for k in range(1, len(self.subtree_root) + 1)}
 
 
 def territories(forest: Forest, tree: str, k: int, centroids: np.ndarray, volumes: np.ndarray,
@@ -111,9 +120,8 @@ def territories(forest: Forest, tree: str, k: int, centroids: np.ndarray, volume
     node_label = subtree_of_nodes(forest.parent, roots)
     ends = np.intersect1d(forest.terminals(), np.flatnonzero((forest.tree == i) & forest.active))
     dim = centroids.shape[1]
-    kd = cKDTree(forest.position[ends, :dim])
-    cell_label = node_label[ends][kd.query(centroids)[1]]
-    number = number_by_overlap(cell_label, volumes, k, reference)
+    nearest = cKDTree(forest.position[ends, :dim]).query(centroids)[1]
+    number = number_by_overlap(node_label[ends][nearest], volumes, k, reference)
     node_number = np.where(node_label >= 0, number[np.maximum(node_label, 0)], 0)
-    return Territories(tree, forest.position[ends, :dim], node_number[ends], roots[np.argsort(number)],
-                       node_number)
+    return Territories(tree, i, ends, forest.position[ends, :dim], node_number[ends], roots[np.argsort(number)],
+                       node_number, node_number[ends][nearest])
