@@ -4,7 +4,7 @@ import pytest
 import xarray as xr
 from scipy.stats import wasserstein_distance
 
-from liverstudy.analysis.sensitivity import (histogram_distance, main_effects, variance_shares, wasserstein_1,
+from liverstudy.analysis.sensitivity import (main_effects, variance_shares, wasserstein_1,
                                              zero_d_volume)
 
 AV = [2.5, 5.0, 10.0]
@@ -58,7 +58,7 @@ def test_wasserstein_distance_matches_scipy_on_weighted_samples():
     # a histogram shifted by d is at distance d; bins of different runs need not coincide
     c = np.linspace(0.001, 0.02, 150)
     freq = np.exp(-((c - 0.008) / 0.003) ** 2)
-    assert histogram_distance(c, freq, c + 0.0017, freq) == pytest.approx(0.0017, rel=1e-9)
+    assert wasserstein_1(c, freq, c + 0.0017, freq) == pytest.approx(0.0017, rel=1e-9)
 
 
 def test_the_0d_baseline_follows_the_closed_form_of_constant_k():

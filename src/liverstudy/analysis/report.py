@@ -1,6 +1,7 @@
 """The report step: study.nc -> report.md and .csv (one row per run) and PNGs comparing the runs."""
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,8 @@ from ..io.layout import ReportOutputs
 from ..io.netcdf import read_dataset
 from ..logs import get_logger
 from .sensitivity import SEED, histogram_effects, main_effects, outcomes, variance_shares, zero_d_volume
-from .study import (PLAN_TIMES_H, RECOVERED_PERCENT, comparison_rows, markdown, plan_rows, plot_comparison,
-                    to_csv)
+from .study import (PLAN_TIMES_H, RECOVERED_PERCENT, by_run, comparison_rows, legend_text, markdown, plan_rows,
+                    plot_comparison, to_csv)
 
 log = get_logger("report")
 
@@ -80,8 +81,7 @@ def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: 
     """The 0D baseline of each run (analysis/sensitivity.zero_d_volume at its growth parameters, undeformed
     remnant fraction and inflow factor) at its step times, in the units of the volume figure; adds
     ``volume_0d_end`` and ``volume_minus_0d_end`` to the rows."""
-    from .study import _by_run
-    flat = _by_run(ds, keys)
+    flat = by_run(ds, keys)
     curves = []
     for i, row in enumerate(rows):
         r = flat.isel(run=i)
@@ -102,15 +102,12 @@ def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: 
 
 def missing_runs(study: dict, ds, keys: list[str]) -> list[dict]:
     """The runs of study.sweep (every combination of its values) that the study file does not hold."""
-    import itertools
-
-    from .study import _by_run, _text
     if not keys:
         return []
-    flat = _by_run(ds, keys)
-    present = {tuple(_text(flat.isel(run=i)[k].item()) for k in keys) for i in range(flat.sizes["run"])}
+    flat = by_run(ds, keys)
+    present = {tuple(legend_text(flat.isel(run=i)[k].item()) for k in keys) for i in range(flat.sizes["run"])}
     grid = itertools.product(*[study["sweep"][k] for k in keys])
-    return [dict(zip(keys, combo)) for combo in grid if tuple(_text(v) for v in combo) not in present]
+    return [dict(zip(keys, combo)) for combo in grid if tuple(legend_text(v) for v in combo) not in present]
 
 
 def run(study: dict, resection: dict, report: dict, growth: dict, study_file: Path, out: Path) -> ReportOutputs:

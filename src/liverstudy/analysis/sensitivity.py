@@ -73,12 +73,6 @@ def _cdf(values: np.ndarray, weights: np.ndarray, at: np.ndarray) -> np.ndarray:
     return cum[np.searchsorted(values[order], at, side="right")]
 
 
-def histogram_distance(centres_a, freq_a, centres_b, freq_b) -> float:
-    """1-Wasserstein distance [1/s] between two q_supply histograms (relative frequencies at bin centres, the
-    volume-weighted samples of the growth files binned)."""
-    return wasserstein_1(centres_a, freq_a, centres_b, freq_b)
-
-
 def zero_d_volume(times_h, remnant_fraction: float, k_plus: float, m_plus: float, theta_plus: float,
                   inflow_factor: float = 1.0):
     """Volume [fraction of the healthy organ] of the 0D baseline at ``times_h``: the growth law with one
@@ -123,7 +117,7 @@ def histogram_effects(study: xr.Dataset, keys: list[str], time_index: int = 0, s
     centres = study.q_bin_centre
 
     def distance(sel_a: dict, sel_b: dict) -> float:
-        return histogram_distance(_at(centres, sel_a), _at(hist, sel_a), _at(centres, sel_b), _at(hist, sel_b))
+        return wasserstein_1(_at(centres, sel_a), _at(hist, sel_a), _at(centres, sel_b), _at(hist, sel_b))
 
     grid = [dict(zip(keys, combo)) for combo in _combos(study, keys)]
     seeds = list(study[seed].values) if seed in keys else []

@@ -78,7 +78,7 @@ def time_to_percent(t_h: np.ndarray, percent: np.ndarray, target: float) -> floa
     return float(t_h[i - 1] + frac * (t_h[i] - t_h[i - 1]))
 
 
-def _by_run(study: xr.Dataset, keys: list[str]) -> xr.Dataset:
+def by_run(study: xr.Dataset, keys: list[str]) -> xr.Dataset:
     """The study with one ``run`` dimension (grid dimensions stacked; a single run gets one)."""
     if "run" in study.dims:
         return study
@@ -87,7 +87,7 @@ def _by_run(study: xr.Dataset, keys: list[str]) -> xr.Dataset:
 
 def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
     """One row per run: swept values, final volume ratio, mean theta and q_supply statistics."""
-    flat = _by_run(study, keys)
+    flat = by_run(study, keys)
     rows = []
     for i in range(flat.sizes["run"]):
         r = flat.isel(run=i)
@@ -148,7 +148,7 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _text(value) -> str:
+def legend_text(value) -> str:
     """A swept value in a legend: numbers as %g, names as they are."""
     return f"{value:g}" if isinstance(value, (int, float)) else str(value)
 
@@ -160,12 +160,12 @@ def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png, ba
     histograms at t = 0 and at the last output time side by side."""
     from .figures import finish, pyplot
     plt = pyplot()
-    flat = _by_run(study, keys)
+    flat = by_run(study, keys)
     of_full = "volume_percent_of_full" in flat
     groups: dict[str, list[int]] = {}
     for i in range(flat.sizes["run"]):
         r = flat.isel(run=i)
-        label = ", ".join(f"{k.split('.')[-1]}={_text(r[k].item())}" for k in keys
+        label = ", ".join(f"{k.split('.')[-1]}={legend_text(r[k].item())}" for k in keys
                           if k in r.coords and k != "trees.seed") or "run"
         groups.setdefault(label, []).append(i)
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
