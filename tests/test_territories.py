@@ -77,8 +77,9 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
             "--set", "resection.territory_tree=supply"]
     sets, mesh, trees = _organ(cli, tmp_path, sets, terminals=400)
     cut = tmp_path / "r" / "trees.nc"
-    cli("resect", *sets, "--set", "resection.plans={lateral: {territories: [2, 3]}}", "--set",
-        "resection.plan=lateral", "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
+    plan = ["--set", "resection.plans={lateral: {territories: [2, 3]}}", "--set", "resection.plan=lateral"]
+    cli("resect", *sets, *plan, "--set", "resection.remesh=false", "--mesh", mesh, "--trees", trees, "--out", cut,
+        check=True)
     summary = json.loads((cut.parent / "mesh.json").read_text())
     assert summary["cut"] == {"plan": "lateral", "territories": [2, 3]} and summary["territory_tree"] == "supply"
     roots = np.array(summary["territory_subtree_roots"])           # territory 1 ... 8
@@ -145,6 +146,19 @@ def test_a_territory_plan_removes_the_tissue_of_its_subtrees_on_the_built_in_liv
     inner = inner[~np.isin(inner, split) & (f.parent[inner] >= 0)]      # the removed subtrees' other nodes
     d_inner = np.sqrt(((f.position[inner][:, None] - active[None]) ** 2).sum(-1)).min(axis=1)
     assert np.all(d_inner > 1e-6)
+    # remeshed (the default): the smoothed boundary of the kept cells holds about their volume, little of II + III
+    # and every kept terminal, so homogenize accepts the forest
+    smooth = tmp_path / "s" / "trees.nc"
+    cli("resect", *sets, *plan, "--mesh", mesh, "--trees", trees, "--out", smooth, check=True)
+    remeshed = json.loads((smooth.parent / "mesh.json").read_text())
+    assert remeshed["remeshed"] and remeshed["smoothing_rounds"] > 0
+    assert remeshed["remnant_fraction"] == pytest.approx(summary["remnant_fraction"], rel=0.05)
+    after = read_mesh(smooth.parent / "mesh.msh")
+    in_cut = np.isin(read_cell_labels(smooth.parent / "mesh.msh")["territory"], [2, 3])
+    assert after.cell_volumes()[in_cut].sum() < 0.05 * after.volume()
+    cli("homogenize", *sets, "--set", "homogenization.av_radius=20", "--set", "homogenization.r_thresh=1.5",
+        "--mesh", smooth.parent / "mesh.msh", "--trees", smooth, "--out", tmp_path / "hs" / "homogenized.nc",
+        check=True)
 
 
 def _clipped_area(rect, normal, level):
@@ -213,7 +227,8 @@ def test_a_tumour_plan_removes_the_territories_or_the_plane_around_tumour_and_ma
     for method in ("anatomical", "plane"):
         out = tmp_path / method / "trees.nc"
         cli("resect", *sets, "--set", f"resection.plans={{t: {{tumour: {tumour}, method: {method}}}}}}}",
-            "--set", "resection.plan=t", "--mesh", mesh, "--trees", trees, "--out", out, check=True)
+            "--set", "resection.plan=t", "--set", f"resection.remesh={str(method == 'plane').lower()}",
+            "--mesh", mesh, "--trees", trees, "--out", out, check=True)
         summaries[method] = json.loads((out.parent / "mesh.json").read_text())
     f = read_forest(trees)
     inside = np.linalg.norm(x - centre, axis=1) <= reach
@@ -287,7 +302,7 @@ def test_a_territory_plan_on_an_ellipsoid_numbers_by_volume_and_removes_exactly_
     sets, mesh, trees = _organ(cli, tmp_path, sets, terminals=200)
     cut = tmp_path / "r" / "trees.nc"
     cli("resect", *sets, "--set", "resection.plans={big: {territories: [1]}}", "--set", "resection.plan=big",
-        "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
+        "--set", "resection.remesh=false", "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
     summary = json.loads((cut.parent / "mesh.json").read_text())
     volumes = [summary["territory_volumes_mm3"][str(k)] for k in range(1, 5)]
     assert volumes == sorted(volumes, reverse=True) and min(volumes) > 0

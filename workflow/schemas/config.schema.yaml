@@ -420,10 +420,13 @@ properties:
         type: boolean
         default: true
         description: >-
-          3D: mesh the remnant anew (gmsh, domain.mesh_size) inside the organ surface
-          clipped by the plane and capped, so the cut is a flat face; its cells map to the
-          healthy cells that hold their centroids. false, and always in 2D: keep the
-          healthy cells whose centroid is not removed (a staircase cut).
+          3D: mesh the remnant anew (gmsh) inside the organ surface clipped by the plane
+          and capped at domain.mesh_size, so the cut is a flat face; for a segment,
+          territory or anatomical tumour plan, inside the kept cells' surface made
+          regular and its cut faces smoothed (Taubin), so the cut follows the boundary
+          without steps (resect/smooth_cut.py). Remnant cells map to the healthy cells
+          that hold their centroids. false, and always in 2D: keep the healthy cells
+          whose centroid is not removed (a staircase cut).
       min_remnant_fraction:
         type: number
         minimum: 0

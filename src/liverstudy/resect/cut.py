@@ -56,15 +56,21 @@ def plane_indicator(point, normal, offset: float = 0.0) -> Callable[[np.ndarray]
 
 def territory_indicator(territories: Territories, numbers,
                         centroids: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """removed(x) of a territory cut, cell by cell: x is removed with the cell whose centroid is nearest, a cell
-    of one of the territories ``numbers`` unless it holds (by nearest centroid) a kept terminal of the
-    territory tree. Vessels of the other trees are thus cut where they leave the kept cells, and no kept node
-    lies beyond the staircase remnant (a point's own territory may differ from its cell's)."""
-    kd = cKDTree(centroids)
+    """removed(x) of a territory cut, cell by cell (cellwise_indicator): the cells of the territories
+    ``numbers`` but those that hold (by nearest centroid) a kept terminal of the territory tree. Vessels of the
+    other trees are thus cut where they leave the kept cells (a point's own territory may differ from its
+    cell's)."""
     cells_removed = np.isin(territories.cell_number, numbers)
     kept_ends = territories.terminals[~np.isin(territories.number, numbers)]
     if len(kept_ends):
-        cells_removed[kd.query(kept_ends[:, :centroids.shape[1]])[1]] = False
+        cells_removed[cKDTree(centroids).query(kept_ends[:, :centroids.shape[1]])[1]] = False
+    return cellwise_indicator(centroids, cells_removed)
+
+
+def cellwise_indicator(centroids: np.ndarray, cells_removed: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """removed(x) of a cut that removes whole cells: that of the cell whose centroid [mm] is nearest x, so no
+    kept node lies beyond the remnant's staircase."""
+    kd = cKDTree(centroids)
 
     def removed(x):
         x = np.asarray(x, float)

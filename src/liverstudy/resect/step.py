@@ -18,9 +18,10 @@ from ..logs import get_logger
 from ..trees.forest import accumulate_up
 from ..trees.stats import to_markdown
 from ..trees.territories import TerritoryError, Territories, territories
-from .cut import ResectionError, nothing_removed, remnant_of, resect_forest
+from .cut import ResectionError, cellwise_indicator, nothing_removed, remnant_of, resect_forest
 from .plans import resection_of_run, resolve_cut
 from .remesh import remeshed_remnant
+from .smooth_cut import smoothed_remnant
 
 log = get_logger("resect")
 
@@ -28,9 +29,10 @@ log = get_logger("resect")
 def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> ResectOutputs:
     """Cut the mesh and the trees by resection.plan (or resection.plane), mark orphans, redistribute flow x
     resection.inflow_factor: trees.nc (+ .vtp, table) and mesh.msh beside it. A 3D remnant of a plane cut is
-    meshed anew along the clipped and capped surface at domain.mesh_size (resection.remesh); its cells map to the
-    healthy cells holding their centroids. A segment or territory plan keeps the cells outside its segments or
-    territories. The remnant mesh carries the territories of resection.territory_tree as a cell label."""
+    meshed anew along the clipped and capped surface at domain.mesh_size (resection.remesh), that of a segment or
+    territory plan along the smoothed boundary of the cells it keeps; remnant cells map to the healthy cells
+    holding their centroids. Without resection.remesh (and in 2D) the remnant is the kept cells, a staircase.
+    The remnant mesh carries the territories of resection.territory_tree as a cell label."""
     outs = ResectOutputs.at(out)
     m, forest, eta = mesh_and_forest(mesh, trees)
     labels = read_cell_labels(mesh)
@@ -49,13 +51,20 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     if cut is not None and not cells_removed.any():
         which = "resection.plane" if cut.name == "plane" else f"resection.plan {cut.name!r}"
         raise ResectionError(f"{which} ({cut.what()}) removes no cell of --mesh {mesh}: it misses the domain")
-    remeshed = cut is not None and cut.is_plane and m.dim == 3 and resection["remesh"]
-    if remeshed:
+    remeshed = cut is not None and m.dim == 3 and resection["remesh"]
+    smoothing = {}
+    if remeshed and cut.is_plane:
         log.info("remeshing the remnant along the cut at mesh_size %g mm", domain["mesh_size"])
         remnant, kept_cells = remeshed_remnant(m, cut.point, cut.normal, 0.0, domain["mesh_size"])
+    elif remeshed:
+        log.info("plan %r removes %s: remeshing the remnant along the smoothed boundary of their cells",
+                 cut.name, cut.what())
+        remnant, kept_cells, smoothing = smoothed_remnant(m, cells_removed)
+        cells_removed = smoothing.pop("regular_removed")
+        removed = cellwise_indicator(centroids, cells_removed)
     else:
         if cut is not None and not cut.is_plane:
-            log.info("plan %r removes %s: their cells (remeshing is for planes)", cut.name, cut.what())
+            log.info("plan %r removes %s: their cells (resection.remesh: false)", cut.name, cut.what())
         remnant, kept_cells = remnant_of(m, cells_removed)
     gone, ligated = _subtrees_gone(forest, removed, cut, territories)
     try:
@@ -69,7 +78,7 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     write_forest(resected, outs.trees, prov, texts={outs.table.name: to_markdown(rows)})
     plot_forest(resected, outs.picture, "resected trees, orphans highlighted")
     extra = {"source_cells": kept_cells.tolist(), "source_n_cells": len(m.cells), "source_measure": m.volume(),
-             "remeshed": remeshed, "cut": None if cut is None else cut.describe(),
+             "remeshed": remeshed, **smoothing, "cut": None if cut is None else cut.describe(),
              "remnant_fraction": remnant.volume() / m.volume(),
              "domain_hash": read_summary(mesh).get("domain_hash")}
     if territories is not None:
