@@ -90,8 +90,8 @@ def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vess
     mesh, trees, cut = tmp_path / "mesh.msh", tmp_path / "trees.nc", tmp_path / "r" / "trees.nc"
     cli("mesh", *sets, "--out", mesh, check=True)
     cli("trees", *sets, "--mesh", mesh, "--out", trees, check=True)
-    cli("resect", *sets, "--set", "resection.plan=left-lateral-sectionectomy", "--mesh", mesh, "--trees", trees,
-        "--out", cut, check=True)
+    cli("resect", *sets, "--set", "resection.plan=left-lateral-sectionectomy", "--set", "resection.remesh=false",
+        "--mesh", mesh, "--trees", trees, "--out", cut, check=True)
     healthy, remnant = read_mesh(mesh), read_mesh(cut.parent / "mesh.msh")
     label = read_cell_labels(mesh)["couinaud_segment"]
     summary = json.loads((cut.parent / "mesh.json").read_text())
@@ -107,6 +107,15 @@ def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vess
     seg = couinaud_segments(f.position[on])
     # nodes on the segment boundary (the cut points) sit at round-off from it
     assert np.mean(np.isin(seg, [2, 3])) < 0.01
+    # remeshed along the smoothed boundary of those cells (the default): about their volume, little of II + III
+    smooth = tmp_path / "s" / "trees.nc"
+    cli("resect", *sets, "--set", "resection.plan=left-lateral-sectionectomy", "--mesh", mesh, "--trees", trees,
+        "--out", smooth, check=True)
+    remeshed = json.loads((smooth.parent / "mesh.json").read_text())
+    assert remeshed["remeshed"] and remeshed["remnant_fraction"] == pytest.approx(kept, rel=0.05)
+    after = read_mesh(smooth.parent / "mesh.msh")
+    in_cut = np.isin(couinaud_segments(after.centroids()), [2, 3])
+    assert after.cell_volumes()[in_cut].sum() < 0.05 * after.volume()
 
 
 def test_a_plans_volume_at_the_papers_times_and_its_time_to_90_percent():
