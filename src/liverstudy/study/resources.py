@@ -85,14 +85,14 @@ def size_of(cfg: dict, n_runs: int = 1) -> Size:
 
 @lru_cache(maxsize=16)
 def _surface_volume(path: str) -> float:
-    """Enclosed volume of a closed surface file [mm^3] (divergence theorem, orientation-free)."""
+    """Enclosed volume of a closed surface file [mm^3] (orientation-free)."""
+    from ..mesh.surface import enclosed_volume
     from ..mesh.surface_files import read_surface
     try:
         points, triangles = read_surface(path, "mm")
     except Exception as exc:        # the mesh job would fail on it: say so before any job runs
         raise ResourceError(f"domain.surface = {path}: cannot read it to size the jobs: {exc}") from None
-    a, b, c = (points[triangles[:, i]] for i in range(3))
-    return abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum())) / 6.0
+    return abs(enclosed_volume(points, triangles))
 
 
 @lru_cache(maxsize=1)
