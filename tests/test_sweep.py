@@ -89,3 +89,21 @@ def test_a_run_s_swept_values_are_read_from_its_folders():
                                       "homogenization.r_thresh": 0.05, "growth.k_plus": 1e-5}
     assert isinstance(S.values_of_path(path)["trees.seed"], int)
     assert S.values_of_path("elsewhere/growth.nc") == {}
+
+
+def test_a_key_that_changes_no_result_reruns_no_job(tmp_path):
+    """perfusion.min_cells_per_rank (schema: x-changes-results false) is not in what a perfuse or grow job depends
+    on; perfusion.degree is."""
+    from liverstudy import config as lsconfig
+    from liverstudy.study.workflow import Study
+    folders = {"mesh": "mesh-base", "trees": "trees-base", "resect": "healthy", "homog": "homogenize-base",
+               "perf": "perfuse-base", "grow": "grow-base"}
+
+    def params(step, *sets):
+        cfg = lsconfig.load(None, [f"study.results_dir={tmp_path}", *sets])
+        return Study(cfg).params(step, folders)
+
+    for step in ("perfuse", "grow"):
+        base = params(step)
+        assert params(step, "perfusion.min_cells_per_rank=7") == base
+        assert params(step, "perfusion.degree=1") != base

@@ -139,6 +139,13 @@ def key_schema(dotted: str) -> dict:
     return node
 
 
+def without_execution_keys(section: str, values: dict) -> dict:
+    """A config section without the keys that change how a step runs but not its results (schema
+    ``x-changes-results: false``): what a step's outputs depend on."""
+    props = schema()["properties"][section].get("properties", {})
+    return {k: v for k, v in values.items() if props.get(k, {}).get("x-changes-results", True)}
+
+
 def get(cfg: dict, dotted: str) -> Any:
     node = cfg
     for part in dotted.split("."):

@@ -510,10 +510,12 @@ properties:
         type: integer
         minimum: 1
         default: 20000
+        x-changes-results: false
         description: >-
           perfuse and grow given --ranks N (the rules pass their threads) run on at most
           cells / min_cells_per_rank MPI ranks, and serially below twice this many cells,
-          where MPI only adds start-up and exchange time.
+          where MPI only adds start-up and exchange time. The results agree to solver
+          tolerance on any number of ranks, so changing it reruns no job.
       direct_max_dofs_3d:
         type: integer
         minimum: 1

@@ -110,7 +110,7 @@ class Study:
     def params(self, step: str, wildcards) -> dict:
         """What a step's output depends on besides its input files: the config sections it takes and its code."""
         cfg = self.config_of(step, wildcards)
-        sections = {s: cfg[s] for s in STEPS[step].sections}
+        sections = {s: lsconfig.without_execution_keys(s, cfg[s]) for s in STEPS[step].sections}
         if "resection" in sections:         # the selected plan only: a new plan reruns nothing that exists
             sections["resection"] = resection_of_run(cfg["resection"], cfg["domain"])
         return {"config": lsconfig.to_json(sections), "code": code_version(step)}
