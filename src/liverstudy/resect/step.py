@@ -88,7 +88,7 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
         extra["territory_volumes_mm3"] = territories.volumes(m.cell_volumes())
         log.info("territories of %s (volume fraction): %s", territories.tree, ", ".join(
             f"{k}: {v / m.volume():.3f}" for k, v in extra["territory_volumes_mm3"].items()))
-    _plot_cut(m, kept_cells, labels, outs.cut_map, f"{'no cut' if cut is None else cut.name}: remnant "
+    _plot_cut(m, cells_removed, labels, outs.cut_map, f"{'no cut' if cut is None else cut.name}: remnant "
               f"{100 * extra['remnant_fraction']:.1f} % of the healthy volume")
     labels = {k: v[kept_cells] for k, v in labels.items() if k != "gmsh:physical"}
     write_mesh(remnant, outs.mesh, dict(prov, source_mesh=str(mesh)), extra=extra, cell_labels=labels)
@@ -102,11 +102,9 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
 
 
 
-def _plot_cut(m, kept_cells, labels: dict, path: Path, title: str) -> None:
+def _plot_cut(m, cells_removed: np.ndarray, labels: dict, path: Path, title: str) -> None:
     """The healthy organ (a mid-height section in 3D): removed cells, and its territories and segments."""
-    removed = np.ones(len(m.cells))
-    removed[kept_cells] = 0.0
-    panels = [("removed (1) / kept (0)", removed)]
+    panels = [("removed (1) / kept (0)", cells_removed.astype(float))]
     panels += [(name.replace("_", " "), labels[name]) for name in ("territory", "couinaud_segment")
                if name in labels]
     with atomic_outputs(path) as (png,):
