@@ -107,3 +107,19 @@ def test_a_key_that_changes_no_result_reruns_no_job(tmp_path):
         base = params(step)
         assert params(step, "perfusion.min_cells_per_rank=7") == base
         assert params(step, "perfusion.degree=1") != base
+
+
+def test_a_job_asks_for_the_threads_of_the_ranks_it_will_run(tmp_path):
+    """perfuse and grow ask for as many threads as MPI ranks: 2 where the estimated cells allow two ranks of
+    perfusion.min_cells_per_rank, else 1 (the other core stays free for another job)."""
+    from liverstudy import config as lsconfig
+    from liverstudy.study import resources as job_resources
+    from liverstudy.study.workflow import Study
+    folders = {"mesh": "mesh-base", "trees": "trees-base", "resect": "healthy", "homog": "homogenize-base",
+               "perf": "perfuse-base", "grow": "grow-base"}
+    cfg = lsconfig.load(None, [f"study.results_dir={tmp_path}"])
+    cells = job_resources.size_of(cfg).cells
+    for per_rank, ranks in ((int(cells) + 1, 1), (int(cells) // 2, 2), (int(cells) // 3, 2)):
+        study = Study(lsconfig.apply_sets(cfg, {"perfusion.min_cells_per_rank": per_rank}))
+        assert study.threads("perfuse", most=2)(folders) == ranks
+        assert study.threads("grow", most=2)(folders) == ranks

@@ -16,7 +16,7 @@ rule grow:
     params:
         sets=lambda w: STUDY.sets("grow", w),
         rerun=lambda w: STUDY.params("grow", w),
-    threads: 2
+    threads: STUDY.threads("grow", most=2)
     resources:
         **STUDY.resources("grow"),
     shell:

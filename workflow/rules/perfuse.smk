@@ -11,7 +11,7 @@ rule perfuse:
     params:
         sets=lambda w: STUDY.sets("perfuse", w),
         rerun=lambda w: STUDY.params("perfuse", w),
-    threads: 2
+    threads: STUDY.threads("perfuse", most=2)
     resources:
         **STUDY.resources("perfuse"),
     shell:

@@ -118,6 +118,12 @@ class Study:
     def _estimate(self, step: str, cfg: dict, ranks: int = 1) -> job_resources.Estimate:
         return job_resources.estimate(step, cfg, n_runs=len(self.runs), ranks=ranks)
 
+    def threads(self, step: str, most: int):
+        """Threads of a job of ``step`` as a function of its wildcards: the MPI ranks it runs (``most``, bounded
+        by perfusion.min_cells_per_rank on the run's estimated healthy cells), so a serial job leaves the other
+        cores to other jobs."""
+        return lambda w: job_resources.ranks_of(step, self.config_of(step, w), most)
+
     def resources(self, step: str) -> dict:
         """Snakemake resources of a job of ``step``: mem_mb [MB] and runtime [min] from the fitted model,
         times the attempt (a retried job asks for twice as much)."""
