@@ -52,6 +52,7 @@ homogenization:
 
 perfusion:
   degree: 2
+  min_cells_per_rank: 25000   # every job serial: two jobs at a time use the 2 cores better than one on 2 ranks
 
 growth:
   E: 5.0              # kg mm^-1 s^-2
