@@ -146,3 +146,13 @@ def test_the_report_of_30_runs_has_the_sensitivity_tables_and_the_0d_baseline(tm
     for r in rows:
         assert float(r["volume_0d_end"]) == pytest.approx(expected_0d, rel=1e-9)
         assert float(r["volume_minus_0d_end"]) == pytest.approx(float(r["volume_percent_end"]) - expected_0d)
+
+
+def test_a_weighted_quantile_is_the_value_where_the_cumulative_weight_reaches_it():
+    """Values 5, 1, 3, NaN, 2 with weights 0.1, 0.4, 0.3, 9 (left out with its NaN), 0.2: cumulative weight in
+    value order 0.4 (1), 0.6 (2), 0.9 (3), 1.0 (5)."""
+    from liverstudy.analysis.study import weighted_quantile
+    v, w = np.array([5.0, 1.0, 3.0, np.nan, 2.0]), np.array([0.1, 0.4, 0.3, 9.0, 0.2])
+    qs = (0.3, 0.39, 0.5, 0.85, 0.95, 0.99)
+    assert [weighted_quantile(v, w, q) for q in qs] == [1.0, 1.0, 2.0, 3.0, 5.0, 5.0]
+    assert np.isnan(weighted_quantile(np.array([np.nan]), np.array([1.0]), 0.5))

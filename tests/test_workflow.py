@@ -537,9 +537,14 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
         grown = next((wd / "results/default").glob(f"**/resect-plan~{name}/**/growth.nc"))
         with xr.open_dataset(grown) as g:
             V, fed = g["cell_volume"].values, g["q_equi"].values > 0
-            ratio = g["q_supply"].values[0][fed] / g["q_equi"].values[fed]
+            q, q_equi = g["q_supply"].values[0][fed], g["q_equi"].values[fed]
+            ratio = q / q_equi
             interior = g["on_boundary"].values[fed] == 0
-            assert float(r["hyperperfusion_mean_0"]) == pytest.approx(np.average(ratio, weights=V[fed]), rel=1e-9)
+            assert float(r["hyperperfusion_mean_0"]) == pytest.approx((q * V[fed]).sum() / (q_equi * V[fed]).sum(),
+                                                                      rel=1e-9)
             assert float(r["hyperperfusion_max_0"]) == pytest.approx(ratio[interior].max(), rel=1e-9)
+            # the 99th volume percentile: at least 99 % of the interior volume at or below it, less than 99 % below
+            p99, vi, ri = float(r["hyperperfusion_p99_0"]), V[fed][interior], ratio[interior]
+            assert vi[ri <= p99].sum() >= 0.99 * vi.sum() > vi[ri < p99].sum()
             full = g.attrs["full_volume"]
             assert float(r["resected_volume"]) == pytest.approx(full - float(g["volume"][0]), rel=1e-9)

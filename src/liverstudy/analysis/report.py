@@ -26,7 +26,7 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
         return []
     timed = f"time_to_{RECOVERED_PERCENT:g}_percent_h"
     cols = ["rank", "resection.plan", "remnant_percent", "resected_volume", "orphaned_percent_0",
-            "hyperperfusion_mean_0", "hyperperfusion_max_0", *(f"volume_percent_{t:g}h" for t in PLAN_TIMES_H),
+            "hyperperfusion_mean_0", "hyperperfusion_p99_0", *(f"volume_percent_{t:g}h" for t in PLAN_TIMES_H),
             "volume_percent_end", timed, "theta_max_end", "remnant_below_min"]
     cols = [c for c in cols if c in ranked[0]]
     shown = []
@@ -41,8 +41,10 @@ def plans_section(rows: list[dict], resection: dict, report: dict) -> list[str]:
     return ["## Cut plans", "", f"Ranked by {report['rank_by']} (report.rank_by).", "",
             markdown(shown), note,
             "Volumes in % of the healthy organ (resected_volume in mm^3); orphaned: cells with q_supply below "
-            f"10 % of q_equi; hyperperfusion: q_supply / q_equi at t = 0 (mean volume-weighted, max over interior "
-            f"cells); {timed}: first time the volume reaches {RECOVERED_PERCENT:g} % (linear between time steps); "
+            f"10 % of q_equi; hyperperfusion at t = 0: mean = the remnant's supply over the healthy supply at the "
+            "same material points (sum q_supply V / sum q_equi V), p99 = the 99th volume percentile of q_supply / "
+            f"q_equi over interior cells (report.csv also has the maximum); {timed}: first time the volume "
+            f"reaches {RECOVERED_PERCENT:g} % (linear between time steps); "
             "– : after the run's end.", ""]
 
 

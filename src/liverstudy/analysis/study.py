@@ -14,6 +14,21 @@ KEEP_STEP = ("step_time_h", "step_volume", "step_theta_min", "step_theta_mean", 
              "step_theta_std", "step_seconds")
 
 
+#: the volume fraction below the reported peak hyperperfusion: a peak that no single cell decides
+HYPERPERFUSION_QUANTILE = 0.99
+
+
+def weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    """The smallest value v with weight(values <= v) >= q total weight, NaN values left out."""
+    ok = ~np.isnan(values)
+    v, wt = values[ok], weights[ok]
+    if len(v) == 0:
+        return float("nan")
+    order = np.argsort(v)
+    cum = np.cumsum(wt[order])
+    return float(v[order][np.searchsorted(cum, q * cum[-1], side="left")])
+
+
 def run_summary(ds: xr.Dataset) -> xr.Dataset:
     """The per-run variables kept in the study (no per-cell fields: meshes may differ)."""
     keep = {k: ds[k] for k in (*KEEP_TIME, *KEEP_STEP, "q_bin_centre") if k in ds}
@@ -28,9 +43,17 @@ def run_summary(ds: xr.Dataset) -> xr.Dataset:
     if "q_equi" in ds:                  # hyperperfusion q_supply / q_equi (cells with a healthy supply)
         fed = ds["q_equi"] > 0
         ratio = (ds["q_supply"] / ds["q_equi"]).where(fed)
-        keep["hyperperfusion_mean"] = (ratio * w).sum("cell") / w.where(fed).sum()
-        keep["hyperperfusion_mean"].attrs = {"units": "1", "long_name": "volume-weighted mean q_supply / q_equi"}
-        keep["hyperperfusion_max"] = ratio.where(ds["on_boundary"] == 0).max("cell")
+        keep["hyperperfusion_mean"] = (ds["q_supply"] * w).where(fed).sum("cell") / (ds["q_equi"] * w).where(
+            fed).sum("cell")
+        keep["hyperperfusion_mean"].attrs = {"units": "1", "long_name": "remnant supply over the healthy supply "
+                                             "at the same material points: sum q_supply V / sum q_equi V"}
+        interior = ratio.where(ds["on_boundary"] == 0)
+        keep["hyperperfusion_p99"] = xr.apply_ufunc(
+            lambda r: weighted_quantile(r, w.values, HYPERPERFUSION_QUANTILE), interior,
+            input_core_dims=[["cell"]], vectorize=True)
+        keep["hyperperfusion_p99"].attrs = {"units": "1", "long_name": "99th volume percentile of q_supply / "
+                                            "q_equi, interior cells"}
+        keep["hyperperfusion_max"] = interior.max("cell")
         keep["hyperperfusion_max"].attrs = {"units": "1", "long_name": "max q_supply / q_equi, interior cells"}
     keep["total_time_s"] = xr.DataArray(float(ds.attrs.get("total_time_s", np.nan)),
                                         attrs={"units": "s", "long_name": "wall time of the grow step"})
@@ -107,6 +130,8 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
             if "hyperperfusion_mean" in r:
                 row.update({"hyperperfusion_mean_0": float(r.hyperperfusion_mean[0]),
                             "hyperperfusion_max_0": float(r.hyperperfusion_max[0])})
+            if "hyperperfusion_p99" in r:
+                row["hyperperfusion_p99_0"] = float(r.hyperperfusion_p99[0])
             t_step, p_step = r.step_time_h.values, 100.0 * r.step_volume.values / full
             row.update({f"volume_percent_{t:g}h": percent_at(t_step, p_step, t) for t in PLAN_TIMES_H})
             row[f"time_to_{RECOVERED_PERCENT:g}_percent_h"] = time_to_percent(t_step, p_step, RECOVERED_PERCENT)
