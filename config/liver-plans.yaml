@@ -8,7 +8,7 @@
 # impossible remnant pressures and one plane at a mechanics failure (README, "A planning study").
 # With --keep-going the others finish, and report_partial ranks them and names the missing ones:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml --keep-going
-#   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml report_partial
+#   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-plans.yaml
 study:
   name: liver-plans
   sweep:

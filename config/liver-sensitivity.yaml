@@ -8,7 +8,7 @@
 # coefficients cannot carry the flow (too few vessels in an AV) stop with a clear error; run with
 # --keep-going and report the finished runs with the missing ones named:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml --keep-going
-#   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml report_partial
+#   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml
 study:
   name: liver-sensitivity
   sweep:
