@@ -35,22 +35,25 @@ def _cube_cells(n: int, cubes) -> np.ndarray:
     return sel
 
 
-def test_pieces_touching_along_an_edge_are_joined_and_an_island_is_dropped():
-    """Kept: cube (1,1,1) and cube (2,2,1), which touch along one edge, and cube (4,4,4) far away. The regular
-    body keeps both touching cubes, joined by the cells around their common edge, drops the island, and its
-    surface is a 2-manifold."""
-    m = _cubes(5)
-    kept = _cube_cells(5, [(1, 1, 1), (2, 2, 1)]) | _cube_cells(5, [(4, 4, 4)])
-    faces = boundary_faces(m.cells[kept])
-    assert len(_singular_nodes(faces)) == 2                      # the two ends of the common edge
-    removed = regular_cells(m, ~kept)
-    body = ~removed
-    assert np.all(body[_cube_cells(5, [(1, 1, 1), (2, 2, 1)])])
-    assert not body[_cube_cells(5, [(4, 4, 4)])].any()
+def test_around_a_non_manifold_edge_the_minority_side_joins_the_majority():
+    """Removed: cubes (1,2,1) and (2,1,1) of a 4^3 grid, which touch along the edge x = y = 2: around its two ends
+    most cells are kept, so the removed cells there are kept too (and nothing else changes). Kept instead: the
+    same two cubes and the top layer of cubes, which they do not touch: around the edge most cells are removed, so
+    the kept cells there go, and of the pieces left only the largest, the layer, stays. Either way the surface
+    becomes a 2-manifold."""
+    m = _cubes(4)
+    pair = _cube_cells(4, [(1, 2, 1), (2, 1, 1)])
+    at_edge = np.isin(m.cells, np.flatnonzero((m.points[:, :2] == [2.0, 2.0]).all(axis=1)
+                                              & (m.points[:, 2] >= 1) & (m.points[:, 2] <= 2))).any(axis=1)
+    assert len(_singular_nodes(boundary_faces(m.cells[~pair]))) == 2         # the two ends of the common edge
+    removed = regular_cells(m, pair)
+    assert np.array_equal(removed, pair & ~at_edge) and 0 < removed.sum() < pair.sum()
+    assert len(_singular_nodes(boundary_faces(m.cells[~removed]))) == 0
+
+    block = _cube_cells(4, [(i, j, 3) for i in range(4) for j in range(4)])
+    body = ~regular_cells(m, ~(pair | block))
+    assert np.array_equal(body, block)
     assert len(_singular_nodes(boundary_faces(m.cells[body]))) == 0
-    added = body & ~kept
-    assert added.any() and np.all(np.isin(m.cells[added], np.flatnonzero(
-        (m.points[:, :2] == [2.0, 2.0]).all(axis=1))).any(axis=1))      # only cells at the edge x = y = 2
 
 
 def test_taubin_smoothing_flattens_a_zigzag_and_keeps_the_fixed_nodes():
@@ -75,8 +78,8 @@ def test_taubin_smoothing_flattens_a_zigzag_and_keeps_the_fixed_nodes():
 def test_a_cut_of_an_ellipsoid_along_cells_is_smoothed_towards_the_plane_they_approximate():
     """Ellipsoid (30, 20, 15) mm at mesh_size 3, the cells with centroid beyond the oblique plane n . x = 7.3 mm
     removed: the RMS distance of the remnant's cut nodes (its surface nodes that are not healthy surface nodes)
-    from the plane is below 0.3 of the staircase's (measured: 0.20 against 1.39 mm), every one lies within a
-    cell size of it, and the volume is within 0.6 % of the closed-form volume below the plane (measured 0.30 %;
+    from the plane is below 0.3 of the staircase's (measured: 0.19 against 1.39 mm), every one lies within a
+    cell size of it, and the volume is within 0.6 % of the closed-form volume below the plane (measured 0.37 %;
     the staircase 0.64 %)."""
     from liverstudy.mesh.generate import ellipsoid
     s = np.array([30.0, 20.0, 15.0])

@@ -2,8 +2,9 @@
 regular body, its cut faces smoothed, the remnant filled with tetrahedra (gmsh), and every remnant cell mapped to
 the healthy cell that holds its centroid.
 
-The kept cells first become a regular body: the largest face-connected piece, with the removed cells around every
-edge or node where the staircase surface touches itself added back (the surface is then a closed 2-manifold).
+The kept cells first become a regular body: around every edge or node where the staircase surface touches itself,
+the cells of the minority side (kept or removed) join the majority, then the largest face-connected piece is kept
+(the surface is then a closed 2-manifold).
 Its faces inside the healthy mesh (the cut) are smoothed by Taubin's lambda|mu filter (G. Taubin, "A signal
 processing approach to fair surface design", SIGGRAPH 1995), which removes the steps without shrinking; nodes
 on the organ's surface stay where they are, so the remnant keeps the healthy surface triangle for triangle.
@@ -11,7 +12,7 @@ on the organ's surface stay where they are, so the remnant keeps the healthy sur
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..logs import get_logger
@@ -31,20 +32,29 @@ REGULARISING_ROUNDS = 20
 
 
 def regular_cells(mesh: Mesh, cells_removed: np.ndarray) -> np.ndarray:
-    """The removed cells (bool per cell) adjusted so that the kept ones form one regular body: the removed
-    cells around every non-manifold edge or node of its surface kept (until there is none), then its largest
-    face-connected piece."""
+    """The removed cells (bool per cell) adjusted so that the kept ones form one regular body: around every
+    non-manifold edge or node of its surface, the cells of the minority side (kept or removed) join the other
+    side, until there is none; then its largest face-connected piece. Deciding by the majority keeps the
+    removed volume close to the plan's (filling every such node would grow the remnant round by round)."""
     removed = np.array(cells_removed, bool)
     if removed.all():
         raise ResectionError("the cut removes the whole organ")
+    n = len(mesh.points)
+    incident = csr_matrix((np.ones(mesh.cells.size), (mesh.cells.ravel(), np.repeat(np.arange(len(mesh.cells)),
+                                                                                     mesh.cells.shape[1]))),
+                          shape=(n, len(mesh.cells)))
     for _ in range(REGULARISING_ROUNDS):
         bad = _singular_nodes(boundary_faces(mesh.cells[~removed]))
-        removed &= ~np.isin(mesh.cells, bad).any(axis=1)         # pieces touching at a node or edge join
+        if len(bad):
+            around = incident[bad]
+            carve = np.asarray(around @ (~removed)).ravel() <= np.asarray(around @ removed).ravel()
+            removed[np.unique(incident[bad[carve]].indices)] = True
+            removed[np.unique(incident[bad[~carve]].indices)] = False
         removed |= ~_largest_piece(mesh.cells, ~removed)
         if len(bad) == 0:
             return removed
     raise ResectionError(f"the kept cells do not form a regular body after {REGULARISING_ROUNDS} rounds of "
-                         "filling its non-manifold edges and nodes; set resection.remesh: false (a staircase)")
+                         "resolving its non-manifold edges and nodes; set resection.remesh: false (a staircase)")
 
 
 def _largest_piece(cells: np.ndarray, kept: np.ndarray) -> np.ndarray:
