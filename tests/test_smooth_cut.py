@@ -102,3 +102,30 @@ def test_a_cut_of_an_ellipsoid_along_cells_is_smoothed_towards_the_plane_they_ap
     rms = lambda x: np.sqrt(np.mean((x @ n - d0) ** 2))  # noqa: E731
     assert rms(cut_nodes(remnant)) < 0.3 * rms(cut_nodes(stair))
     assert np.all(np.abs(cut_nodes(remnant) @ n - d0) < 3.0)      # nothing of the organ's surface moved
+
+
+def test_where_gmsh_cannot_fill_the_smoothed_body_the_smoothing_is_halved(monkeypatch):
+    """gmsh refuses the first two bodies (as its PLC check did on a user's liver): the remnant is meshed after 5
+    smoothing rounds instead of 20, and the record says so; refusing every body names resection.remesh."""
+    from liverstudy.mesh.generate import MeshingError, ellipsoid
+    from liverstudy.resect import smooth_cut
+    from liverstudy.resect.cut import ResectionError
+    m = ellipsoid([30.0, 20.0, 15.0], 4.0)
+    cut_cells = m.centroids()[:, 0] > 9.1
+    real, calls = smooth_cut.fill_surface, []
+
+    def flaky(points, triangles, name):
+        calls.append(len(points))
+        if len(calls) <= 2:
+            raise MeshingError("gmsh failed to mesh the remnant after the cut: PLC Error: A segment and a facet "
+                               "intersect")
+        return real(points, triangles, name=name)
+    monkeypatch.setattr(smooth_cut, "fill_surface", flaky)
+    remnant, _, record = smoothed_remnant(m, cut_cells)
+    assert record["smoothing_rounds"] == 5 and len(calls) == 3 and remnant.volume() > 0
+
+    def never(points, triangles, name):
+        raise MeshingError("PLC Error")
+    monkeypatch.setattr(smooth_cut, "fill_surface", never)
+    with pytest.raises(ResectionError, match="resection.remesh: false"):
+        smoothed_remnant(m, cut_cells)

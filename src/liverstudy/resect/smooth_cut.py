@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 from ..logs import get_logger
 from ..mesh.cell_grid import boundary_faces, cell_faces
 from ..mesh.domain import Mesh
-from ..mesh.generate import fill_surface
+from ..mesh.generate import MeshingError, fill_surface
 from ..mesh.surface_clean import orient_outward
 from ..mesh.surface_intersect import first_intersecting_pair
 from .cut import ResectionError
@@ -130,7 +130,8 @@ def smoothed_remnant(mesh: Mesh, cells_removed: np.ndarray, rounds: int = SMOOTH
     """The remnant of a tetrahedral mesh without the ``cells_removed`` (regularised with regular_cells first),
     with its cut faces smoothed and meshed anew by gmsh; returns (remnant, source cell of every remnant cell
     in the healthy mesh, a record: kept cells' regular set, smoothing rounds used). Where the smoothed cut
-    surface would cross itself, the rounds are halved until it does not (0: the staircase itself)."""
+    surface would cross itself or gmsh cannot fill it, the rounds are halved until it can (0: the staircase
+    itself)."""
     if mesh.dim != 3:
         raise ValueError("a smoothed cut needs a 3D mesh")
     removed = regular_cells(mesh, cells_removed)
@@ -143,11 +144,16 @@ def smoothed_remnant(mesh: Mesh, cells_removed: np.ndarray, rounds: int = SMOOTH
     fixed = organ_nodes[used]
     while True:
         pts = taubin_smoothed(mesh.points[used], faces, fixed, rounds)
+        why = "the cut surface crosses itself"
         if first_intersecting_pair(pts, faces) is None:
-            break
+            try:
+                remnant = fill_surface(pts, faces, name="the remnant after the cut")
+                break
+            except MeshingError as exc:
+                why = str(exc)
         if rounds == 0:
-            raise ResectionError("the remnant's staircase surface crosses itself")
-        log.info("the cut surface smoothed %d rounds crosses itself: %d rounds", rounds, rounds // 2)
+            raise ResectionError(f"the remnant along the cut cannot be meshed ({why}); set resection.remesh: "
+                                 "false (a staircase of the healthy cells)")
+        log.info("%s after %d smoothing rounds: trying %d", why, rounds, rounds // 2)
         rounds //= 2
-    remnant = fill_surface(pts, faces, name="the remnant after the cut")
     return remnant, healthy_cells_of(mesh, remnant), {"regular_removed": removed, "smoothing_rounds": rounds}
