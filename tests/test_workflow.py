@@ -275,6 +275,13 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
         assert "## Missing runs\n\nA partial study: 1 of the 2 runs" in partial
         assert f"| growth.k_plus |\n|---:|\n| {missing} |" in partial
         assert _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout) == dry     # it changed nothing
+        # it reports the files there and schedules nothing upstream, even where a parameter has changed since
+        config = wd / "config" / "config.yaml"
+        kept = config.read_text()
+        config.write_text(yaml.safe_dump(dict(yaml.safe_load(kept), perfusion={"pressure_tolerance": 1.5})))
+        assert _job_counts(_snakemake(wd, "report_partial", "-n", "--forcerun", "collect_partial").stdout) == {
+            "collect_partial": 1, "report_partial": 1}
+        config.write_text(kept)
     _snakemake(wd, "--rerun-incomplete")
     assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
     assert (wd / "results/default/study/report.md").exists()

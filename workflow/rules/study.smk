@@ -45,20 +45,21 @@ def partial(files):
     return {k: str(v).replace(folder, str(Path(folder) / "partial"), 1) for k, v in files.items()}
 
 
+# The finished growth files are a parameter, not an input: Snakemake must not bring them up to date (after a
+# code change that would rerun the whole study); the rule reruns when the set of finished runs changes.
 rule collect_partial:
-    input:
-        finished_runs,
     output:
         **partial(outputs("collect")),
     log:
         STUDY.study_file("logs/collect_partial.log"),
     params:
+        runs=finished_runs,
         rerun=lambda w: STUDY.params("collect", w),
     threads: 1
     resources:
         **STUDY.resources("collect"),
     shell:
-        "{LS} collect --config {STUDY.base_config} --inputs {input} --out {output.study} --log {log}"
+        "{LS} collect --config {STUDY.base_config} --inputs {params.runs} --out {output.study} --log {log}"
 
 
 rule report_partial:
