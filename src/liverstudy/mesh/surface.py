@@ -10,6 +10,12 @@ class SurfaceError(ValueError):
     """A surface that cannot bound a volume (open, non-manifold, degenerate)."""
 
 
+def directed_edges(triangles: np.ndarray) -> np.ndarray:
+    """The edges (3 m, 2) of m triangles as their triangles traverse them: all first edges, then second, third."""
+    t = np.asarray(triangles)
+    return np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+
+
 def check_closed_manifold(points: np.ndarray, triangles: np.ndarray, name: str = "surface") -> None:
     """Raise SurfaceError unless the surface is closed and manifold (every edge in exactly two triangles)."""
     triangles = np.asarray(triangles, dtype=np.int64)
@@ -21,7 +27,7 @@ def check_closed_manifold(points: np.ndarray, triangles: np.ndarray, name: str =
     area2 = np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
     if np.any(area2 <= 1e-14 * max(area2.max(), 1e-300)):
         raise SurfaceError(f"{name}: {int(np.sum(area2 <= 1e-14 * area2.max()))} degenerate triangles")
-    directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    directed = directed_edges(triangles)
     undirected = np.sort(directed, axis=1)
     _, counts = np.unique(undirected, axis=0, return_counts=True)
     if np.any(counts > 2):

@@ -15,7 +15,6 @@ from dataclasses import replace
 from typing import Callable
 
 import numpy as np
-
 from scipy.spatial import cKDTree
 
 from ..mesh.domain import Mesh
@@ -60,17 +59,19 @@ def territory_indicator(territories: Territories, numbers,
     ``numbers`` but those that hold (by nearest centroid) a kept terminal of the territory tree. Vessels of the
     other trees are thus cut where they leave the kept cells (a point's own territory may differ from its
     cell's)."""
+    kd = cKDTree(centroids)
     cells_removed = np.isin(territories.cell_number, numbers)
     kept_ends = territories.terminals[~np.isin(territories.number, numbers)]
     if len(kept_ends):
-        cells_removed[cKDTree(centroids).query(kept_ends[:, :centroids.shape[1]])[1]] = False
-    return cellwise_indicator(centroids, cells_removed)
+        cells_removed[kd.query(kept_ends[:, :centroids.shape[1]])[1]] = False
+    return cellwise_indicator(centroids, cells_removed, kd)
 
 
-def cellwise_indicator(centroids: np.ndarray, cells_removed: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """removed(x) of a cut that removes whole cells: that of the cell whose centroid [mm] is nearest x, so no
-    kept node lies beyond the remnant's staircase."""
-    kd = cKDTree(centroids)
+def cellwise_indicator(centroids: np.ndarray, cells_removed: np.ndarray,
+                       kd: cKDTree | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """removed(x) of a cut that removes whole cells: that of the cell whose centroid [mm] is nearest x (``kd``:
+    a KD-tree of the centroids, if one exists), so no kept node lies beyond the remnant's staircase."""
+    kd = cKDTree(centroids) if kd is None else kd
 
     def removed(x):
         x = np.asarray(x, float)

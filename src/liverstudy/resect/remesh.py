@@ -13,6 +13,7 @@ import numpy as np
 from ..mesh.cell_grid import CellGrid, boundary_faces
 from ..mesh.domain import Mesh
 from ..mesh.generate import fill_surface, planar_region
+from ..mesh.surface import directed_edges
 from ..mesh.surface_clean import orient_outward, prepare_surface
 from .cut import ResectionError
 
@@ -56,7 +57,7 @@ def snapped_to_plane(points: np.ndarray, triangles: np.ndarray, origin: np.ndarr
     from scipy.sparse import csr_matrix
 
     d = (points - origin) @ n
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    e = directed_edges(triangles)
     e = np.unique(np.sort(e, axis=1), axis=0)
     e = e[d[e[:, 0]] * d[e[:, 1]] < 0]
     partner = np.full(len(points), -1, np.int64)            # the other end of the chosen crossing edge
@@ -183,7 +184,7 @@ def capped(points: np.ndarray, triangles: np.ndarray, origin, n, mesh_size: floa
 
 def boundary_edges(triangles: np.ndarray) -> np.ndarray:
     """The directed edges (k, 2) of a triangulated surface that belong to one triangle only."""
-    directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    directed = directed_edges(triangles)
     _, inverse, count = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True, return_counts=True)
     return directed[count[inverse.ravel()] == 1]
 

@@ -19,6 +19,7 @@ from ..logs import get_logger
 from ..mesh.cell_grid import boundary_faces, cell_faces
 from ..mesh.domain import Mesh
 from ..mesh.generate import MeshingError, fill_surface
+from ..mesh.surface import directed_edges
 from ..mesh.surface_clean import orient_outward
 from ..mesh.surface_intersect import first_intersecting_pair
 from .cut import ResectionError
@@ -76,7 +77,7 @@ def _largest_piece(cells: np.ndarray, kept: np.ndarray) -> np.ndarray:
 def _singular_nodes(faces: np.ndarray) -> np.ndarray:
     """Nodes of a triangulated surface where it is not a 2-manifold: on an edge of more than two triangles, or
     with more than one fan of triangles around them."""
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    edges = np.sort(directed_edges(faces), axis=1)
     key, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
     bad = set(key[counts > 2].ravel().tolist())
@@ -110,8 +111,7 @@ def taubin_smoothed(points: np.ndarray, triangles: np.ndarray, fixed: np.ndarray
                     rounds: int = SMOOTHING_ROUNDS) -> np.ndarray:
     """Points of a surface after ``rounds`` lambda|mu steps of the umbrella operator (mean of the neighbours),
     the ``fixed`` (bool per point) ones unmoved."""
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
+    e = np.unique(np.sort(directed_edges(triangles), axis=1), axis=0)
     n = len(points)
     rows, cols = np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]]
     adj = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()

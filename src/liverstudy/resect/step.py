@@ -39,8 +39,8 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
     cut = resolve_cut(resection, domain)
     anatomical = cut is not None and (bool(cut.territories) or (cut.tumour is not None
                                                                  and cut.tumour.method == "anatomical"))
-    territories = _territories(forest, m, labels, resection, required=anatomical)
     centroids = m.centroids()
+    territories = _territories(forest, m, centroids, labels, resection, required=anatomical)
     if cut is not None and cut.tumour is not None:
         cut = cut.for_tumour(territories, centroids, m.cell_volumes(), forest.position[forest.roots()],
                              spacing=0.5 * domain["mesh_size"])
@@ -128,14 +128,15 @@ def _subtrees_gone(forest, removed, cut, territories: Territories | None):
     return gone, mine & ~gone
 
 
-def _territories(forest, m, labels: dict, resection: dict, required: bool) -> Territories | None:
+def _territories(forest, m, centroids: np.ndarray, labels: dict, resection: dict,
+                 required: bool) -> Territories | None:
     """The territories of resection.territory_tree on the healthy mesh, numbered after its Couinaud labels where
     it has them; None where the forest has no such tree (an error if the plan removes territories)."""
     tree = resection["territory_tree"]
     if not required and tree not in [t.name for t in forest.trees]:
         return None
     try:
-        return territories(forest, tree, resection["territory_count"], m.centroids(), m.cell_volumes(),
+        return territories(forest, tree, resection["territory_count"], centroids, m.cell_volumes(),
                            labels.get("couinaud_segment") if resection["territory_count"] == 8 else None)
     except TerritoryError as exc:
         if required:
