@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from liverstudy.mesh import generate as meshgen
-from liverstudy.resect.cut import ResectionError, cut_mesh, nothing_removed, plane_indicator, resect_forest
+from liverstudy.resect.cut import (ResectionError, anatomical_cut, cut_mesh, nothing_removed, plane_indicator,
+                                   resect_forest)
 from liverstudy.trees.forest import Forest, TreeInfo
 from liverstudy.trees.hydraulics import forest_hydraulics
 from liverstudy.trees.remodel import remodel_forest
@@ -87,6 +88,37 @@ def test_the_hilar_trunk_feeding_the_remnant_is_kept():
     # removing only the root's surroundings keeps the whole tree
     same, (row,) = resect_forest(f, plane_indicator([0.5, 0, 0], [-1, 0, 0]), 1.0, ETA)
     assert row["N_removed"] == 0 and row["N_term"] == 3 and same.n_nodes == f.n_nodes
+
+
+def _through_the_cut_forest():
+    """root 0 -> 1 -> {2 -> {3, 4}, 5}, 0 -> 6; terminals 3, 4, 5, 6. A slab 0.5 < x < 1.5 holds 1 and 5: the
+    trunk to 3 and 4 runs through it, as a vein tree drains the kept lobe through the removed one."""
+    x = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 1, 0], [3, -1, 0], [1, 2, 0], [0, -1, 0]], float)
+    parent = np.array([-1, 0, 1, 2, 2, 1, 0])
+    info = TreeInfo("vein", "drain", root_pressure=0.0, pressure_drop=0.05, flow=6.0, n_terminals=4,
+                    attrs={"eta": ETA, "m_b": 0.6})
+    tree = np.zeros(7, dtype=np.int64)
+    flow, radius, pressure = forest_hydraulics(x, parent, tree, [info], ETA)
+    f = Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow, pressure=pressure,
+               active=np.ones(7, bool), trees=(info,))
+    return f, lambda p: (np.asarray(p)[..., 0] > 0.5) & (np.asarray(p)[..., 0] < 1.5)       # noqa: E731
+
+
+def test_a_transection_orphans_what_lies_beyond_but_an_anatomical_cut_keeps_the_trunk_through_it():
+    """The slab as a plane-like transection: 0 -> 1 ends sealed at x = 0.5, 2 restarts an orphan at x = 1.5, so
+    only terminal 6 drains. As an anatomical cut: node 1 stays (it leads to the kept 3 and 4) and 1 -> 5 is
+    ligated at node 1; nothing is orphaned or sealed, and the three kept terminals share the flow."""
+    f, slab = _through_the_cut_forest()
+    _, (row,) = resect_forest(f, slab, 1.0, ETA, vessel_response="fixed_radius")
+    assert (row["N_term"], row["N_orphan"], row["N_sealed"], row["N_removed"]) == (1, 3, 1, 2)
+    gone, ligated = anatomical_cut(f, slab)
+    assert np.flatnonzero(gone).tolist() == [5] and np.flatnonzero(ligated).tolist() == [1]
+    out, (row,) = resect_forest(f, slab, 1.0, ETA, "fixed_radius", gone, ligated)
+    assert (row["N_term"], row["N_orphan"], row["N_sealed"], row["N_removed"]) == (3, 0, 0, 1)
+    assert out.n_nodes == 6 and out.active.all()
+    assert np.array_equal(out.position, f.position[[0, 1, 2, 3, 4, 6]])
+    assert out.parent.tolist() == [-1, 0, 1, 2, 2, 0]
+    assert np.allclose(out.flow[1:], [4.0, 4.0, 2.0, 2.0, 2.0], rtol=1e-14)
 
 
 def test_cut_mesh_keeps_cells_on_one_side():

@@ -3,7 +3,9 @@
 Vessels are cut exactly: a segment crossing the cut surface is split where it crosses.
 The part towards the root ends there in a sealed end (no flow); the part beyond the cut
 starts there, at an orphan top with parent -1. Kept nodes that lose their path to the
-root are orphans: they stay in the file with ``active = False`` and no flow. Each
+root are orphans: they stay in the file with ``active = False`` and no flow. A cut along
+segment or territory boundaries (anatomical_cut) keeps instead the vessels that feed or drain the
+remnant, wherever they run, and ligates their branches into the removed tissue. Each
 supplying tree's perfusion flow, times ``inflow_factor``, is then spread evenly over its
 remaining active terminals; Kirchhoff gives the flows, and the vessels either dilate to
 pass them with the tree's pressure drop (vasodilation, the paper's response) or keep their
@@ -153,6 +155,33 @@ def hilar_vessels(parent: np.ndarray, gone: np.ndarray) -> np.ndarray:
         from_root[nodes] = gone[nodes] & np.where(up < 0, True, from_root[np.maximum(up, 0)])
     leads_to_kept = accumulate_up(parent, (~gone).astype(float), lv) > 0
     return from_root & leads_to_kept
+
+
+def anatomical_cut(forest: Forest, removed: Callable[[np.ndarray], np.ndarray],
+                   territories: Territories | None = None, numbers=()) -> tuple[np.ndarray, np.ndarray]:
+    """(gone, ligated) nodes of a cut along segment or territory boundaries, for `resect_forest`.
+
+    Gone: the nodes in the removed region but those on a path from a root to an active terminal in the remnant.
+    Dissecting along the boundary, the surgeon keeps the vessels that feed or drain the remnant (the middle
+    hepatic vein in a right hepatectomy) and ligates their branches into the removed tissue: the kept nodes in
+    the removed region are ligated, so no stump is left (a plane transection instead severs whatever crosses
+    it). Of the tree of the ``territories``, a cut of the territories ``numbers`` removes the removed subtrees
+    whole and the branches that lead to none of its kept terminals, and ligates all it keeps (its vessels
+    elsewhere may cross a removed territory)."""
+    inside = removed(forest.position)
+    kept_end = np.zeros(forest.n_nodes)
+    kept_end[forest.terminals()] = 1.0
+    kept_end[~forest.active | inside] = 0.0
+    ligated = inside & (accumulate_up(forest.parent, kept_end) > 0)
+    gone = inside & ~ligated
+    if territories is not None and len(numbers):
+        mine = forest.tree == territories.tree_index
+        feeds_kept = np.zeros(forest.n_nodes)
+        feeds_kept[territories.terminal_nodes[~np.isin(territories.number, numbers)]] = 1.0
+        feeds_kept = accumulate_up(forest.parent, feeds_kept) > 0
+        gone[mine] = (np.isin(territories.node_number, numbers) | ~feeds_kept)[mine]
+        ligated[mine] = ~gone[mine]
+    return gone, ligated
 
 
 def resect_forest(forest: Forest, removed: Callable[[np.ndarray], np.ndarray], inflow_factor: float,

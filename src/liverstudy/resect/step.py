@@ -15,10 +15,10 @@ from ..io.layout import ResectOutputs
 from ..io.mesh_files import read_cell_labels, read_summary, write_mesh
 from ..io.provenance import attributes
 from ..logs import get_logger
-from ..trees.forest import accumulate_up
 from ..trees.stats import to_markdown
 from ..trees.territories import TerritoryError, Territories, territories
-from .cut import ResectionError, cellwise_indicator, nothing_removed, remnant_of, resect_forest
+from .cut import (ResectionError, anatomical_cut, cellwise_indicator, nothing_removed, remnant_of,
+                  resect_forest)
 from .plans import resection_of_run, resolve_cut
 from .remesh import remeshed_remnant
 from .smooth_cut import smoothed_remnant
@@ -66,7 +66,8 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
         if cut is not None and not cut.is_plane:
             log.info("plan %r removes %s: their cells (resection.remesh: false)", cut.name, cut.what())
         remnant, kept_cells = remnant_of(m, cells_removed)
-    gone, ligated = _subtrees_gone(forest, removed, cut, territories)
+    gone, ligated = (None, None) if cut is None or cut.is_plane else \
+        anatomical_cut(forest, removed, territories, cut.territories)
     try:
         resected, rows = resect_forest(forest, removed, resection["inflow_factor"], eta,
                                       resection["vessel_response"], gone, ligated)
@@ -109,23 +110,6 @@ def _plot_cut(m, cells_removed: np.ndarray, labels: dict, path: Path, title: str
                if name in labels]
     with atomic_outputs(path) as (png,):
         plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
-
-
-def _subtrees_gone(forest, removed, cut, territories: Territories | None):
-    """(gone, ligated) nodes of a territory cut, else (None, None). Gone: the nodes in the removed region, and of
-    the territory tree its removed subtrees whole and the branches that lead to none of its kept terminals,
-    nothing else (its other vessels may cross a removed territory). Ligated: the territory tree's kept nodes,
-    so its vessels into removed subtrees end at their branch point, without a stump."""
-    if cut is None or not cut.territories:
-        return None, None
-    gone = removed(forest.position)
-    mine = forest.tree == territories.tree_index
-    kept_ends = territories.terminal_nodes[~np.isin(territories.number, cut.territories)]
-    feeds_kept = np.zeros(forest.n_nodes)
-    feeds_kept[kept_ends] = 1.0
-    feeds_kept = accumulate_up(forest.parent, feeds_kept) > 0
-    gone[mine] = (np.isin(territories.node_number, cut.territories) | ~feeds_kept)[mine]
-    return gone, mine & ~gone
 
 
 def _territories(forest, m, centroids: np.ndarray, labels: dict, resection: dict,
