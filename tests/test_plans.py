@@ -78,7 +78,7 @@ def test_bad_plans_name_the_key(sets, message):
 
 def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vessels(cli, tmp_path):
     """Built-in liver, mesh_size 14: left lateral sectionectomy keeps exactly the cells not labelled II or III in
-    the mesh file, and no kept vessel node lies in those segments."""
+    the mesh file; every terminal outside them stays active, and the vessel nodes kept inside them lead to one."""
     import json
 
     from liverstudy.io.forest_files import read_forest
@@ -102,11 +102,29 @@ def test_a_segment_plan_removes_exactly_the_cells_of_its_segments_and_their_vess
     assert len(remnant.cells) == len(summary["source_cells"])
     remnant_label = read_cell_labels(cut.parent / "mesh.msh")["couinaud_segment"]
     assert np.array_equal(remnant_label, label[~np.isin(label, [2, 3])])
-    f = read_forest(cut)
-    on = f.parent >= 0
-    seg = couinaud_segments(f.position[on])
-    # nodes on the segment boundary (the cut points) sit at round-off from it
-    assert np.mean(np.isin(seg, [2, 3])) < 0.01
+    # anatomical: every terminal of the kept segments still drains or is fed, none of II + III is; the nodes
+    # kept in II + III are the vessels that lead to a kept terminal (a vein draining IV through III)
+    f, before = read_forest(cut), read_forest(trees)
+    ends = before.terminals()
+    kept_ends = ends[~np.isin(couinaud_segments(before.position[ends]), [2, 3])]
+    flowing = np.flatnonzero(f.active & (np.nan_to_num(f.flow) > 0))            # not the sealed stumps
+    active_ends = {tuple(x) for x in f.position[np.intersect1d(f.terminals(), flowing)]}
+    assert active_ends == {tuple(x) for x in before.position[kept_ends]}
+    children = {}
+    for node, up in enumerate(f.parent):
+        children.setdefault(up, []).append(node)
+
+    def reaches_a_kept_end(node):
+        todo = [node]
+        while todo:
+            n = todo.pop()
+            if n not in children and tuple(f.position[n]) in active_ends:
+                return True
+            todo += children.get(n, [])
+        return False
+
+    inside = np.flatnonzero((f.parent >= 0) & np.isin(couinaud_segments(f.position), [2, 3]))
+    assert 0 < len(inside) < 0.05 * f.n_nodes and all(reaches_a_kept_end(n) for n in inside)
     # remeshed along the smoothed boundary of those cells (the default): about their volume, little of II + III
     smooth = tmp_path / "s" / "trees.nc"
     cli("resect", *sets, "--set", "resection.plan=left-lateral-sectionectomy", "--mesh", mesh, "--trees", trees,
