@@ -1,11 +1,11 @@
 # A planning study on the built-in liver (issue: cut plans): the four built-in anatomical plans,
 # a family of five left-lateral planes 10 mm apart, a territory plan of the portal vein and a
 # tumour in segment III resected anatomically or by a plane, each regrown for 300 h. One mesh, one
-# forest and one healthy perfusion serve all nine plans. report.md ranks them by the volume at
+# forest and one healthy perfusion serve all twelve plans. report.md ranks them by the volume at
 # 300 h (report.rank_by) and names the plans that leave less than 25 % of the organ.
-# config/liver.yaml's setup on a coarser organ with smaller trees: the first nine plans took 21 min
-# on 2 cores, but only five of them regrow to 300 h at this size; the three hepatectomies stop at
-# impossible remnant pressures and one plane at a mechanics failure (README, "A planning study").
+# config/liver.yaml's setup on a coarser organ with smaller trees (README, "A planning study", for the
+# time and the ranking). At 12,000 terminals per tree the left hepatectomy's remnant held cells
+# without a draining vessel in their AV and stopped at impossible pressures; at 24,000 it perfuses.
 # With --keep-going the others finish, and report_partial ranks them and names the missing ones:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml --keep-going
 #   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-plans.yaml
@@ -35,10 +35,10 @@ trees:
   seed: 1
   eta: 3.6e-6         # kg mm^-1 s^-1
   m_b: 0.6            # kg mm^-1 s^-3
-  networks:           # config/liver.yaml's flows and pressures, 12,000 terminals per tree
-    hepatic_artery: {kind: supply, terminals: 12000, flow: 4000.0,  root_pressure: 1.276, pressure_drop: 1.176}
-    portal_vein:    {kind: supply, terminals: 12000, flow: 16000.0, root_pressure: 0.317, pressure_drop: 0.217}
-    hepatic_vein:   {kind: drain,  terminals: 12000, flow: 20000.0, root_pressure: 0.0,   pressure_drop: 0.045}
+  networks:           # config/liver.yaml's flows and pressures, 24,000 terminals per tree
+    hepatic_artery: {kind: supply, terminals: 24000, flow: 4000.0,  root_pressure: 1.276, pressure_drop: 1.176}
+    portal_vein:    {kind: supply, terminals: 24000, flow: 16000.0, root_pressure: 0.317, pressure_drop: 0.217}
+    hepatic_vein:   {kind: drain,  terminals: 24000, flow: 20000.0, root_pressure: 0.0,   pressure_drop: 0.045}
 
 resection:
   # the umbilical-fissure plane of config/liver.yaml (x = 11.1 mm, the left lateral section on +x),
@@ -59,7 +59,7 @@ resection:
 
 homogenization:
   av_radius: 7.0      # mm
-  r_thresh: 0.8418    # mm: 0.2 (890782 / 12000)^(1/3), as in config/liver.yaml
+  r_thresh: 0.6670    # mm: 0.2 (890782 / 24000)^(1/3) = 0.667, as in config/liver.yaml
 
 perfusion:
   degree: 2
@@ -68,6 +68,9 @@ growth:
   E: 5.0              # kg mm^-1 s^-2
   nu: 0.35
   alpha: 5.0e-3       # kg mm^-1 s^-2
+  # the rigid modes' restraint: at 0.01 the mechanics Newton of left-lateral-plane+0 stalled at t = 30 h
+  # (README); 0.1 changed left-lateral-plane+10's volume by at most 0.015 % over the 300 h
+  tangential_stiffness: 0.1
   k_plus: 0.01        # 1/h
   m_plus: 1.0
   theta_plus: 2.0

@@ -183,6 +183,22 @@ def test_spring_law_is_the_derivative_of_alpha_tanh_u_over_u0_times_u(disk):
         assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
 
 
+def test_the_springs_soften_where_the_surface_has_moved_out_beyond_about_1_2_u0():
+    """The spring stiffness d(force)/du_N, a central difference of spring_force, is positive below and negative
+    above the root of x tanh x = 1 (x = u_N / u0 = 1.19968, bisection here): W_c = zeta u_N is concave there,
+    so only the tangential springs hold the rigid modes of a surface that has grown out that far."""
+    alpha, u0, h = 0.7, 0.35, 1e-6
+    lo, hi = 1.0, 1.5
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mid * math.tanh(mid) < 1 else (lo, mid)
+    assert lo == pytest.approx(1.19968, abs=1e-5)
+    x = np.array([-3.0, -1.25, -1.15, 0.0, 0.8, 1.15, 1.25, 3.0])
+    stiffness = (spring_force(x * u0 + h, alpha, u0) - spring_force(x * u0 - h, alpha, u0)) / (2 * h)
+    assert np.array_equal(stiffness > 0, np.abs(x) < lo)
+    assert stiffness[3] == pytest.approx(2 * alpha / u0, rel=1e-6)
+
+
 def _nonuniform_theta(mesh_np):
     x = mesh_np.centroids()
     return 1.0 + 0.45 * np.exp(-((x[:, 0] - 1.3) ** 2 + 2 * (x[:, 1] + 0.7) ** 2) / 4.0)

@@ -603,7 +603,9 @@ properties:
         default: 0.01
         description: >-
           Weak tangential boundary springs, as a fraction of the normal stiffness 2 alpha/u0; they fix the
-          rigid rotation that normal springs leave free on a round body (0 disables).
+          rigid rotation that normal springs leave free on a round body, and hold the rigid modes where the
+          normal springs soften (the interaction energy is concave for u_N beyond about 1.2 u0; where much of
+          the surface has grown out that far, raise this to 0.1, README "A planning study") (0 disables).
       k_plus:
         type: number
         exclusiveMinimum: 0

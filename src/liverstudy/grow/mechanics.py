@@ -11,6 +11,8 @@ its variation restores in both directions (zeta u_N alone as a traction would pu
 inwards for u_N < 0) and alpha is a traction [kg mm^-1 s^-2].
 
 p is the microcirculation pressure driving the skeleton (see loop.py for its reference level).
+W_c is concave for u_N beyond about 1.2 u0 (W_c'' = alpha/u0 (1 - t^2)(2 - 2 t u_N/u0), t = tanh(u_N/u0)):
+where the surface has grown out further, the normal springs soften.
 A weak tangential spring (growth.tangential_stiffness, relative to the normal stiffness)
 restrains rigid rotations, which normal springs leave free on a round body; without
 springs the rigid modes are a null space of the Krylov solver. Newton with a backtracking
