@@ -6,7 +6,8 @@
 # config/liver.yaml's setup on a coarser organ with smaller trees (README, "A planning study", for the
 # time and the ranking). At 12,000 terminals per tree the left hepatectomy's remnant held cells
 # without a draining vessel in their AV and stopped at impossible pressures; at 24,000 it perfuses.
-# With --keep-going the others finish, and report_partial ranks them and names the missing ones:
+# With --keep-going a plan that fails does not stop the others; report_partial ranks those that finished
+# and names the missing ones:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-plans.yaml --keep-going
 #   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-plans.yaml
 study:

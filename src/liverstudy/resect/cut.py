@@ -153,8 +153,12 @@ def hilar_vessels(parent: np.ndarray, gone: np.ndarray) -> np.ndarray:
     for nodes in lv:
         up = parent[nodes]
         from_root[nodes] = gone[nodes] & np.where(up < 0, True, from_root[np.maximum(up, 0)])
-    leads_to_kept = accumulate_up(parent, (~gone).astype(float), lv) > 0
-    return from_root & leads_to_kept
+    return from_root & leads_to(parent, ~gone, lv)
+
+
+def leads_to(parent: np.ndarray, ends: np.ndarray, lv: list[np.ndarray] | None = None) -> np.ndarray:
+    """Nodes whose subtree (the node included) holds one of the ``ends`` (bool per node)."""
+    return accumulate_up(parent, ends.astype(float), lv) > 0
 
 
 def anatomical_cut(forest: Forest, removed: Callable[[np.ndarray], np.ndarray],
@@ -169,16 +173,17 @@ def anatomical_cut(forest: Forest, removed: Callable[[np.ndarray], np.ndarray],
     whole and the branches that lead to none of its kept terminals, and ligates all it keeps (its vessels
     elsewhere may cross a removed territory)."""
     inside = removed(forest.position)
-    kept_end = np.zeros(forest.n_nodes)
-    kept_end[forest.terminals()] = 1.0
-    kept_end[~forest.active | inside] = 0.0
-    ligated = inside & (accumulate_up(forest.parent, kept_end) > 0)
+    lv = levels(forest.parent)
+    kept_end = np.zeros(forest.n_nodes, bool)
+    kept_end[forest.terminals()] = True
+    kept_end &= forest.active & ~inside
+    ligated = inside & leads_to(forest.parent, kept_end, lv)
     gone = inside & ~ligated
     if territories is not None and len(numbers):
         mine = forest.tree == territories.tree_index
-        feeds_kept = np.zeros(forest.n_nodes)
-        feeds_kept[territories.terminal_nodes[~np.isin(territories.number, numbers)]] = 1.0
-        feeds_kept = accumulate_up(forest.parent, feeds_kept) > 0
+        its_kept_end = np.zeros(forest.n_nodes, bool)
+        its_kept_end[territories.terminal_nodes[~np.isin(territories.number, numbers)]] = True
+        feeds_kept = leads_to(forest.parent, its_kept_end, lv)
         gone[mine] = (np.isin(territories.node_number, numbers) | ~feeds_kept)[mine]
         ligated[mine] = ~gone[mine]
     return gone, ligated
