@@ -570,3 +570,28 @@ def test_paper_trees_in_the_full_size_organ_stay_inside_and_reach_every_segment(
     for i in range(3):
         mine = f.tree[f.terminals()] == i
         assert np.all(np.bincount(label[mine], minlength=9)[2:] > 0)      # II..VIII (I, the caudate, is 1 %)
+
+
+def test_the_initial_topology_halves_every_group_across_its_widest_direction():
+    """Every branch node sits at the centroid of its terminals, and its two subtrees hold halves (sizes differing
+    by at most one) that lie on either side of a plane normal to the group's first principal axis (by SVD)."""
+    rng = np.random.default_rng(11)
+    terms = rng.normal(size=(37, 3)) * np.array([4.0, 1.5, 0.7]) + np.array([1.0, -2.0, 0.5])
+    x, parent, fixed = hierarchical_tree(np.array([0.0, 9.0, 0.0]), terms)
+    n = len(terms)
+    assert len(parent) == 2 * n and np.all(fixed[: n + 1]) and not fixed[n + 1:].any()
+    kids = {int(b): np.flatnonzero(parent == b) for b in range(n + 1, 2 * n)}
+
+    def leaves(v):
+        return [v - 1] if 1 <= v <= n else [t for k in kids[v] for t in leaves(k)]
+    assert np.array_equal(np.flatnonzero(parent == 0), [n + 1])
+    assert sorted(leaves(n + 1)) == list(range(n))
+    for b, (k1, k2) in kids.items():
+        lo, hi = terms[leaves(k1)], terms[leaves(k2)]
+        assert abs(len(lo) - len(hi)) <= 1
+        group = np.vstack([lo, hi])
+        assert np.allclose(x[b], group.mean(axis=0), atol=1e-12)
+        if len(group) > 2:
+            axis = np.linalg.svd(group - group.mean(axis=0))[2][0]
+            a, c = (lo - group.mean(axis=0)) @ axis, (hi - group.mean(axis=0)) @ axis
+            assert a.max() <= c.min() + 1e-12 or c.max() <= a.min() + 1e-12
