@@ -595,3 +595,28 @@ def test_the_initial_topology_halves_every_group_across_its_widest_direction():
             axis = np.linalg.svd(group - group.mean(axis=0))[2][0]
             a, c = (lo - group.mean(axis=0)) @ axis, (hi - group.mean(axis=0)) @ axis
             assert a.max() <= c.min() + 1e-12 or c.max() <= a.min() + 1e-12
+
+
+def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach():
+    """SegmentIndex.clearance against a dense sampling of every vessel axis: exact (to the sampling's resolution)
+    wherever a wall is within reach, and above reach wherever none is; thick vessels sit in their own octaves."""
+    from liverstudy.trees.intersect import SegmentIndex
+
+    rng = np.random.default_rng(21)
+    x0 = rng.uniform(0, 8, (200, 3))
+    x1 = x0 + rng.normal(size=(200, 3)) * 0.6
+    radius = rng.uniform(0.01, 0.15, 200)
+    radius[:3] = [1.4, 0.8, 0.45]
+    pts = rng.uniform(0, 8, (200, 3))
+    reach = 0.35
+    got = SegmentIndex(x0, x1, radius).clearance(pts, reach)
+    u = np.linspace(0.0, 1.0, 2001)
+    axis = (x0[:, None] + u[None, :, None] * (x1 - x0)[:, None]).reshape(-1, 3)
+    wall_r = np.repeat(radius, len(u))
+    want = np.array([np.min(np.sqrt(np.einsum("ij,ij->i", axis - p, axis - p)) - wall_r) for p in pts])
+    tol = 1e-3
+    near = want <= reach - tol
+    assert 30 < near.sum() < len(pts) - 30
+    assert np.allclose(got[near], want[near], atol=tol)
+    assert np.all(got[want > reach + tol] > reach)
+    assert np.all(got >= want - tol)

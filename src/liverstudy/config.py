@@ -39,7 +39,7 @@ def _moved(dotted: str) -> str:
 def schema() -> dict:
     """The configuration schema as a dict."""
     text = resources.files("liverstudy").joinpath("data/config.schema.yaml").read_text()
-    return yaml.safe_load(text)
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))     # libyaml: 8x faster
 
 
 def _dotted(path) -> str:

@@ -189,19 +189,22 @@ class SegmentIndex:
         out = np.full(len(points), np.inf)
         if len(points) == 0:
             return out
+        queries = cKDTree(points)
         rows, segs = [], []
         for piece_seg, kd, r_max in self.groups:
-            hits = kd.query_ball_point(points, reach + r_max + self.h)
-            counts = [len(hh) for hh in hits]
-            if sum(counts):
-                rows.append(np.repeat(np.arange(len(points)), counts))
-                segs.append(piece_seg[np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits])])
-        if not rows:
-            return out
-        n = len(self.x0)
-        key = np.unique(np.concatenate(rows) * n + np.concatenate(segs))
-        rows, segs = key // n, key % n
-        p = points[rows]
-        d, _, _ = segment_distance(p, p, self.x0[segs], self.x1[segs])
-        np.minimum.at(out, rows, d - self.radius[segs])
+            near = queries.sparse_distance_matrix(kd, reach + r_max + self.h, output_type="ndarray")
+            rows.append(near["i"])
+            segs.append(piece_seg[near["j"]])
+        rows, segs = np.concatenate(rows), np.concatenate(segs)
+        np.minimum.at(out, rows, point_segment_distance(points[rows], self.x0[segs], self.x1[segs])
+                      - self.radius[segs])
         return out
+
+
+def point_segment_distance(p: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+    """Distance of points p (m, 3) from segments x0-x1 (m, 3)."""
+    d = x1 - x0
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(dd > 0, np.clip(np.einsum("ij,ij->i", p - x0, d) / dd, 0.0, 1.0), 0.0)
+    return np.linalg.norm(p - x0 - t[:, None] * d, axis=1)
