@@ -620,3 +620,36 @@ def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach():
     assert np.allclose(got[near], want[near], atol=tol)
     assert np.all(got[want > reach + tol] > reach)
     assert np.all(got >= want - tol)
+
+
+def test_statistics_of_a_hand_built_tree_with_two_bifurcations():
+    """Radius ratios, Murray exponents (2 and 2.5 by construction) and bifurcation angles (by hand) of a small
+    tree; murray_exponent against scipy's brentq on random radii."""
+    from scipy.optimize import brentq
+
+    from liverstudy.trees.forest import Forest, TreeInfo
+    from liverstudy.trees.stats import murray_exponent
+
+    r5 = (0.8**2.5 - 0.6**2.5) ** 0.4
+    pos = np.array([[0, 5, 0], [0, 0, 0], [3, 0, 0], [1, 2, 0], [5, 1, 0], [5, -1, 1]], float)
+    parent = np.array([-1, 0, 1, 1, 2, 2])
+    radius = np.array([np.nan, 1.0, 0.8, 0.6, 0.6, r5])
+    info = TreeInfo("t", "supply", 1.0, 0.5, 10.0, 3)
+    f = Forest(pos, parent, np.zeros(6, np.int64), radius, np.r_[np.nan, np.ones(5)], np.ones(6),
+               np.ones(6, bool), (info,))
+    s = tree_statistics(f, 0)
+    assert (s["n_bifurcations"], s["n_terminals"], s["n_segments"]) == (2, 3, 5)
+    assert s["murray_exponent_median"] == pytest.approx(2.25, abs=1e-9)
+    assert s["radius_ratio_mean"] == pytest.approx((0.8 + 0.6 + 0.6 / 0.8 + r5 / 0.8) / 4, rel=1e-12)
+    a1, a2 = math.degrees(math.acos(1 / math.sqrt(5))), math.degrees(math.acos(3 / math.sqrt(30)))
+    assert s["bifurcation_angle_mean_deg"] == pytest.approx((a1 + a2) / 2, rel=1e-12)
+    assert s["bifurcation_angle_std_deg"] == pytest.approx(abs(a1 - a2) / 2, rel=1e-9)
+    rng = np.random.default_rng(5)
+    rp = rng.uniform(0.5, 2.0, 50)
+    r1, r2 = rp * rng.uniform(0.3, 0.95, 50), rp * rng.uniform(0.3, 0.95, 50)
+    want = [brentq(lambda g: (a / p) ** g + (b / p) ** g - 1, 1.0, 20.0, xtol=1e-14)
+            if ((a / p) + (b / p) - 1) * ((a / p) ** 20 + (b / p) ** 20 - 1) <= 0 else np.nan
+            for p, a, b in zip(rp, r1, r2)]
+    got = murray_exponent(rp, r1, r2)
+    assert np.array_equal(np.isnan(got), np.isnan(want)) and np.isnan(want).sum() < 45
+    assert np.allclose(got[~np.isnan(got)], np.array(want)[~np.isnan(want)], atol=1e-10)

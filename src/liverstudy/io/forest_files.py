@@ -1,4 +1,7 @@
-"""Forest files: netCDF (docs/design.md, "Forest file") and a VTK polydata (.vtp) beside it for ParaView."""
+"""Forest files: netCDF (docs/design.md, "Forest file") and a VTK polydata (.vtp) beside it for ParaView.
+
+Written with netCDF4 directly (the trees step does not import xarray and pandas), read with xarray.
+"""
 from __future__ import annotations
 
 import base64
@@ -6,7 +9,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 
 from ..trees.forest import KINDS, Forest, TreeInfo
 from ..trees.stats import strahler
@@ -30,32 +32,35 @@ def _attr(v):
     return v
 
 
-def to_dataset(forest: Forest, provenance: dict | None = None) -> xr.Dataset:
+def forest_variables(forest: Forest) -> dict[str, tuple[tuple[str, ...], np.ndarray, dict]]:
+    """The forest file's variables: name -> (dimensions, values, attributes)."""
     f = forest
     seg = f.parent >= 0
     with np.errstate(invalid="ignore", divide="ignore"):
         velocity = np.where(seg & (f.radius > 0), f.flow / (np.pi * f.radius**2), np.nan)
-    order = strahler(f.parent).astype(np.int32)
-    ds = xr.Dataset(
-        {
-            "position": (("node", "xyz"), f.position, {"units": "mm", "long_name": "node position"}),
-            "parent": ("node", f.parent.astype(np.int64),
-                       {"long_name": "index of the parent node, -1 for a root"}),
-            "tree": ("node", f.tree.astype(np.int64),
-                     {"long_name": "tree index into attribute tree_names"}),
-            "radius": ("node", f.radius, {"units": "mm",
-                                          "long_name": "radius of the segment ending in the node"}),
-            "flow": ("node", f.flow, {"units": "mm3 s-1",
-                                      "long_name": "flow magnitude of the segment ending in the node"}),
-            "pressure": ("node", f.pressure, {"units": "kg mm-1 s-2", "long_name": "node pressure"}),
-            "velocity": ("node", velocity, {"units": "mm s-1",
-                                            "long_name": "mean velocity Q / (pi r^2) of the segment"}),
-            "strahler": ("node", order, {"long_name": "Strahler order of the segment (0 on roots)"}),
-            "active": ("node", f.active.astype(np.int8),
-                       {"long_name": "1 if connected to its root, 0 for an orphan", "flag_values": "0 1"}),
-        },
-        coords={"xyz": ["x", "y", "z"]},
-    )
+    return {
+        "position": (("node", "xyz"), np.asarray(f.position, float),
+                     {"units": "mm", "long_name": "node position"}),
+        "parent": (("node",), f.parent.astype(np.int64), {"long_name": "index of the parent node, -1 for a root"}),
+        "tree": (("node",), f.tree.astype(np.int64), {"long_name": "tree index into attribute tree_names"}),
+        "radius": (("node",), np.asarray(f.radius, float),
+                   {"units": "mm", "long_name": "radius of the segment ending in the node"}),
+        "flow": (("node",), np.asarray(f.flow, float),
+                 {"units": "mm3 s-1", "long_name": "flow magnitude of the segment ending in the node"}),
+        "pressure": (("node",), np.asarray(f.pressure, float),
+                     {"units": "kg mm-1 s-2", "long_name": "node pressure"}),
+        "velocity": (("node",), velocity,
+                     {"units": "mm s-1", "long_name": "mean velocity Q / (pi r^2) of the segment"}),
+        "strahler": (("node",), strahler(f.parent).astype(np.int32),
+                     {"long_name": "Strahler order of the segment (0 on roots)"}),
+        "active": (("node",), f.active.astype(np.int8),
+                   {"long_name": "1 if connected to its root, 0 for an orphan", "flag_values": "0 1"}),
+    }
+
+
+def forest_attributes(forest: Forest, provenance: dict | None = None) -> dict:
+    """The forest file's global attributes: tree names and kinds, per-tree parameters and results, provenance."""
+    f = forest
     attrs = {
         "tree_names": ",".join(t.name for t in f.trees),
         "tree_kinds": ",".join(t.kind for t in f.trees),
@@ -68,11 +73,25 @@ def to_dataset(forest: Forest, provenance: dict | None = None) -> xr.Dataset:
             attrs[f"{t.name}_{key}"] = _attr(v)
     attrs.update({k: _attr(v) for k, v in f.attrs.items()})
     attrs.update(provenance or {})
-    ds.attrs = attrs
-    return ds
+    return attrs
 
 
-def from_dataset(ds: xr.Dataset, source: str = "forest") -> Forest:
+def _write_netcdf(path: Path, variables: dict, attrs: dict) -> None:
+    import netCDF4
+
+    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+        nc.createDimension("node", len(variables["parent"][1]))
+        nc.createDimension("xyz", 3)
+        xyz = nc.createVariable("xyz", str, ("xyz",))
+        xyz[:] = np.array(["x", "y", "z"], dtype=object)
+        for name, (dims, values, var_attrs) in variables.items():
+            v = nc.createVariable(name, values.dtype, dims)
+            v.setncatts(var_attrs)
+            v[:] = values
+        nc.setncatts(attrs)
+
+
+def from_dataset(ds, source: str = "forest") -> Forest:
     missing = [v for v in REQUIRED if v not in ds.variables]
     if missing:
         raise ForestFileError(f"{source}: not a forest file, missing variables {', '.join(missing)}")
@@ -118,17 +137,20 @@ def write_forest(forest: Forest, path: str | Path, provenance: dict | None = Non
                  texts: dict[str, str] | None = None) -> list[Path]:
     """Write trees.nc, trees.vtp and optional text files (name -> content, beside it) atomically."""
     path = Path(path)
-    ds = to_dataset(forest, provenance)
+    variables = forest_variables(forest)
+    attrs = forest_attributes(forest, provenance)
     extra = [path.with_name(name) for name in (texts or {})]
     with atomic_outputs(path, vtp_path(path), *extra) as (nc, vtp, *tmp_extra):
-        ds.to_netcdf(nc, engine="netcdf4")
-        vtp.write_text(polydata_xml(ds))
+        _write_netcdf(nc, variables, attrs)
+        vtp.write_text(polydata_xml({k: v[1] for k, v in variables.items()}))
         for tmp, text in zip(tmp_extra, (texts or {}).values()):
             tmp.write_text(text)
     return [path, vtp_path(path), *extra]
 
 
 def read_forest(path: str | Path) -> Forest:
+    import xarray as xr
+
     path = Path(path)
     if not path.exists():
         raise ForestFileError(f"forest file not found: {path}")
@@ -147,17 +169,18 @@ def _b64(a: np.ndarray) -> str:
     return base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode()
 
 
-def polydata_xml(ds: xr.Dataset) -> str:
-    """VTK XML PolyData: one line cell per segment, segment values as cell data (binary, base64)."""
-    parent = ds["parent"].values
+def polydata_xml(values: dict[str, np.ndarray]) -> str:
+    """VTK XML PolyData of the forest file's variables (name -> values): one line cell per segment, segment
+    values as cell data (binary, base64)."""
+    parent = values["parent"]
     seg = np.flatnonzero(parent >= 0)
     conn = np.stack([parent[seg], seg], axis=1).astype(np.int64).ravel()
     offsets = np.arange(2, 2 * len(seg) + 1, 2, dtype=np.int64)
-    cell = {"radius": ds["radius"].values[seg], "flow": ds["flow"].values[seg],
-            "velocity": ds["velocity"].values[seg], "tree": ds["tree"].values[seg].astype(np.int32),
-            "strahler": ds["strahler"].values[seg].astype(np.int32),
-            "active": ds["active"].values[seg].astype(np.int32)}
-    point = {"pressure": ds["pressure"].values}
+    cell = {"radius": values["radius"][seg], "flow": values["flow"][seg],
+            "velocity": values["velocity"][seg], "tree": values["tree"][seg].astype(np.int32),
+            "strahler": values["strahler"][seg].astype(np.int32),
+            "active": values["active"][seg].astype(np.int32)}
+    point = {"pressure": values["pressure"]}
     vtk_type = {np.dtype(np.float64): "Float64", np.dtype(np.int32): "Int32", np.dtype(np.int64): "Int64"}
 
     def arr(name, a):
@@ -171,7 +194,7 @@ def polydata_xml(ds: xr.Dataset) -> str:
         "<PolyData>",
         f'<Piece NumberOfPoints="{len(parent)}" NumberOfVerts="0" NumberOfLines="{len(seg)}" '
         'NumberOfStrips="0" NumberOfPolys="0">',
-        "<Points>" + arr("position", ds["position"].values.astype(np.float64)).replace(
+        "<Points>" + arr("position", values["position"].astype(np.float64)).replace(
             'Name="position"', 'Name="position" NumberOfComponents="3"') + "</Points>",
         "<Lines>" + arr("connectivity", conn) + arr("offsets", offsets) + "</Lines>",
         "<PointData>" + "".join(arr(k, v) for k, v in point.items()) + "</PointData>",

@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .forest import Forest, levels
 from .power import segment_power
@@ -28,13 +27,17 @@ def strahler(parent: np.ndarray, lv: list[np.ndarray] | None = None) -> np.ndarr
     return order
 
 
-def _murray_exponent(rp: float, r1: float, r2: float) -> float:
-    """gamma with rp^gamma = r1^gamma + r2^gamma."""
-    f = lambda g: (r1 / rp) ** g + (r2 / rp) ** g - 1.0
-    try:
-        return brentq(f, 1.0, 20.0)
-    except ValueError:
-        return float("nan")
+def murray_exponent(rp: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+    """gamma with rp^gamma = r1^gamma + r2^gamma per bifurcation, by bisection on [1, 20] (NaN where no root)."""
+    a, b = r1 / rp, r2 / rp
+    f = lambda g: a**g + b**g - 1.0
+    lo, hi = np.ones_like(a), np.full_like(a, 20.0)
+    ok = f(lo) * f(hi) <= 0
+    for _ in range(60):                      # 19 x 2^-60: below the rounding of gamma
+        mid = 0.5 * (lo + hi)
+        down = f(mid) * f(lo) > 0
+        lo, hi = np.where(down, mid, lo), np.where(down, hi, mid)
+    return np.where(ok, 0.5 * (lo + hi), np.nan)
 
 
 def tree_statistics(forest: Forest, tree: int) -> dict:
@@ -50,18 +53,16 @@ def tree_statistics(forest: Forest, tree: int) -> dict:
     nchild = np.zeros(n, dtype=np.int64)
     np.add.at(nchild, parent[seg], 1)
     bif = seg[nchild[seg] == 2]
-    kids = {}
-    for c in seg:
-        kids.setdefault(parent[c], []).append(c)
-    ratios, gammas, angles = [], [], []
-    for b in bif[: 20000]:                          # a large sample is plenty for the moments
-        c1, c2 = kids[b]
-        rp, r1, r2 = forest.radius[b], forest.radius[c1], forest.radius[c2]
-        ratios += [r1 / rp, r2 / rp]
-        gammas.append(_murray_exponent(rp, r1, r2))
-        d1, d2 = x[c1] - x[b], x[c2] - x[b]
-        cosang = np.dot(d1, d2) / max(np.linalg.norm(d1) * np.linalg.norm(d2), 1e-300)
-        angles.append(math.degrees(math.acos(np.clip(cosang, -1, 1))))
+    # the two children of every bifurcation, in segment order
+    by_parent = seg[np.argsort(parent[seg], kind="stable")]
+    first = np.searchsorted(parent[by_parent], bif)
+    c1, c2 = by_parent[first], by_parent[first + 1]
+    rp, r1, r2 = forest.radius[bif], forest.radius[c1], forest.radius[c2]
+    ratios = np.concatenate([r1 / rp, r2 / rp])
+    gammas = murray_exponent(rp, r1, r2)
+    d1, d2 = x[c1] - x[bif], x[c2] - x[bif]
+    norms = np.maximum(np.linalg.norm(d1, axis=1) * np.linalg.norm(d2, axis=1), 1e-300)
+    angles = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", d1, d2) / norms, -1, 1)))
     sub = np.where(forest.tree == tree, parent, -1)
     lv = levels(sub)
     order = strahler(sub, lv)
@@ -78,10 +79,10 @@ def tree_statistics(forest: Forest, tree: int) -> dict:
         "strahler_max": int(order[seg].max(initial=0)),
         "radius_root_mm": float(np.nanmax(r)) if len(r) else float("nan"),
         "radius_min_mm": float(np.nanmin(r)) if len(r) else float("nan"),
-        "radius_ratio_mean": float(np.mean(ratios)) if ratios else float("nan"),
-        "murray_exponent_median": float(np.nanmedian(gammas)) if gammas else float("nan"),
-        "bifurcation_angle_mean_deg": float(np.mean(angles)) if angles else float("nan"),
-        "bifurcation_angle_std_deg": float(np.std(angles)) if angles else float("nan"),
+        "radius_ratio_mean": float(np.mean(ratios)) if len(ratios) else float("nan"),
+        "murray_exponent_median": float(np.nanmedian(gammas)) if len(gammas) else float("nan"),
+        "bifurcation_angle_mean_deg": float(np.mean(angles)) if len(angles) else float("nan"),
+        "bifurcation_angle_std_deg": float(np.std(angles)) if len(angles) else float("nan"),
         "total_length_mm": float(ell.sum()),
         "blood_volume_mm3": float(np.sum(math.pi * r**2 * ell)),
         "power_uW": float(segment_power(ell, r, Q, eta, m_b).sum()),
