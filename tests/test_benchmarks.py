@@ -19,6 +19,7 @@ CASES = {
     "perfuse": ["--skip-disk", "--liver-terminals", "1000", "--liver-mesh-size", "16", "14",
                 "--liver-av-radius", "25"],
     "grow": ["--mesh-size", "16", "14", "--terminals", "1000", "--steps", "2", "--av-radius", "25"],
+    "startup": ["--runs", "1", "--terminals", "200"],
 }
 
 
@@ -43,6 +44,11 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
         none_outside = {"exact": 0, "sampled_quarter_mesh_size": 0}
         assert all(c["segments_outside"] == none_outside for c in res["liver_scaling"])
         assert [len(c["trees"]) for c in res["liver_scaling"]] == [3, 3]
+    elif script == "startup":
+        split = res["split"]
+        assert res["terminals"] == 200 and len(res["process_wall_runs_s"]) == 1
+        assert all(split[k] >= 0 for k in ("imports_s", "mesh_read_s", "sampling_s", "annealing_s", "check_s"))
+        assert sum(split.values()) == pytest.approx(res["process_wall_s"], rel=1e-9)
     elif script == "homogenize":
         assert abs(res["liver"][0]["mass_balance_in_relative"]) < 1e-12
     elif script == "grow":

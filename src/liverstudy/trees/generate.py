@@ -146,6 +146,7 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
     t0 = time.perf_counter()
     x, parent, fixed = hierarchical_tree(root, terminals, split_coords,
                                          inside=None if grid is None else grid.contains)
+    t_topology = time.perf_counter() - t0
     n_term = len(terminals)
     scale = weight_coefficient(eta, m_b) * (flow / n_term) ** (2.0 / 3.0)
     gcfg, acfg = cfg["geometry"], cfg["annealing"]
@@ -153,12 +154,16 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
     lv = levels(parent)
     nt, w = _weights(parent, lv, scale)
     report = {"f_initial": weighted_length(x, parent, w), "geometry_nodes_held": []}
+    seconds = {"geometry": 0.0, "annealing": 0.0}
 
     def geometry(x, parent, w, lv):
+        t = time.perf_counter()
         if grid is None:
-            return optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
-        g, held = contained_geometry(x, parent, w, fixed, grid, gcfg["tol"], gcfg["max_iter"], delta, lv)
-        report["geometry_nodes_held"].append(held)
+            g = optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
+        else:
+            g, held = contained_geometry(x, parent, w, fixed, grid, gcfg["tol"], gcfg["max_iter"], delta, lv)
+            report["geometry_nodes_held"].append(held)
+        seconds["geometry"] += time.perf_counter() - t
         return g
 
     g = geometry(x, parent, w, lv)
@@ -177,6 +182,7 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
                    acfg["t_start"] * mean_seg * factor, acfg["t_end"] * mean_seg * factor,
                    acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"],
                    grid=grid)
+        seconds["annealing"] += time.perf_counter() - t1
         parent, x = a.parent, a.position
         lv = levels(parent)
         nt, w = _weights(parent, lv, scale)
@@ -191,6 +197,8 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
     report["f_annealed"] = weighted_length(x, parent, w)
     report["swaps_accepted"] = accepted
     report["time_optimise_s"] = time.perf_counter() - t0
+    report.update(time_topology_s=t_topology, time_geometry_s=seconds["geometry"],
+                  time_annealing_s=seconds["annealing"])
     return TreeBuild(x, parent, fixed, report)
 
 
@@ -279,6 +287,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
     rng = seeded_rng(cfg["seed"], "terminals")
     terminals = sample_terminals(locator, [t.n_terminals for t in infos], min_sep, rng,
                                  roots, root_clear)
+    t_sampling = time.perf_counter() - t_start
 
     grid = CellGrid.from_mesh(mesh) if mesh.dim == 3 else None
     spacing = 0.25 * domain["mesh_size"]       # of the final, sampled check
@@ -348,7 +357,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                         terminals_moved=int(rep.n_terminals_moved),
                         repair_rounds=len(rep.history) - 1, violation_history=rep.history,
                         clearance=eps, planar=int(planar),
-                        time_repair_s=time.perf_counter() - t_repair,
+                        time_sampling_s=t_sampling, time_repair_s=time.perf_counter() - t_repair,
                         time_total_s=time.perf_counter() - t_start)
     return Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow,
                   pressure=pressure, active=np.ones(len(parent), bool), trees=tuple(new_infos),
