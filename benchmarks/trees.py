@@ -1,7 +1,9 @@
 """Tree generation: the paper's 2D disk benchmark and scaling in the 3D built-in liver.
 
-    .venv/bin/python benchmarks/trees.py [--sizes 16000 64000 256000] [--trees 3] [--skip-disk]
+    .venv/bin/python benchmarks/trees.py [--sizes 16000 64000 256000] [--trees 3] [--skip-disk] [--threads 2]
         -> results/benchmarks/trees.json
+
+--threads N: up to N trees optimised at once (the forest does not depend on it).
 
 --trees 3: the paper's hepatic artery, portal vein and hepatic vein (Table "Parameters for synthetic
 tree generation of the full liver example"); --trees 2: one supplying and one draining tree of 1,000 mm^3/s.
@@ -30,7 +32,7 @@ sets = json.loads(sys.argv[1])
 cfg = lsconfig.load(None, sets)
 mesh = build_mesh(cfg["domain"])
 t0 = time.perf_counter()
-forest = build_forest(mesh, cfg["domain"], cfg["trees"])
+forest = build_forest(mesh, cfg["domain"], cfg["trees"], workers=int(sys.argv[2]))
 wall = time.perf_counter() - t0
 import resource
 import numpy as np
@@ -68,9 +70,10 @@ def liver_networks(n_trees: int, n: int) -> dict:
                              "pressure_drop": 0.045}}
 
 
-def run_case(label, sets):
+def run_case(label, sets, threads=1):
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", CASE, json.dumps(sets)], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-c", CASE, json.dumps(sets), str(threads)], capture_output=True,
+                          text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{label} failed:\n{proc.stderr[-3000:]}")
     res = json.loads(proc.stdout.split("RESULT", 1)[1])
@@ -91,19 +94,21 @@ def main():
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--liver-mesh-size", type=float, default=5.0)
     ap.add_argument("--name", default="trees", help="results/benchmarks/<name>.json")
+    ap.add_argument("--threads", type=int, default=2, help="trees optimised at once (liver cases)")
     args = ap.parse_args()
-    results = {"targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3, "liver_segments_outside": 0}}
+    results = {"threads": args.threads,
+               "targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3, "liver_segments_outside": 0}}
     if not args.skip_disk:
         results["disk_paper"] = run_case("disk r=10, 21,991 + 21,929 terminals (paper)", [
             "domain.kind=disk", "domain.radius=10", "domain.mesh_size=0.125",
             "trees.networks.supply.terminals=21991", "trees.networks.supply.root_pressure=0.4",
             "trees.networks.supply.flow=80", "trees.networks.drain.terminals=21929",
-            "trees.networks.drain.root_pressure=0.0", "trees.networks.drain.flow=80"])
+            "trees.networks.drain.root_pressure=0.0", "trees.networks.drain.flow=80"], args.threads)
     scaling = []
     for n in args.sizes:
         scaling.append(run_case(f"liver, {args.trees} trees of {n} terminals",
                                 ["domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
-                                 f"trees.networks={json.dumps(liver_networks(args.trees, n))}"]))
+                                 f"trees.networks={json.dumps(liver_networks(args.trees, n))}"], args.threads))
         results["liver_scaling"] = scaling
         if len(scaling) >= 2:
             N = np.array(args.sizes[:len(scaling)], float)

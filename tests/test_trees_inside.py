@@ -191,3 +191,16 @@ def test_exact_segment_test_agrees_with_dense_sampling_of_the_analytic_shape(mes
     exact = grid.segments_inside(a, b)
     assert 0.15 < exact.mean() < 0.9
     assert np.array_equal(exact, dense)
+
+
+def test_trees_optimised_on_several_threads_give_the_same_forest(meshes):
+    """Three trees in the C-shape optimised one after the other and on three threads at once: the same
+    positions, topology, radii, flows and pressures bit for bit (the kernels share the mesh, not state)."""
+    mesh = meshes["c-shape"]
+    cfg = _trees_cfg("c-shape", 3, 400)
+    domain = {"kind": "surface", "mesh_size": MESH_SIZE}
+    serial, threaded = (build_forest(mesh, domain, cfg, workers=w) for w in (1, 3))
+    assert threaded.attrs["optimise_workers"] == 3 and serial.attrs["optimise_workers"] == 1
+    assert serial.n_nodes > 3 * 2 * 400 - 3
+    for k in ("position", "parent", "tree", "radius", "flow", "pressure"):
+        assert np.array_equal(getattr(serial, k), getattr(threaded, k), equal_nan=k in ("radius", "flow")), k

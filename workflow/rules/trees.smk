@@ -10,11 +10,11 @@ rule trees:
     params:
         sets=lambda w: STUDY.sets("trees", w),
         rerun=lambda w: STUDY.params("trees", w),
-    # one core: the tree kernels (numba) and the KD-tree queries are serial; measured CPU load 97 % of one
-    # core on the paper-size forest (results/*/benchmarks/**/trees.tsv, mean_load)
-    threads: 1
+    # the trees are optimised one per thread (numba kernels without the GIL); sampling and the
+    # intersection repair of the whole forest are serial
+    threads: lambda w: min(2, len(STUDY.config_of("trees", w)["trees"]["networks"]))
     resources:
         **STUDY.resources("trees"),
     shell:
-        "{LS} trees --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
+        "{LS} trees --threads {threads} --config {STUDY.base_config} {params.sets} --mesh {input.mesh}"
         " --out {output.trees} --log {log}"

@@ -90,7 +90,7 @@ def _voxel_lists(simplices: np.ndarray, lo, h, shape) -> tuple[np.ndarray, np.nd
 TOL = 1e-9     # barycentric tolerance: a point on a shared face belongs to both cells
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cell_of(g, px, py, pz):
     """A cell of the grid ``g`` (CellGrid.arrays) containing (px, py, pz), or -1."""
     lo, h, shape, start, cells, origin, inv = g[:7]
@@ -113,7 +113,7 @@ def cell_of(g, px, py, pz):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_inside(g, px, py, pz):
     return cell_of(g, px, py, pz) >= 0
 
@@ -121,7 +121,7 @@ def point_inside(g, px, py, pz):
 TOL_T = 1e-9   # crossing parameter along the segment: a crossing within this of an end is the end itself
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _crosses(tri, f, p0, p1, p2, d0, d1, d2):
     """Whether p + t d, TOL_T < t < 1 - TOL_T, meets boundary triangle f (edges included)."""
     a0, a1, a2 = tri[f, 0, 0], tri[f, 0, 1], tri[f, 0, 2]
@@ -145,7 +145,7 @@ def _crosses(tri, f, p0, p1, p2, d0, d1, d2):
     return TOL_T < t < 1.0 - TOL_T
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segment_inside(g, x, i, j):
     """Whether the segment between rows i and j of ``x`` lies inside the mesh of grid ``g``.
 
@@ -176,7 +176,7 @@ def segment_inside(g, x, i, j):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _locate_many(g, p):
     out = np.empty(p.shape[0], dtype=np.int64)
     for n in range(p.shape[0]):
@@ -184,7 +184,7 @@ def _locate_many(g, p):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segments_inside_many(g, a, b):
     out = np.empty(a.shape[0], dtype=np.bool_)
     pair = np.empty((2, 3))
@@ -198,11 +198,11 @@ def _segments_inside_many(g, a, b):
 
 # Entry points from Python take the grid's arrays one by one: numba types a tuple argument in Python on every
 # call (~180 us for the ten arrays), single arrays in C, and the repair calls these once per candidate move.
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _locate_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, p):
     return _locate_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), p)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segments_inside_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
     return _segments_inside_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), a, b)

@@ -32,7 +32,7 @@ class AnnealResult:
     delta_f: float       # sum of accepted changes (at fixed geometry)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dist(x, a, b):
     s = 0.0
     for k in range(3):
@@ -41,7 +41,7 @@ def _dist(x, a, b):
     return np.sqrt(s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _relocate(x, b, parent, children, p23, iterations):
     """A few Weiszfeld steps for branch node b towards the weighted Fermat point of its neighbours."""
     for _ in range(iterations):
@@ -69,7 +69,7 @@ def _relocate(x, b, parent, children, p23, iterations):
         x[b, 2] = acc2 / sw
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cost(x, parent, p23, nodes, m):
     s = 0.0
     for i in range(m):
@@ -78,7 +78,7 @@ def _cost(x, parent, p23, nodes, m):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _replace_child(children, p, old, new):
     for j in range(children.shape[1]):
         if children[p, j] == old:
@@ -86,7 +86,7 @@ def _replace_child(children, p, old, new):
             return
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
     """u moves under b, v under a; terminal counts change by +d on path1 and -d on path2.
 
@@ -106,7 +106,7 @@ def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
         p23[w] = nterm[w] ** (2.0 / 3.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _moved_segments_inside(g, x, parent, children, pu, pv):
     """After a swap: the segments that end in or leave pu and pv (u and v among them) are inside."""
     for b in (pu, pv):
@@ -119,7 +119,7 @@ def _moved_segments_inside(g, x, parent, children, pu, pv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_end, relocate, seed,
             g, check):
     np.random.seed(seed)

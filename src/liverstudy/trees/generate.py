@@ -15,7 +15,9 @@ segment at mesh_size / 4; a forest that fails it is never returned.
 """
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -252,6 +254,19 @@ def _assemble(builds: list[TreeBuild]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.concatenate(xs), np.concatenate(parents), np.concatenate(trees), np.concatenate(fixed)
 
 
+class _Lazy:
+    """A value built on first use, once, also when several threads ask at the same time."""
+
+    def __init__(self, make):
+        self._make, self._value, self._lock = make, None, threading.Lock()
+
+    def __call__(self):
+        with self._lock:
+            if self._value is None:
+                self._value = self._make()
+            return self._value
+
+
 FINAL_CHECKS = 4     # rounds of final containment check, routing and intersection repair
 
 
@@ -261,8 +276,11 @@ def _geodesic_topology(mesh: Mesh, choice: str) -> bool:
     return choice == "geodesic"
 
 
-def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
-    """All trees of ``trees`` config ``cfg`` in ``mesh`` (domain config ``domain``)."""
+def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Forest:
+    """All trees of ``trees`` config ``cfg`` in ``mesh`` (domain config ``domain``).
+
+    The trees are optimised on up to ``workers`` threads at once; the forest is the same for any number.
+    """
     t_start = time.perf_counter()
     locator = MeshLocator(mesh)
     eta, m_b, eps = cfg["eta"], cfg["m_b"], cfg["clearance"]
@@ -291,10 +309,11 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
 
     grid = CellGrid.from_mesh(mesh) if mesh.dim == 3 else None
     spacing = 0.25 * domain["mesh_size"]       # of the final, sampled check
-    tissue = None
     geodesic = _geodesic_topology(mesh, cfg["initial_topology"])
-    builds = []
-    for i, (info, root, term) in enumerate(zip(infos, roots, terminals)):
+    tissue = _Lazy(lambda: TissueGraph.from_mesh(mesh))
+
+    def build(i: int) -> TreeBuild:
+        info, root, term = infos[i], roots[i], terminals[i]
         coords = organ_coordinates(mesh, grid, term) if geodesic else None
         b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"], name=info.name,
                           grid=grid, split_coords=coords)
@@ -304,14 +323,24 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
             undo_outside(b.x, before, b.parent, grid)
             out = outside_segments(b.x, b.parent, grid)
             if len(out):
-                tissue = tissue or TissueGraph.from_mesh(mesh)
-                b.x, b.parent, src = route_segments(b.x, b.parent, out, tissue, grid)
+                b.x, b.parent, src = route_segments(b.x, b.parent, out, tissue(), grid)
                 b.fixed = np.concatenate([b.fixed, np.zeros(len(src), bool)])
             b.report["segments_routed"] = int(len(out))
             log.info("%s: topology %s, %d segments routed through the tissue, %s nodes held by the "
                      "organ wall in the geometry passes", info.name, "geodesic" if geodesic else "euclidean",
                      len(out), b.report["geometry_nodes_held"])
-        builds.append(b)
+        return b
+
+    t_optimise = time.perf_counter()
+    workers = max(1, min(int(workers), len(infos)))
+    if workers == 1:
+        builds = [build(i) for i in range(len(infos))]
+    else:
+        # the trees are independent and their kernels release the GIL; each tree's result does not
+        # depend on the thread it ran in (numba keeps one random state per thread, seeded per call)
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="tree") as pool:
+            builds = list(pool.map(build, range(len(infos))))
+    t_optimise = time.perf_counter() - t_optimise
     x, parent, tree, fixed = _assemble(builds)
     planar = mesh.dim == 2
     if planar and len(infos) > 1:
@@ -335,8 +364,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                             f"{sorted({infos[t].name for t in tree[out]})}) after {FINAL_CHECKS} rounds of "
                             "routing and intersection repair; the forest is not written")
         log.info("final check: %d segments outside, routed through the tissue", len(out))
-        tissue = tissue or TissueGraph.from_mesh(mesh)
-        x, parent, src = route_segments(x, parent, out, tissue, grid)
+        x, parent, src = route_segments(x, parent, out, tissue(), grid)
         tree = np.concatenate([tree, tree[src]])
         fixed = np.concatenate([fixed, np.zeros(len(src), bool)])
     flow, radius, pressure = rep.flow, rep.radius, rep.pressure
@@ -357,7 +385,8 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict) -> Forest:
                         terminals_moved=int(rep.n_terminals_moved),
                         repair_rounds=len(rep.history) - 1, violation_history=rep.history,
                         clearance=eps, planar=int(planar),
-                        time_sampling_s=t_sampling, time_repair_s=time.perf_counter() - t_repair,
+                        time_sampling_s=t_sampling, time_optimise_s=t_optimise,
+                        optimise_workers=workers, time_repair_s=time.perf_counter() - t_repair,
                         time_total_s=time.perf_counter() - t_start)
     return Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow,
                   pressure=pressure, active=np.ones(len(parent), bool), trees=tuple(new_infos),

@@ -35,7 +35,7 @@ def weighted_length(x: np.ndarray, parent: np.ndarray, w: np.ndarray, delta: flo
     return float(np.sum(w[seg] * np.sqrt(ell**2 + delta**2)))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _smoothed_length(x, u, v, delta):
     """sqrt(|x_u - x_v|^2 + delta^2)."""
     ell2 = 0.0
@@ -45,7 +45,7 @@ def _smoothed_length(x, u, v, delta):
     return np.sqrt(ell2 + delta * delta)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mm_iteration(x, parent, w, fixed, order, delta):
     """One majorisation-minimisation step in place; returns the smoothed f after it.
 

@@ -16,14 +16,17 @@ from .stats import statistics_table, to_csv, to_markdown
 log = get_logger("trees")
 
 
-def run(domain: dict, trees: dict, mesh: Path, out: Path) -> TreesOutputs:
-    """Power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics .md/.csv)."""
+def run(domain: dict, trees: dict, mesh: Path, out: Path, threads: int | None = None) -> TreesOutputs:
+    """Power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics .md/.csv);
+    up to ``threads`` trees are optimised at once."""
+    if threads is not None and threads < 1:
+        raise InputError(f"--threads {threads}: at least 1")
     outs = TreesOutputs.at(out)
     m = read_mesh(mesh)
     want = 2 if domain["kind"] == "disk" else 3
     if m.dim != want:
         raise InputError(f"--mesh {mesh} is {m.dim}D but domain.kind = {domain['kind']} is {want}D")
-    forest = build_forest(m, domain, trees)
+    forest = build_forest(m, domain, trees, workers=threads or 1)
     grown_on = read_summary(mesh).get("domain_hash")       # the forest belongs to the mesh it was grown in
     if grown_on:
         forest = forest.replace(attrs=dict(forest.attrs, domain_hash=grown_on))
