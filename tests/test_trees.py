@@ -622,6 +622,51 @@ def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach():
     assert np.all(got >= want - tol)
 
 
+def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh():
+    """OtherTrees after nodes moved, radii grew past their padding, segments were split and a rebuild: the
+    clearance of every query point equals that of a SegmentIndex over the current segments, bit for bit."""
+    from liverstudy.trees.intersect import OtherTrees, SegmentIndex
+
+    rng = np.random.default_rng(5)
+    n = 900
+    k = np.arange(n) % 30                                                 # 30 chains of 30 short segments
+    parent = np.where(k == 0, -1, np.arange(n) - 1)
+    step = np.where(k[:, None] == 0, rng.uniform(0, 6, (n, 3)), rng.normal(scale=0.15, size=(n, 3)))
+    x = np.cumsum(step.reshape(30, 30, 3), axis=1).reshape(n, 3)
+    tree = np.repeat(rng.integers(0, 3, 30), 30)
+    radius = rng.uniform(0.02, 0.3, n)
+    others = OtherTrees(slack=0.05, rebuild=0.2)
+    pts = x[rng.choice(n, 400)] + rng.normal(scale=0.5, size=(400, 3))
+
+    def check(i):
+        segs = np.flatnonzero((parent >= 0) & (tree != i))
+        fresh = SegmentIndex(x[parent[segs]], x[segs], radius[segs]).clearance(pts, 0.6)
+        kept = others.view(i, x, parent, radius, tree).clearance(pts, 0.6)
+        assert np.isfinite(fresh).sum() > 100
+        assert np.array_equal(kept, fresh)
+
+    for i in range(3):
+        check(i)
+    assert others.rebuilt == 3
+    moved = rng.choice(n, 40, replace=False)
+    x[moved] += rng.normal(scale=0.2, size=(40, 3))
+    radius[rng.choice(n, 30, replace=False)] *= 2.5                 # beyond the 5 % padding
+    radius[rng.choice(n, 30, replace=False)] *= 0.9
+    split = rng.choice(np.flatnonzero(parent >= 0), 20, replace=False)   # excursion nodes on 20 segments
+    new = n + np.arange(20)
+    x = np.vstack([x, 0.5 * (x[split] + x[parent[split]]) + rng.normal(scale=0.2, size=(20, 3))])
+    parent = np.concatenate([parent, parent[split]])
+    parent[split] = new
+    tree = np.concatenate([tree, tree[split]])
+    radius = np.concatenate([radius, radius[split]])
+    for i in range(3):
+        check(i)
+    assert others.rebuilt == 3                                      # under 20 % changed: kept
+    x[: n // 2] += 0.01
+    check(0)
+    assert others.rebuilt == 4                                      # half of them moved: built again
+
+
 def test_statistics_of_a_hand_built_tree_with_two_bifurcations():
     """Radius ratios, Murray exponents (2 and 2.5 by construction) and bifurcation angles (by hand) of a small
     tree; murray_exponent against scipy's brentq on random radii."""

@@ -167,28 +167,35 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
 
 
 class SegmentIndex:
-    """KD-trees over the pieces of a set of segments, per radius octave, for clearance queries."""
+    """KD-trees over the pieces of a set of segments, per radius octave, for clearance queries.
 
-    def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray):
+    ``bound`` >= ``radius`` (default: the radii) is the largest radius a query may later give a segment.
+    """
+
+    def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray, bound: np.ndarray | None = None):
         self.x0, self.x1, self.radius = x0, x1, radius
+        self.bound = bound = radius if bound is None else bound
         ell = np.linalg.norm(x1 - x0, axis=1)
         self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
         piece_seg, mid = _pieces(x0, x1, self.h)
         # octaves below 1/16 of the largest radius share one KD-tree (one query each)
-        bins = np.minimum(_radius_bins(radius[piece_seg]), 4) if len(piece_seg) else piece_seg
+        bins = np.minimum(_radius_bins(bound[piece_seg]), 4) if len(piece_seg) else piece_seg
         self.groups = []
         for b in np.unique(bins):
             idx = np.flatnonzero(bins == b)
-            self.groups.append((piece_seg[idx], cKDTree(mid[idx]), float(radius[piece_seg[idx]].max())))
+            self.groups.append((piece_seg[idx], cKDTree(mid[idx]), float(bound[piece_seg[idx]].max())))
 
-    def clearance(self, points: np.ndarray, reach: float) -> np.ndarray:
-        """Per point: min of (axis distance - radius) over the segments; exact where below ``reach``.
+    def clearance(self, points: np.ndarray, reach: float, radius: np.ndarray | None = None,
+                  skip: np.ndarray | None = None) -> np.ndarray:
+        """Per point: min of (axis distance - radius) over the segments where below ``reach``, else +inf.
 
-        Larger values are +inf or the clearance of some segment within reach + radius.
+        ``radius``: the segments' radii now (at most ``bound``; default: those of the index);
+        ``skip``: a mask of segments left out.
         """
         out = np.full(len(points), np.inf)
-        if len(points) == 0:
+        if len(points) == 0 or not self.groups:
             return out
+        radius = self.radius if radius is None else radius
         queries = cKDTree(points)
         rows, segs = [], []
         for piece_seg, kd, r_max in self.groups:
@@ -196,8 +203,66 @@ class SegmentIndex:
             rows.append(near["i"])
             segs.append(piece_seg[near["j"]])
         rows, segs = np.concatenate(rows), np.concatenate(segs)
+        if skip is not None:
+            keep = ~skip[segs]
+            rows, segs = rows[keep], segs[keep]
         np.minimum.at(out, rows, point_segment_distance(points[rows], self.x0[segs], self.x1[segs])
-                      - self.radius[segs])
+                      - radius[segs])
+        out[out >= reach] = np.inf
+        return out
+
+
+class OtherTrees:
+    """Clearance of the vessels of all trees but one, kept up to date from one repair round to the next.
+
+    Per tree i an index over the other trees' segments (radii padded by ``slack``) is built once and then
+    only queried: the segments that have moved, changed parent or outgrown their padded radius since are
+    left out of it and indexed apart; the index is rebuilt when more than ``rebuild`` of its segments have
+    changed. ``view(i, x, parent, radius, tree)`` answers exactly as a :class:`SegmentIndex` built on the
+    current segments would.
+    """
+
+    def __init__(self, slack: float = 0.05, rebuild: float = 0.1):
+        self.slack, self.rebuild = slack, rebuild
+        self.bases: dict[int, tuple] = {}      # tree -> (segments, their parents, SegmentIndex)
+        self.rebuilt = 0
+
+    def view(self, i: int, x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray) -> "IndexView":
+        segs = np.flatnonzero((parent >= 0) & (tree != i))
+        base = self.bases.get(i)
+        if base is not None:
+            old, old_parent, index = base
+            stale = ((parent[old] != old_parent) | np.any(x[old] != index.x1, axis=1)
+                     | np.any(x[parent[old]] != index.x0, axis=1) | ~(radius[old] <= index.bound))
+            added = segs[~np.isin(segs, old, assume_unique=True)]
+            if stale.sum() + len(added) > self.rebuild * len(segs):
+                base = None
+        if base is None:
+            index = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs],
+                                 bound=(1 + self.slack) * radius[segs])
+            self.bases[i] = (segs, parent[segs].copy(), index)
+            self.rebuilt += 1
+            return IndexView(index, radius[segs], None, None)
+        changed = np.concatenate([old[stale], added])
+        delta = SegmentIndex(x[parent[changed]].copy(), x[changed].copy(), radius[changed]) if len(changed) \
+            else None
+        return IndexView(index, radius[old], stale, delta)
+
+
+@dataclass(frozen=True)
+class IndexView:
+    """The base index (its segments' current radii, the stale ones skipped) and the changed segments."""
+
+    base: SegmentIndex
+    radius: np.ndarray
+    skip: np.ndarray | None
+    delta: SegmentIndex | None
+
+    def clearance(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """As :meth:`SegmentIndex.clearance` over the current segments."""
+        out = self.base.clearance(points, reach, self.radius, self.skip)
+        if self.delta is not None:
+            out = np.minimum(out, self.delta.clearance(points, reach))
         return out
 
 

@@ -28,7 +28,7 @@ from ..mesh.locate import MeshLocator
 from .annealing import children_table
 from .forest import Forest, TreeError, TreeInfo
 from .hydraulics import forest_hydraulics
-from .intersect import SegmentIndex, find_violations
+from .intersect import IndexView, OtherTrees, find_violations
 
 log = get_logger(__name__)
 
@@ -114,7 +114,7 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
 
 
 def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
-                  index: Callable[[int], SegmentIndex], reach: float = RELOCATION_REACH,
+                  index: Callable[[int], IndexView], reach: float = RELOCATION_REACH,
                   improve_only: bool = False) -> bool:
     """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
 
@@ -211,6 +211,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
     stuck: dict[int, int] = {}              # rounds a segment has been in a violation
     dirty = pad = near = None               # nodes whose segment moved in the last round; padded radii
     margin = MARGIN_PLANAR if planar else MARGIN_3D
+    others = OtherTrees(NEAR_SLACK)
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
         # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
@@ -235,7 +236,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                      n_repaired, n_terminals_moved, rnd)
             return RepairResult(x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved,
                                 history)
-        indices: dict[int, SegmentIndex] = {}
+        views: dict[int, IndexView] = {}
         kids = children_table(parent)          # the topology is fixed within a round
         dirty = np.zeros(len(parent), bool)
 
@@ -244,12 +245,11 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             dirty[node] = True
             dirty[kids[node][kids[node] >= 0]] = True
 
-        def other_trees(i, x=x, parent=parent, radius=radius):
-            """Segments of all trees but i at the start of this round (built once per round)."""
-            if i not in indices:
-                segs = np.flatnonzero((parent >= 0) & (tree != i))
-                indices[i] = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs])
-            return indices[i]
+        def other_trees(i, x=x, parent=parent, radius=radius, tree=tree):
+            """Segments of all trees but i where they were when first asked for in this round."""
+            if i not in views:
+                views[i] = others.view(i, x, parent, radius, tree)
+            return views[i]
 
         for seg in np.unique(np.concatenate([viol.a, viol.b])).tolist():
             stuck[seg] = stuck.get(seg, 0) + 1
