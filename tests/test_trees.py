@@ -667,6 +667,53 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
     assert others.rebuilt == 4                                      # half of them moved: built again
 
 
+def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search():
+    """find_violations of the changed segments with ChangedPairs (the others' pieces indexed once) against
+    the search from scratch, over rounds of moves, radius changes and splits and one rebuild: the same pairs,
+    distances and closest points."""
+    from liverstudy.trees.intersect import ChangedPairs, find_violations
+
+    rng = np.random.default_rng(8)
+    n = 1200
+    k = np.arange(n) % 40                                                 # 30 chains of 40 short segments
+    parent = np.where(k == 0, -1, np.arange(n) - 1)
+    step = np.where(k[:, None] == 0, rng.uniform(0, 5, (n, 3)), rng.normal(scale=0.2, size=(n, 3)))
+    x = np.cumsum(step.reshape(30, 40, 3), axis=1).reshape(n, 3)
+    tree = np.repeat(rng.integers(0, 3, 30), 40)
+    radius = rng.uniform(0.02, 0.12, n)
+    radius[::97] = 0.6                                                    # a few thick vessels
+    cache = ChangedPairs(rebuild=0.15)
+    found = []                                       # builds of the kept index after each round
+    for rnd in range(5):
+        changed = np.zeros(len(parent), bool)
+        if rnd == 0:
+            changed[:] = True
+        else:
+            moved = rng.choice(len(parent), 25 if rnd < 4 else 400, replace=False)
+            x[moved] += rng.normal(scale=0.25, size=(len(moved), 3))
+            grown = rng.choice(len(parent), 15, replace=False)
+            radius[grown] *= rng.uniform(0.8, 1.6, 15)
+            radius[rng.choice(len(parent), 15, replace=False)] *= 3.0     # not flagged: found all the same
+            split = rng.choice(np.flatnonzero(parent >= 0), 10, replace=False)
+            new = len(parent) + np.arange(10)
+            x = np.vstack([x, 0.5 * (x[split] + x[parent[split]]) + rng.normal(scale=0.2, size=(10, 3))])
+            parent = np.concatenate([parent, parent[split]])
+            parent[split] = new
+            tree, radius = np.concatenate([tree, tree[split]]), np.concatenate([radius, radius[split]])
+            changed = np.zeros(len(parent), bool)
+            changed[moved], changed[grown], changed[split], changed[new] = True, True, True, True
+            kids = np.isin(parent, moved)
+            changed |= kids
+        got = find_violations(x, parent, radius, tree, 0.05, changed=changed, cache=cache)
+        want = find_violations(x, parent, radius, tree, 0.05, changed=changed)
+        assert len(want) > 5
+        for field in ("a", "b", "distance", "required", "s", "t"):
+            assert np.array_equal(getattr(got, field), getattr(want, field)), (rnd, field)
+        found.append(cache.rebuilt)
+    # built at the start, again once the changes since add up to 15 % of the segments and after 400 moves
+    assert found == [1, 1, 2, 2, 3]
+
+
 def test_statistics_of_a_hand_built_tree_with_two_bifurcations():
     """Radius ratios, Murray exponents (2 and 2.5 by construction) and bifurcation angles (by hand) of a small
     tree; murray_exponent against scipy's brentq on random radii."""

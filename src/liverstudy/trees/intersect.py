@@ -77,6 +77,37 @@ def _radius_bins(r: np.ndarray) -> np.ndarray:
     return np.minimum(np.floor(np.log2(r_max / np.maximum(r, 1e-300 * r_max))), 12).astype(np.int64)
 
 
+def _grouped(piece_seg, mid, piece_r, piece_tree, mask=None) -> dict:
+    """Pieces by (tree, radius octave): (their indices, KD-tree of their midpoints, largest radius)."""
+    idx = np.flatnonzero(mask) if mask is not None else np.arange(len(piece_seg))
+    bins = _radius_bins(piece_r) if len(piece_r) else piece_seg
+    code = piece_tree[idx] * 64 + bins[idx]
+    order = np.argsort(code, kind="stable")
+    idx, code = idx[order], code[order]
+    starts = np.flatnonzero(np.r_[True, code[1:] != code[:-1]])
+    groups = {}
+    for part in np.split(idx, starts[1:]) if len(idx) else []:
+        key = (int(piece_tree[part[0]]), int(bins[part[0]]))
+        groups[key] = (part, cKDTree(mid[part]), float(piece_r[part].max()))
+    return groups
+
+
+def _group_pairs(left: dict, right: dict, reach: float, wanted) -> tuple[list, list]:
+    """Piece index pairs (left, right) of wanted group pairs with midpoints within reach + their radii."""
+    out_i, out_j = [], []
+    for ka in sorted(left):
+        for kb in sorted(right):
+            if not wanted(ka, kb):
+                continue
+            ia, kda, ra = left[ka]
+            ib, kdb, rb = right[kb]
+            pairs = kda.sparse_distance_matrix(kdb, reach + ra + rb, output_type="ndarray")
+            if len(pairs):
+                out_i.append(ia[pairs["i"]])
+                out_j.append(ib[pairs["j"]])
+    return out_i, out_j
+
+
 def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i, j), i < j, of segments of different trees that may be closer than r_i + r_j + eps.
 
@@ -89,41 +120,70 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
     ell = np.linalg.norm(x1 - x0, axis=1)
     h = max(float(np.median(ell)), 1e-9)
     piece_seg, mid = _pieces(x0, x1, h)
-    piece_r = radius[piece_seg]
-    piece_tree = tree[piece_seg]
-    bins = _radius_bins(piece_r)
-
-    def grouped(mask):
-        idx = np.flatnonzero(mask)
-        code = piece_tree[idx] * 64 + bins[idx]
-        order = np.argsort(code, kind="stable")
-        idx, code = idx[order], code[order]
-        starts = np.flatnonzero(np.r_[True, code[1:] != code[:-1]])
-        groups = {}
-        for part in np.split(idx, starts[1:]) if len(idx) else []:
-            key = (int(piece_tree[part[0]]), int(bins[part[0]]))
-            groups[key] = (part, cKDTree(mid[part]), float(piece_r[part].max()))
-        return groups
-
-    everything = grouped(np.ones(len(piece_seg), bool))
+    args = (piece_seg, mid, radius[piece_seg], tree[piece_seg])
+    everything = _grouped(*args)
     if changed is None:
         left, wanted = everything, lambda ka, kb: kb[0] > ka[0]
     else:
-        left, wanted = grouped(changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
-    out_i, out_j = [], []
-    for ka in sorted(left):
-        for kb in sorted(everything):
-            if not wanted(ka, kb):
-                continue
-            ia, kda, ra = left[ka]
-            ib, kdb, rb = everything[kb]
-            pairs = kda.sparse_distance_matrix(kdb, h + ra + rb + epsilon, output_type="ndarray")
-            if len(pairs):
-                out_i.append(piece_seg[ia[pairs["i"]]])
-                out_j.append(piece_seg[ib[pairs["j"]]])
+        left, wanted = _grouped(*args, changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
+    out_i, out_j = _group_pairs(left, everything, h + epsilon, wanted)
     if not out_i:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return _unique_pairs(np.concatenate(out_i), np.concatenate(out_j), len(x0))
+    return _unique_pairs(piece_seg[np.concatenate(out_i)], piece_seg[np.concatenate(out_j)], len(x0))
+
+
+class ChangedPairs:
+    """Candidate pairs of changed segments, round after round, with the pieces of the others indexed once.
+
+    The pieces of all segments are grouped and indexed at the first call; later calls index only the
+    pieces of segments that differ from then (moved, or another radius) and query the kept index for the
+    rest, which is built again when more than ``rebuild`` of the segments differ. Pairs are a superset of
+    those of :func:`candidate_pairs` with the same ``changed``.
+    """
+
+    def __init__(self, rebuild: float = 0.1):
+        self.rebuild, self.base, self.rebuilt = rebuild, None, 0
+
+    def pairs(self, nodes, x0, x1, radius, tree, epsilon, changed) -> tuple[np.ndarray, np.ndarray]:
+        """As :func:`candidate_pairs` for segments ``nodes`` (distal node ids, ascending; local indices)."""
+        b = self.base
+        if b is not None:
+            where = np.minimum(np.searchsorted(nodes, b["nodes"]), len(nodes) - 1)   # base -> current index
+            same = nodes[where] == b["nodes"]
+            w = where[same]
+            same[same] = (np.all(x0[w] == b["x0"][same], axis=1) & np.all(x1[w] == b["x1"][same], axis=1)
+                          & (radius[w] == b["radius"][same]))
+            if len(nodes) - same.sum() > self.rebuild * len(nodes):
+                b = None
+        if b is None:
+            h = max(float(np.median(np.linalg.norm(x1 - x0, axis=1))), 1e-9)
+            piece_seg, mid = _pieces(x0, x1, h)
+            b = self.base = {"nodes": nodes.copy(), "x0": x0.copy(), "x1": x1.copy(), "radius": radius.copy(),
+                             "h": h, "piece_seg": piece_seg,
+                             "groups": _grouped(piece_seg, mid, radius[piece_seg], tree[piece_seg])}
+            self.rebuilt += 1
+            where, same = np.arange(len(nodes)), np.ones(len(nodes), bool)
+        unchanged = np.zeros(len(nodes), bool)          # per current segment: as when the base was indexed
+        unchanged[where[same]] = True
+        h = b["h"]
+        fresh = np.flatnonzero(changed | ~unchanged)
+        piece_seg, mid = _pieces(x0[fresh], x1[fresh], h)
+        piece_seg = fresh[piece_seg]
+        args = (piece_seg, mid, radius[piece_seg], tree[piece_seg])
+        left = _grouped(*args, changed[piece_seg])
+        other_tree = lambda ka, kb: kb[0] != ka[0]      # noqa: E731
+        li, lj = _group_pairs(left, _grouped(*args), h + epsilon, other_tree)
+        bi, bj = _group_pairs(left, b["groups"], h + epsilon, other_tree)
+        i = [piece_seg[k] for k in li]
+        j = [piece_seg[k] for k in lj]
+        for ki, kj in zip(bi, bj):      # base pieces of segments that have changed since stand for nothing
+            base_seg = b["piece_seg"][kj]
+            keep = same[base_seg]
+            i.append(piece_seg[ki[keep]])
+            j.append(where[base_seg[keep]])
+        if not i:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return _unique_pairs(np.concatenate(i), np.concatenate(j), len(nodes))
 
 
 def _unique_pairs(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -136,13 +196,14 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
                     epsilon: float, active: np.ndarray | None = None,
                     changed: np.ndarray | None = None,
                     also: tuple[np.ndarray, np.ndarray] | None = None,
-                    pad: np.ndarray | None = None) -> Violations:
+                    pad: np.ndarray | None = None, cache: ChangedPairs | None = None) -> Violations:
     """Pairs of segments of *different* trees with distance <= r_a + r_b + epsilon.
 
     All such pairs; or, given a node mask ``changed``, those with a changed segment
     plus the pairs ``also`` (distal node ids a, b), all re-evaluated with the current
     positions and radii. With radii ``pad`` >= radius the pairs closer than
-    pad_a + pad_b + epsilon are returned (``required`` is still r_a + r_b + epsilon).
+    pad_a + pad_b + epsilon are returned (``required`` is still r_a + r_b + epsilon). A ``cache`` keeps
+    the unchanged segments' pieces indexed from one changed-only call to the next (:class:`ChangedPairs`).
     """
     seg = np.flatnonzero((parent >= 0) & (True if active is None else active))
     empty = Violations(*(np.zeros(0, dtype=np.int64),) * 2, *(np.zeros(0),) * 4)
@@ -150,8 +211,10 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
         return empty
     x0, x1 = x[parent[seg]], x[seg]
     reach = radius if pad is None else pad
-    sa, sb = candidate_pairs(x0, x1, reach[seg], tree[seg], epsilon,
-                             None if changed is None else changed[seg])
+    if changed is not None and cache is not None:
+        sa, sb = cache.pairs(seg, x0, x1, reach[seg], tree[seg], epsilon, changed[seg])
+    else:
+        sa, sb = candidate_pairs(x0, x1, reach[seg], tree[seg], epsilon, None if changed is None else changed[seg])
     if also is not None and len(also[0]):
         where = np.full(len(parent), -1, dtype=np.int64)
         where[seg] = np.arange(len(seg))

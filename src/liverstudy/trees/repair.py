@@ -28,7 +28,7 @@ from ..mesh.locate import MeshLocator
 from .annealing import children_table
 from .forest import Forest, TreeError, TreeInfo
 from .hydraulics import forest_hydraulics
-from .intersect import IndexView, OtherTrees, find_violations
+from .intersect import ChangedPairs, IndexView, OtherTrees, find_violations
 
 log = get_logger(__name__)
 
@@ -211,7 +211,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
     stuck: dict[int, int] = {}              # rounds a segment has been in a violation
     dirty = pad = near = None               # nodes whose segment moved in the last round; padded radii
     margin = MARGIN_PLANAR if planar else MARGIN_3D
-    others = OtherTrees(NEAR_SLACK)
+    others, pairs = OtherTrees(NEAR_SLACK), ChangedPairs()
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
         # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
@@ -224,7 +224,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             pad[changed] = (1 + NEAR_SLACK) * radius[changed]
             keep = ~changed[near.a] & ~changed[near.b]
             near = find_violations(x, parent, radius, tree, epsilon, changed=changed,
-                                   also=(near.a[keep], near.b[keep]), pad=pad)
+                                   also=(near.a[keep], near.b[keep]), pad=pad, cache=pairs)
         if pad is None or len(near.violated()) == 0:     # first round, or confirm the last
             pad = (1 + NEAR_SLACK) * radius
             near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
