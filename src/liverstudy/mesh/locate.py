@@ -10,13 +10,13 @@ from .domain import Mesh
 class MeshLocator:
     """Which cell (if any) contains a point; works for non-convex domains.
 
-    Candidates come from a KD-tree on cell centroids (the ``k`` nearest, widened until the
-    search radius exceeds the largest cell's circumradius bound); containment is exact
+    Candidates come from a KD-tree on cell centroids (the ``k`` nearest, 4x more for the points not
+    found, until the search radius exceeds the largest cell's circumradius bound); containment is exact
     through barycentric coordinates. Points are (m, 3); a 2D mesh uses x, y and requires
     |z| <= ``plane_tol``.
     """
 
-    def __init__(self, mesh: Mesh, k: int = 16):
+    def __init__(self, mesh: Mesh, k: int = 4):
         self.mesh = mesh
         self.dim = mesh.dim
         x = mesh.points[mesh.cells]                           # (m, d+1, d)

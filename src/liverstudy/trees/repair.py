@@ -146,11 +146,10 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     # the spot's own clearance bounds its segments' margin: score the segments of the clearest spots
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
-    margin = np.full(len(cand), np.inf)
-    for end, r in far:
-        samples = end + along[None, :, None] * (cand - end)[:, None, :]
-        clear = others.clearance(samples.reshape(-1, 3), wall_reach)
-        margin = np.minimum(margin, clear.reshape(len(cand), len(along)).min(axis=1) - r - epsilon)
+    ends = np.array([end for end, _ in far])                                   # (e, 3)
+    samples = ends[:, None, None] + along[None, None, :, None] * (cand[None] - ends[:, None])[:, :, None]
+    clear = others.clearance(samples.reshape(-1, 3), wall_reach).reshape(len(far), len(cand), len(along))
+    margin = (clear.min(axis=2) - np.array([r for _, r in far])[:, None] - epsilon).min(axis=0)
     best = 1 + int(np.argmax(margin[1:]))
     if margin[best] <= (margin[0] if improve_only else 0.0):
         return False
