@@ -622,6 +622,26 @@ def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach():
     assert np.all(got >= want - tol)
 
 
+def _chains(rng, n_chains, length, spread, step):
+    """Positions, parents and trees of n_chains chains of ``length`` short segments, a chain in one of 3 trees."""
+    n = n_chains * length
+    k = np.arange(n) % length
+    parent = np.where(k == 0, -1, np.arange(n) - 1)
+    steps = np.where(k[:, None] == 0, rng.uniform(0, spread, (n, 3)), rng.normal(scale=step, size=(n, 3)))
+    x = np.cumsum(steps.reshape(n_chains, length, 3), axis=1).reshape(n, 3)
+    return x, parent, np.repeat(rng.integers(0, 3, n_chains), length)
+
+
+def _split(rng, x, parent, tree, radius, n_split):
+    """Excursion nodes on n_split random segments (as the repair inserts them); returns the split segments."""
+    split = rng.choice(np.flatnonzero(parent >= 0), n_split, replace=False)
+    new = len(parent) + np.arange(n_split)
+    x = np.vstack([x, 0.5 * (x[split] + x[parent[split]]) + rng.normal(scale=0.2, size=(n_split, 3))])
+    parent = np.concatenate([parent, parent[split]])
+    parent[split] = new
+    return x, parent, np.concatenate([tree, tree[split]]), np.concatenate([radius, radius[split]]), split, new
+
+
 def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh():
     """OtherTrees after nodes moved, radii grew past their padding, segments were split and a rebuild: the
     clearance of every query point equals that of a SegmentIndex over the current segments, bit for bit."""
@@ -629,11 +649,7 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
 
     rng = np.random.default_rng(5)
     n = 900
-    k = np.arange(n) % 30                                                 # 30 chains of 30 short segments
-    parent = np.where(k == 0, -1, np.arange(n) - 1)
-    step = np.where(k[:, None] == 0, rng.uniform(0, 6, (n, 3)), rng.normal(scale=0.15, size=(n, 3)))
-    x = np.cumsum(step.reshape(30, 30, 3), axis=1).reshape(n, 3)
-    tree = np.repeat(rng.integers(0, 3, 30), 30)
+    x, parent, tree = _chains(rng, 30, 30, 6.0, 0.15)
     radius = rng.uniform(0.02, 0.3, n)
     others = OtherTrees(slack=0.05, rebuild=0.2)
     pts = x[rng.choice(n, 400)] + rng.normal(scale=0.5, size=(400, 3))
@@ -652,13 +668,7 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
     x[moved] += rng.normal(scale=0.2, size=(40, 3))
     radius[rng.choice(n, 30, replace=False)] *= 2.5                 # beyond the 5 % padding
     radius[rng.choice(n, 30, replace=False)] *= 0.9
-    split = rng.choice(np.flatnonzero(parent >= 0), 20, replace=False)   # excursion nodes on 20 segments
-    new = n + np.arange(20)
-    x = np.vstack([x, 0.5 * (x[split] + x[parent[split]]) + rng.normal(scale=0.2, size=(20, 3))])
-    parent = np.concatenate([parent, parent[split]])
-    parent[split] = new
-    tree = np.concatenate([tree, tree[split]])
-    radius = np.concatenate([radius, radius[split]])
+    x, parent, tree, radius, _, _ = _split(rng, x, parent, tree, radius, 20)
     for i in range(3):
         check(i)
     assert others.rebuilt == 3                                      # under 20 % changed: kept
@@ -675,11 +685,7 @@ def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search
 
     rng = np.random.default_rng(8)
     n = 1200
-    k = np.arange(n) % 40                                                 # 30 chains of 40 short segments
-    parent = np.where(k == 0, -1, np.arange(n) - 1)
-    step = np.where(k[:, None] == 0, rng.uniform(0, 5, (n, 3)), rng.normal(scale=0.2, size=(n, 3)))
-    x = np.cumsum(step.reshape(30, 40, 3), axis=1).reshape(n, 3)
-    tree = np.repeat(rng.integers(0, 3, 30), 40)
+    x, parent, tree = _chains(rng, 30, 40, 5.0, 0.2)
     radius = rng.uniform(0.02, 0.12, n)
     radius[::97] = 0.6                                                    # a few thick vessels
     cache = ChangedPairs(rebuild=0.15)
@@ -694,12 +700,7 @@ def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search
             grown = rng.choice(len(parent), 15, replace=False)
             radius[grown] *= rng.uniform(0.8, 1.6, 15)
             radius[rng.choice(len(parent), 15, replace=False)] *= 3.0     # not flagged: found all the same
-            split = rng.choice(np.flatnonzero(parent >= 0), 10, replace=False)
-            new = len(parent) + np.arange(10)
-            x = np.vstack([x, 0.5 * (x[split] + x[parent[split]]) + rng.normal(scale=0.2, size=(10, 3))])
-            parent = np.concatenate([parent, parent[split]])
-            parent[split] = new
-            tree, radius = np.concatenate([tree, tree[split]]), np.concatenate([radius, radius[split]])
+            x, parent, tree, radius, split, new = _split(rng, x, parent, tree, radius, 10)
             changed = np.zeros(len(parent), bool)
             changed[moved], changed[grown], changed[split], changed[new] = True, True, True, True
             kids = np.isin(parent, moved)
