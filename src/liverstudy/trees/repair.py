@@ -186,7 +186,7 @@ def _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon):
     at_root_a = (viol.s <= AT_END) & (parent[parent[viol.a]] < 0)
     at_root_b = (viol.t <= AT_END) & (parent[parent[viol.b]] < 0)
     for i in np.flatnonzero(at_root_a & at_root_b)[:1]:
-        a, b = int(viol.a[i]), int(viol.b[i])
+        a, b = sorted((int(viol.a[i]), int(viol.b[i])), key=lambda seg: tree[seg])     # in config order
         na, nb = infos[tree[a]].name, infos[tree[b]].name
         apart = np.linalg.norm(x[parent[a]] - x[parent[b]])
         raise TreeError(f"the roots of trees {na} and {nb} are {apart:.2f} mm apart, but their root vessels "
