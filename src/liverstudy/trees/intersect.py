@@ -132,6 +132,16 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
     return _unique_pairs(piece_seg[np.concatenate(out_i)], piece_seg[np.concatenate(out_j)], len(x0))
 
 
+def _kept(nodes, x0, x1, then_nodes, then_x0, then_x1) -> tuple[np.ndarray, np.ndarray]:
+    """For the segments of an earlier snapshot (distal node ids ``then_nodes`` with their ends): their index
+    among the current ``nodes`` (ascending) and whether they are still there with the same ends."""
+    where = np.minimum(np.searchsorted(nodes, then_nodes), len(nodes) - 1)
+    same = nodes[where] == then_nodes
+    w = where[same]
+    same[same] = np.all(x0[w] == then_x0[same], axis=1) & np.all(x1[w] == then_x1[same], axis=1)
+    return where, same
+
+
 class ChangedPairs:
     """Candidate pairs of changed segments, round after round, with the pieces of the others indexed once.
 
@@ -148,11 +158,8 @@ class ChangedPairs:
         """As :func:`candidate_pairs` for segments ``nodes`` (distal node ids, ascending; local indices)."""
         b = self.base
         if b is not None:
-            where = np.minimum(np.searchsorted(nodes, b["nodes"]), len(nodes) - 1)   # base -> current index
-            same = nodes[where] == b["nodes"]
-            w = where[same]
-            same[same] = (np.all(x0[w] == b["x0"][same], axis=1) & np.all(x1[w] == b["x1"][same], axis=1)
-                          & (radius[w] == b["radius"][same]))
+            where, same = _kept(nodes, x0, x1, b["nodes"], b["x0"], b["x1"])     # base -> current index
+            same[same] = radius[where[same]] == b["radius"][same]
             if len(nodes) - same.sum() > self.rebuild * len(nodes):
                 b = None
         if b is None:
@@ -279,37 +286,36 @@ class OtherTrees:
     """Clearance of the vessels of all trees but one, kept up to date from one repair round to the next.
 
     Per tree i an index over the other trees' segments (radii padded by ``slack``) is built once and then
-    only queried: the segments that have moved, changed parent or outgrown their padded radius since are
-    left out of it and indexed apart; the index is rebuilt when more than ``rebuild`` of its segments have
-    changed. ``view(i, x, parent, radius, tree)`` answers exactly as a :class:`SegmentIndex` built on the
-    current segments would.
+    only queried: the segments that have moved or outgrown their padded radius since are left out of it
+    and indexed apart; the index is rebuilt when more than ``rebuild`` of its segments have changed.
+    ``view(i, x, parent, radius, tree)`` answers exactly as a :class:`SegmentIndex` built on the current
+    segments would.
     """
 
     def __init__(self, slack: float = 0.05, rebuild: float = 0.1):
         self.slack, self.rebuild = slack, rebuild
-        self.bases: dict[int, tuple] = {}      # tree -> (segments, their parents, SegmentIndex)
+        self.bases: dict[int, tuple] = {}      # tree -> (segments, SegmentIndex)
         self.rebuilt = 0
 
     def view(self, i: int, x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray) -> "IndexView":
         segs = np.flatnonzero((parent >= 0) & (tree != i))
+        x0, x1 = x[parent[segs]], x[segs]
         base = self.bases.get(i)
         if base is not None:
-            old, old_parent, index = base
-            stale = ((parent[old] != old_parent) | np.any(x[old] != index.x1, axis=1)
-                     | np.any(x[parent[old]] != index.x0, axis=1) | ~(radius[old] <= index.bound))
-            added = segs[~np.isin(segs, old, assume_unique=True)]
-            if stale.sum() + len(added) > self.rebuild * len(segs):
+            old, index = base
+            where, same = _kept(segs, x0, x1, old, index.x0, index.x1)
+            same[same] = radius[old[same]] <= index.bound[same]
+            if len(segs) - same.sum() > self.rebuild * len(segs):
                 base = None
         if base is None:
-            index = SegmentIndex(x[parent[segs]].copy(), x[segs].copy(), radius[segs],
-                                 bound=(1 + self.slack) * radius[segs])
-            self.bases[i] = (segs, parent[segs].copy(), index)
+            index = SegmentIndex(x0, x1, radius[segs], bound=(1 + self.slack) * radius[segs])
+            self.bases[i] = (segs, index)
             self.rebuilt += 1
             return IndexView(index, radius[segs], None, None)
-        changed = np.concatenate([old[stale], added])
-        delta = SegmentIndex(x[parent[changed]].copy(), x[changed].copy(), radius[changed]) if len(changed) \
-            else None
-        return IndexView(index, radius[old], stale, delta)
+        fresh = np.ones(len(segs), bool)
+        fresh[where[same]] = False
+        delta = SegmentIndex(x0[fresh], x1[fresh], radius[segs[fresh]]) if fresh.any() else None
+        return IndexView(index, radius[old], ~same, delta)
 
 
 @dataclass(frozen=True)
