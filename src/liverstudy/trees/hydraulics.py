@@ -16,8 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from .forest import accumulate_up, levels
+from .forest import levels
 
 
 @dataclass(frozen=True)
@@ -35,45 +36,75 @@ def solve_hydraulics(x: np.ndarray, parent: np.ndarray, terminal_flow: np.ndarra
     terminal_flow (n,): the flow drawn at each terminal (0 elsewhere, and on inactive
     terminals); segments without flow get radius 0 and the pressure of their parent.
     """
+    n = len(parent)
+    return _solve(x, parent, terminal_flow, eta, np.full(n, float(root_pressure)),
+                  np.full(n, float(pressure_drop)), np.full(n, _sign(kind)), lv)
+
+
+def _sign(kind: str) -> float:
+    """Pressure falls from the root of a supplying tree and rises from the root of a draining one."""
     if kind not in ("supply", "drain"):
         raise ValueError(f"unknown tree kind {kind!r}")
+    return -1.0 if kind == "supply" else 1.0
+
+
+def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv) -> Hydraulics:
+    """:func:`solve_hydraulics` with per-node root pressure, pressure drop and sign (of the node's tree)."""
     lv = levels(parent) if lv is None else lv
-    n = len(parent)
+    order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
+    ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
     seg = parent >= 0
-    Q = accumulate_up(parent, terminal_flow, lv)
-    ell = np.zeros(n)
+    ell = np.zeros(len(parent))
     ell[seg] = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
-    c = 8.0 * eta / math.pi
+    Q, r, pressure = _hydraulics_kernel(order, ptr, parent, ell, np.asarray(terminal_flow, float),
+                                        8.0 * eta / math.pi, root_pressure, pressure_drop, sign)
+    return Hydraulics(flow=np.where(seg, Q, np.nan), radius=np.where(seg, r, np.nan), pressure=pressure)
+
+
+@njit(cache=True, nogil=True)
+def _hydraulics_kernel(order, ptr, parent, ell, terminal_flow, c, root_pressure, pressure_drop, sign):
+    """Flows (Kirchhoff), radii (equal Delta p, Murray) and pressures (Poiseuille), level by level.
+
+    order: the nodes level by level (roots first), level k = order[ptr[k]:ptr[k + 1]]; per level
+    the sums over children run in that order.
+    """
+    n = len(parent)
+    Q = terminal_flow.copy()
     Rs = np.zeros(n)       # reduced resistance of the subtree below each segment
     s = np.zeros(n)        # (Q R*)^(1/4)
     S3 = np.zeros(n)       # sum over children of s^3
     G = np.zeros(n)        # sum over children of beta^4 / R*
     beta = np.ones(n)
-    for nodes in lv[:0:-1]:                          # deepest level first, roots excluded
-        with np.errstate(divide="ignore"):
-            Rs[nodes] = c * ell[nodes] + np.where(G[nodes] > 0, 1.0 / np.where(G[nodes] > 0, G[nodes], 1), 0.0)
-        s[nodes] = np.sqrt(np.sqrt(Q[nodes] * Rs[nodes]))
-        p = parent[nodes]
-        np.add.at(S3, p, s[nodes] ** 3)
-        denom = np.cbrt(S3[p])
-        beta[nodes] = np.where(denom > 0, s[nodes] / np.where(denom > 0, denom, 1), 0.0)
-        contrib = np.where(Rs[nodes] > 0, beta[nodes] ** 4 / np.where(Rs[nodes] > 0, Rs[nodes], 1), 0.0)
-        np.add.at(G, p, contrib)
+    n_levels = len(ptr) - 1
+    for k in range(n_levels - 1, 0, -1):             # deepest level first, roots excluded
+        for j in range(ptr[k], ptr[k + 1]):
+            v = order[j]
+            Q[parent[v]] += Q[v]
+    for k in range(n_levels - 1, 0, -1):
+        for j in range(ptr[k], ptr[k + 1]):
+            v = order[j]
+            Rs[v] = c * ell[v] + (1.0 / G[v] if G[v] > 0 else 0.0)
+            s[v] = np.sqrt(np.sqrt(Q[v] * Rs[v]))
+            S3[parent[v]] += s[v] ** 3.0
+        for j in range(ptr[k], ptr[k + 1]):
+            v = order[j]
+            denom = np.cbrt(S3[parent[v]])
+            beta[v] = s[v] / denom if denom > 0 else 0.0
+            G[parent[v]] += beta[v] ** 4.0 / Rs[v] if Rs[v] > 0 else 0.0
     r = np.zeros(n)
     pressure = np.zeros(n)
-    sign = -1.0 if kind == "supply" else 1.0
-    pressure[parent < 0] = root_pressure
-    for k, nodes in enumerate(lv[1:], start=1):
-        p = parent[nodes]
-        at_root = parent[p] < 0
-        r_root = np.sqrt(np.sqrt(Q[nodes] * Rs[nodes] / pressure_drop))
-        r[nodes] = np.where(at_root, r_root, beta[nodes] * r[p])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dp = np.where(r[nodes] > 0, c * ell[nodes] * Q[nodes] / r[nodes] ** 4, 0.0)
-        pressure[nodes] = pressure[p] + sign * dp
-    flow = np.where(seg, Q, np.nan)
-    radius = np.where(seg, r, np.nan)
-    return Hydraulics(flow=flow, radius=radius, pressure=pressure)
+    for j in range(ptr[1] if n_levels > 0 else 0):
+        pressure[order[j]] = root_pressure[order[j]]
+    for j in range(ptr[1] if n_levels > 0 else 0, len(order)):
+        v = order[j]
+        p = parent[v]
+        if parent[p] < 0:
+            r[v] = np.sqrt(np.sqrt(Q[v] * Rs[v] / pressure_drop[v]))
+        else:
+            r[v] = beta[v] * r[p]
+        dp = c * ell[v] * Q[v] / r[v] ** 4.0 if r[v] > 0 else 0.0
+        pressure[v] = pressure[p] + sign[v] * dp
+    return Q, r, pressure
 
 
 def check_hydraulics(x, parent, h: Hydraulics, eta: float) -> dict:
@@ -111,19 +142,15 @@ def forest_hydraulics(x, parent, tree, infos, eta: float, active=None, terminals
     leaf = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0) & active
     if terminals is not None:
         leaf &= np.asarray(terminals, bool)
-    flow, radius, pressure = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
-    lv_all = levels(parent)
+    qt = np.zeros(n)
     for i, info in enumerate(infos):
-        mine = tree == i
-        qt = np.where(leaf & mine, info.flow / max(int(np.sum(leaf & mine)), 1), 0.0)
-        lv = [nodes[mine[nodes]] for nodes in lv_all]
-        lv = [nodes for nodes in lv if len(nodes)]
-        h = solve_hydraulics(x, np.where(mine, parent, -1), qt, eta, info.root_pressure,
-                             info.pressure_drop, info.kind, lv)
-        flow[mine], radius[mine], pressure[mine] = h.flow[mine], h.radius[mine], h.pressure[mine]
-    return flow, radius, pressure
-
-
+        mine = leaf & (tree == i)
+        qt[mine] = info.flow / max(int(np.sum(mine)), 1)
+    root_pressure = np.array([t.root_pressure for t in infos], float)[tree]
+    pressure_drop = np.array([t.pressure_drop for t in infos], float)[tree]
+    sign = np.array([_sign(t.kind) for t in infos])[tree]
+    h = _solve(x, parent, qt, eta, root_pressure, pressure_drop, sign, None)
+    return h.flow, h.radius, h.pressure
 
 
 def fixed_radius_pressures(x, parent, flow, radius, tree, infos, eta: float) -> np.ndarray:
@@ -134,7 +161,7 @@ def fixed_radius_pressures(x, parent, flow, radius, tree, infos, eta: float) -> 
     """
     n = len(parent)
     pressure = np.zeros(n)
-    sign = np.array([-1.0 if t.kind == "supply" else 1.0 for t in infos])[tree]
+    sign = np.array([_sign(t.kind) for t in infos])[tree]
     pressure[parent < 0] = np.array([infos[t].root_pressure for t in tree[parent < 0]])
     c = 8.0 * eta / math.pi
     for nodes in levels(parent)[1:]:
