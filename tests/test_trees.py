@@ -715,6 +715,24 @@ def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search
     assert found == [1, 1, 2, 2, 3]
 
 
+def test_near_pairs_are_all_point_pairs_within_the_distance_by_brute_force():
+    """Both ways of finding close pieces (point by point for a few scattered points against many, dual
+    tree otherwise) give exactly the pairs a brute-force distance matrix gives."""
+    from scipy.spatial import cKDTree
+
+    from liverstudy.trees.intersect import SCATTERED_RATIO, _near_pairs
+
+    rng = np.random.default_rng(12)
+    big = rng.uniform(0, 10, (3000, 3))
+    for n_small in (3000 // (4 * SCATTERED_RATIO), 3000 // 2):          # scattered few, then many
+        small = rng.uniform(0, 10, (n_small, 3))
+        i, j = _near_pairs(cKDTree(small), cKDTree(big), 0.83)
+        d = np.linalg.norm(small[:, None] - big[None], axis=2)
+        want = set(zip(*np.nonzero(d <= 0.83)))
+        assert len(want) > 20 and len(set(zip(i.tolist(), j.tolist()))) == len(i)
+        assert set(zip(i.tolist(), j.tolist())) == want
+
+
 def test_statistics_of_a_hand_built_tree_with_two_bifurcations():
     """Radius ratios, Murray exponents (2 and 2.5 by construction) and bifurcation angles (by hand) of a small
     tree; murray_exponent against scipy's brentq on random radii."""

@@ -5,10 +5,13 @@ at most r_a + r_b + epsilon (docs/design.md, "Non-intersection").
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+SCATTERED_RATIO = 8     # a KD-tree this many times smaller than the other is queried point by point
 
 
 def segment_distance(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -101,11 +104,26 @@ def _group_pairs(left: dict, right: dict, reach: float, wanted) -> tuple[list, l
                 continue
             ia, kda, ra = left[ka]
             ib, kdb, rb = right[kb]
-            pairs = kda.sparse_distance_matrix(kdb, reach + ra + rb, output_type="ndarray")
-            if len(pairs):
-                out_i.append(ia[pairs["i"]])
-                out_j.append(ib[pairs["j"]])
+            i, j = _near_pairs(kda, kdb, reach + ra + rb)
+            if len(i):
+                out_i.append(ia[i])
+                out_j.append(ib[j])
     return out_i, out_j
+
+
+def _near_pairs(kda: cKDTree, kdb: cKDTree, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) of the points of kda and kdb within distance r of each other.
+
+    A few points scattered over a large tree are looked up one by one: the dual-tree search
+    visits most of the large tree when the small one's box spans it.
+    """
+    if kda.n * SCATTERED_RATIO < kdb.n:
+        near = kdb.query_ball_point(kda.data, r, return_sorted=False)
+        lens = np.fromiter(map(len, near), np.int64, count=len(near))
+        j = np.fromiter(itertools.chain.from_iterable(near), np.int64, count=int(lens.sum()))
+        return np.repeat(np.arange(kda.n), lens), j
+    pairs = kda.sparse_distance_matrix(kdb, r, output_type="ndarray")
+    return pairs["i"], pairs["j"]
 
 
 def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.ndarray, np.ndarray]:
