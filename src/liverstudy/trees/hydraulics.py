@@ -51,22 +51,33 @@ def _sign(kind: str) -> float:
 def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv) -> Hydraulics:
     """:func:`solve_hydraulics` with per-node root pressure, pressure drop and sign (of the node's tree)."""
     lv = levels(parent) if lv is None else lv
+    n = len(parent)
     order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
     ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
     seg = parent >= 0
-    ell = np.zeros(len(parent))
+    ell = np.zeros(n)
     ell[seg] = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
-    Q, r, pressure = _hydraulics_kernel(order, ptr, parent, ell, np.asarray(terminal_flow, float),
-                                        8.0 * eta / math.pi, root_pressure, pressure_drop, sign)
-    return Hydraulics(flow=np.where(seg, Q, np.nan), radius=np.where(seg, r, np.nan), pressure=pressure)
+    # the kernel runs in level order (node order[j] at j), so that it reads its arrays in sequence;
+    # nodes left out of the levels keep their terminal flow, radius 0 and pressure 0
+    at = np.full(n, -1, np.int64)
+    at[order] = np.arange(len(order))
+    up = parent[order]
+    up = np.where(up >= 0, at[np.maximum(up, 0)], -1)
+    terminal_flow = np.asarray(terminal_flow, float)
+    Q, r, p = _hydraulics_kernel(ptr, up, ell[order], terminal_flow[order], 8.0 * eta / math.pi,
+                                 root_pressure[order], pressure_drop[order], sign[order])
+    flow, radius, pressure = terminal_flow.copy(), np.zeros(n), np.zeros(n)
+    flow[order], radius[order], pressure[order] = Q, r, p
+    flow[~seg], radius[~seg] = np.nan, np.nan
+    return Hydraulics(flow=flow, radius=radius, pressure=pressure)
 
 
 @njit(cache=True, nogil=True)
-def _hydraulics_kernel(order, ptr, parent, ell, terminal_flow, c, root_pressure, pressure_drop, sign):
+def _hydraulics_kernel(ptr, parent, ell, terminal_flow, c, root_pressure, pressure_drop, sign):
     """Flows (Kirchhoff), radii (equal Delta p, Murray) and pressures (Poiseuille), level by level.
 
-    order: the nodes level by level (roots first), level k = order[ptr[k]:ptr[k + 1]]; per level
-    the sums over children run in that order.
+    Nodes are numbered level by level (roots first): level k is ptr[k]:ptr[k + 1]; per level the
+    sums over children run in that order.
     """
     n = len(parent)
     Q = terminal_flow.copy()
@@ -77,26 +88,22 @@ def _hydraulics_kernel(order, ptr, parent, ell, terminal_flow, c, root_pressure,
     beta = np.ones(n)
     n_levels = len(ptr) - 1
     for k in range(n_levels - 1, 0, -1):             # deepest level first, roots excluded
-        for j in range(ptr[k], ptr[k + 1]):
-            v = order[j]
+        for v in range(ptr[k], ptr[k + 1]):
             Q[parent[v]] += Q[v]
     for k in range(n_levels - 1, 0, -1):
-        for j in range(ptr[k], ptr[k + 1]):
-            v = order[j]
+        for v in range(ptr[k], ptr[k + 1]):
             Rs[v] = c * ell[v] + (1.0 / G[v] if G[v] > 0 else 0.0)
             s[v] = np.sqrt(np.sqrt(Q[v] * Rs[v]))
             S3[parent[v]] += s[v] ** 3.0
-        for j in range(ptr[k], ptr[k + 1]):
-            v = order[j]
+        for v in range(ptr[k], ptr[k + 1]):
             denom = np.cbrt(S3[parent[v]])
             beta[v] = s[v] / denom if denom > 0 else 0.0
             G[parent[v]] += beta[v] ** 4.0 / Rs[v] if Rs[v] > 0 else 0.0
     r = np.zeros(n)
     pressure = np.zeros(n)
-    for j in range(ptr[1] if n_levels > 0 else 0):
-        pressure[order[j]] = root_pressure[order[j]]
-    for j in range(ptr[1] if n_levels > 0 else 0, len(order)):
-        v = order[j]
+    n_roots = ptr[1] if n_levels > 0 else n
+    pressure[:n_roots] = root_pressure[:n_roots]
+    for v in range(n_roots, n):
         p = parent[v]
         if parent[p] < 0:
             r[v] = np.sqrt(np.sqrt(Q[v] * Rs[v] / pressure_drop[v]))
