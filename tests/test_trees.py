@@ -597,19 +597,26 @@ def test_the_initial_topology_halves_every_group_across_its_widest_direction():
             assert a.max() <= c.min() + 1e-12 or c.max() <= a.min() + 1e-12
 
 
-def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach():
+@pytest.mark.parametrize("where", ["scattered", "clustered"])
+def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach(where):
     """SegmentIndex.clearance against a dense sampling of every vessel axis: exact (to the sampling's resolution)
-    wherever a wall is within reach, and above reach wherever none is; thick vessels sit in their own octaves."""
-    from liverstudy.trees.intersect import SegmentIndex
+    wherever a wall is within reach, and above reach wherever none is; thick vessels sit in their own octaves.
+    Points over the whole box, and points close together (as the spots of one relocation, queried at once)."""
+    from liverstudy.trees.intersect import CLUSTER_SPREAD, SegmentIndex
 
     rng = np.random.default_rng(21)
     x0 = rng.uniform(0, 8, (200, 3))
     x1 = x0 + rng.normal(size=(200, 3)) * 0.6
     radius = rng.uniform(0.01, 0.15, 200)
     radius[:3] = [1.4, 0.8, 0.45]
-    pts = rng.uniform(0, 8, (200, 3))
     reach = 0.35
-    got = SegmentIndex(x0, x1, radius).clearance(pts, reach)
+    index = SegmentIndex(x0, x1, radius)
+    if where == "scattered":
+        pts = rng.uniform(0, 8, (200, 3))
+    else:
+        pts = rng.uniform(3.2, 4.8, (200, 3))
+        assert np.linalg.norm(pts - 4.0, axis=1).max() < CLUSTER_SPREAD * (reach + index.h)
+    got = index.clearance(pts, reach)
     u = np.linspace(0.0, 1.0, 2001)
     axis = (x0[:, None] + u[None, :, None] * (x1 - x0)[:, None]).reshape(-1, 3)
     wall_r = np.repeat(radius, len(u))

@@ -9,9 +9,11 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 SCATTERED_RATIO = 8     # a KD-tree this many times smaller than the other is queried point by point
+CLUSTER_SPREAD = 4.0    # clearance queries within this many (reach + piece length) of their centre: one ball
 
 
 def segment_distance(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -284,20 +286,50 @@ class SegmentIndex:
         if len(points) == 0 or not self.groups:
             return out
         radius = self.radius if radius is None else radius
-        queries = cKDTree(points)
-        rows, segs = [], []
-        for piece_seg, kd, r_max in self.groups:
-            near = queries.sparse_distance_matrix(kd, reach + r_max + self.h, output_type="ndarray")
-            rows.append(near["i"])
-            segs.append(piece_seg[near["j"]])
-        rows, segs = np.concatenate(rows), np.concatenate(segs)
-        if skip is not None:
-            keep = ~skip[segs]
-            rows, segs = rows[keep], segs[keep]
-        np.minimum.at(out, rows, point_segment_distance(points[rows], self.x0[segs], self.x1[segs])
-                      - radius[segs])
+        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        spread = float(np.sqrt(np.max(np.einsum("ij,ij->i", points - centre, points - centre))))
+        segs = []
+        if spread <= CLUSTER_SPREAD * (reach + self.h):
+            # points close together (the spots of one relocation): the segments near all of them at once
+            for piece_seg, kd, r_max in self.groups:
+                near = kd.query_ball_point(centre, spread + reach + r_max + self.h, return_sorted=False)
+                segs.append(piece_seg[np.asarray(near, dtype=np.int64)])
+            segs = np.unique(np.concatenate(segs))
+            if skip is not None:
+                segs = segs[~skip[segs]]
+            _min_wall_distance(points, self.x0, self.x1, radius, segs, out)
+        else:
+            rows = []
+            queries = cKDTree(points)
+            for piece_seg, kd, r_max in self.groups:
+                near = queries.sparse_distance_matrix(kd, reach + r_max + self.h, output_type="ndarray")
+                rows.append(near["i"])
+                segs.append(piece_seg[near["j"]])
+            rows, segs = np.concatenate(rows), np.concatenate(segs)
+            if skip is not None:
+                keep = ~skip[segs]
+                rows, segs = rows[keep], segs[keep]
+            np.minimum.at(out, rows, point_segment_distance(points[rows], self.x0[segs], self.x1[segs])
+                          - radius[segs])
         out[out >= reach] = np.inf
         return out
+
+
+@njit(cache=True, nogil=True)
+def _min_wall_distance(points, x0, x1, radius, segs, out):
+    """out[i] = min(out[i], min over segments segs of (distance of points[i] from the axis - radius))."""
+    for i in range(len(points)):
+        best = out[i]
+        for j in segs:
+            d0, d1, d2 = x1[j, 0] - x0[j, 0], x1[j, 1] - x0[j, 1], x1[j, 2] - x0[j, 2]
+            e0, e1, e2 = points[i, 0] - x0[j, 0], points[i, 1] - x0[j, 1], points[i, 2] - x0[j, 2]
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            t = min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0) if dd > 0 else 0.0
+            f0, f1, f2 = e0 - t * d0, e1 - t * d1, e2 - t * d2
+            c = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - radius[j]
+            if c < best:
+                best = c
+        out[i] = best
 
 
 class OtherTrees:
