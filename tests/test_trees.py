@@ -722,6 +722,31 @@ def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search
     assert found == [1, 1, 2, 2, 3]
 
 
+def test_level_order_and_children_table_of_a_random_forest_follow_the_parent_array():
+    """The numba level order is levels() flattened (roots first, then children level by level in increasing
+    index order) and every row of the children table lists exactly the children of its node, ascending."""
+    from liverstudy.trees.annealing import children_table
+    from liverstudy.trees.forest import levels
+    from liverstudy.trees.hydraulics import _level_order
+
+    rng = np.random.default_rng(31)
+    n = 3000
+    perm = rng.permutation(n)                    # node ids shuffled, parents created before children
+    parent = np.full(n, -1)
+    for k in range(4, n):
+        parent[perm[k]] = perm[rng.integers(0, k)]
+    order, ptr = _level_order(parent)
+    lv = levels(parent)
+    assert len(lv) > 5 and np.array_equal(order, np.concatenate(lv))
+    assert np.array_equal(ptr, np.cumsum([0] + [len(nodes) for nodes in lv]))
+    table = children_table(parent)
+    for v in rng.choice(n, 200, replace=False):
+        kids = table[v][table[v] >= 0]
+        assert np.array_equal(kids, np.flatnonzero(parent == v))
+    parent[perm[10]], parent[perm[11]] = perm[11], perm[10]          # a cycle, cut off from the roots
+    assert _level_order(parent)[1][-1] < n
+
+
 def test_near_pairs_are_all_point_pairs_within_the_distance_by_brute_force():
     """Both ways of finding close pieces (point by point for a few scattered points against many, dual
     tree otherwise) give exactly the pairs a brute-force distance matrix gives."""

@@ -242,16 +242,25 @@ _NO_GRID = CellGrid((np.zeros(3), 1.0, np.zeros(3, np.int64), np.zeros(1, np.int
 
 
 def children_table(parent: np.ndarray) -> np.ndarray:
-    """(n, max_children) child indices, -1 padded."""
+    """(n, max_children) child indices in increasing order, -1 padded."""
+    return _children_table(np.asarray(parent, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _children_table(parent):
     n = len(parent)
-    nonroot = np.flatnonzero(parent >= 0)
-    counts = np.bincount(parent[nonroot], minlength=n)
-    width = max(int(counts.max()) if len(nonroot) else 1, 1)
+    count = np.zeros(n, np.int64)
+    for v in range(n):
+        if parent[v] >= 0:
+            count[parent[v]] += 1
+    width = max(count.max(), 1) if n else 1
     table = np.full((n, width), -1, dtype=np.int64)
-    order = nonroot[np.argsort(parent[nonroot], kind="stable")]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    slot = np.arange(len(order)) - starts[parent[order]]
-    table[parent[order], slot] = order
+    count[:] = 0
+    for v in range(n):
+        p = parent[v]
+        if p >= 0:
+            table[p, count[p]] = v
+            count[p] += 1
     return table
 
 

@@ -50,10 +50,14 @@ def _sign(kind: str) -> float:
 
 def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv) -> Hydraulics:
     """:func:`solve_hydraulics` with per-node root pressure, pressure drop and sign (of the node's tree)."""
-    lv = levels(parent) if lv is None else lv
     n = len(parent)
-    order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
-    ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
+    if lv is None:
+        order, ptr = _level_order(np.asarray(parent, np.int64))
+        if ptr[-1] != n:
+            raise ValueError(f"{n - ptr[-1]} nodes are not connected to a root (cycle?)")
+    else:
+        order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
+        ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
     seg = parent >= 0
     ell = np.zeros(n)
     ell[seg] = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
@@ -70,6 +74,45 @@ def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv
     flow[order], radius[order], pressure[order] = Q, r, p
     flow[~seg], radius[~seg] = np.nan, np.nan
     return Hydraulics(flow=flow, radius=radius, pressure=pressure)
+
+
+@njit(cache=True, nogil=True)
+def _level_order(parent):
+    """The nodes level by level as :func:`levels` orders them (roots ascending, then the children of each
+    level's nodes in turn, in increasing index order) and the level offsets ptr (ptr[-1] < n: some node
+    is not connected to a root)."""
+    n = len(parent)
+    start = np.zeros(n + 1, np.int64)
+    for v in range(n):
+        if parent[v] >= 0:
+            start[parent[v] + 1] += 1
+    for v in range(n):
+        start[v + 1] += start[v]
+    kids = np.empty(start[n], np.int64)
+    fill = start[:n].copy()
+    for v in range(n):
+        if parent[v] >= 0:
+            kids[fill[parent[v]]] = v
+            fill[parent[v]] += 1
+    order = np.empty(n, np.int64)
+    m = 0
+    for v in range(n):
+        if parent[v] < 0:
+            order[m] = v
+            m += 1
+    ptr = np.empty(n + 2, np.int64)
+    ptr[0], k, lo = 0, 0, 0
+    while m > lo:
+        k += 1
+        ptr[k] = m
+        hi = m
+        for j in range(lo, hi):
+            v = order[j]
+            for c in range(start[v], start[v + 1]):
+                order[m] = kids[c]
+                m += 1
+        lo = hi
+    return order, ptr[:k + 1].copy()
 
 
 @njit(cache=True, nogil=True)
