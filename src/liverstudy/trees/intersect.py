@@ -156,10 +156,34 @@ def _kept(nodes, x0, x1, then_nodes, then_x0, then_x1) -> tuple[np.ndarray, np.n
     """For the segments of an earlier snapshot (distal node ids ``then_nodes`` with their ends): their index
     among the current ``nodes`` (ascending) and whether they are still there with the same ends."""
     where = np.minimum(np.searchsorted(nodes, then_nodes), len(nodes) - 1)
-    same = nodes[where] == then_nodes
-    w = where[same]
-    same[same] = np.all(x0[w] == then_x0[same], axis=1) & np.all(x1[w] == then_x1[same], axis=1)
-    return where, same
+    return where, _same_ends(nodes, where, then_nodes, x0, x1, then_x0, then_x1)
+
+
+@njit(cache=True, nogil=True)
+def _same_node_ends(x, parent, nodes, then_x0, then_x1):
+    """Per snapshot segment j (distal node nodes[j]): it has a parent and both its ends are where they were."""
+    same = np.zeros(len(nodes), np.bool_)
+    for j in range(len(nodes)):
+        v = nodes[j]
+        p = parent[v]
+        if p < 0:
+            continue
+        same[j] = (x[p, 0] == then_x0[j, 0] and x[p, 1] == then_x0[j, 1] and x[p, 2] == then_x0[j, 2]
+                   and x[v, 0] == then_x1[j, 0] and x[v, 1] == then_x1[j, 1] and x[v, 2] == then_x1[j, 2])
+    return same
+
+
+@njit(cache=True, nogil=True)
+def _same_ends(nodes, where, then_nodes, x0, x1, then_x0, then_x1):
+    """Per snapshot segment j: nodes[where[j]] is its node and both its ends are where they were."""
+    same = np.zeros(len(where), np.bool_)
+    for j in range(len(where)):
+        w = where[j]
+        if nodes[w] != then_nodes[j]:
+            continue
+        same[j] = (x0[w, 0] == then_x0[j, 0] and x0[w, 1] == then_x0[j, 1] and x0[w, 2] == then_x0[j, 2]
+                   and x1[w, 0] == then_x1[j, 0] and x1[w, 1] == then_x1[j, 1] and x1[w, 2] == then_x1[j, 2])
+    return same
 
 
 class ChangedPairs:
@@ -349,22 +373,23 @@ class OtherTrees:
 
     def view(self, i: int, x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree: np.ndarray) -> "IndexView":
         segs = np.flatnonzero((parent >= 0) & (tree != i))
-        x0, x1 = x[parent[segs]], x[segs]
         base = self.bases.get(i)
         if base is not None:
             old, index = base
-            where, same = _kept(segs, x0, x1, old, index.x0, index.x1)
-            same[same] = radius[old[same]] <= index.bound[same]
+            where = np.minimum(np.searchsorted(segs, old), len(segs) - 1)
+            same = (segs[where] == old) & _same_node_ends(x, parent, old, index.x0, index.x1)
+            same &= radius[old] <= index.bound
             if len(segs) - same.sum() > self.rebuild * len(segs):
                 base = None
         if base is None:
-            index = SegmentIndex(x0, x1, radius[segs], bound=(1 + self.slack) * radius[segs])
+            index = SegmentIndex(x[parent[segs]], x[segs], radius[segs], bound=(1 + self.slack) * radius[segs])
             self.bases[i] = (segs, index)
             self.rebuilt += 1
             return IndexView(index, radius[segs], None, None)
         fresh = np.ones(len(segs), bool)
         fresh[where[same]] = False
-        delta = SegmentIndex(x0[fresh], x1[fresh], radius[segs[fresh]]) if fresh.any() else None
+        fresh = segs[fresh]
+        delta = SegmentIndex(x[parent[fresh]], x[fresh], radius[fresh]) if len(fresh) else None
         return IndexView(index, radius[old], ~same, delta)
 
 
