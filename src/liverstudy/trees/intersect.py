@@ -155,34 +155,24 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
 def _kept(nodes, x0, x1, then_nodes, then_x0, then_x1) -> tuple[np.ndarray, np.ndarray]:
     """For the segments of an earlier snapshot (distal node ids ``then_nodes`` with their ends): their index
     among the current ``nodes`` (ascending) and whether they are still there with the same ends."""
+    where, there = _position(nodes, then_nodes)
+    return where, there & _same_ends(where, where, x0, x1, then_x0, then_x1)
+
+
+def _position(nodes: np.ndarray, then_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of each of ``then_nodes`` among the ascending ``nodes`` (clipped), and whether it is there."""
     where = np.minimum(np.searchsorted(nodes, then_nodes), len(nodes) - 1)
-    return where, _same_ends(nodes, where, then_nodes, x0, x1, then_x0, then_x1)
+    return where, nodes[where] == then_nodes
 
 
 @njit(cache=True, nogil=True)
-def _same_node_ends(x, parent, nodes, then_x0, then_x1):
-    """Per snapshot segment j (distal node nodes[j]): it has a parent and both its ends are where they were."""
-    same = np.zeros(len(nodes), np.bool_)
-    for j in range(len(nodes)):
-        v = nodes[j]
-        p = parent[v]
-        if p < 0:
-            continue
-        same[j] = (x[p, 0] == then_x0[j, 0] and x[p, 1] == then_x0[j, 1] and x[p, 2] == then_x0[j, 2]
-                   and x[v, 0] == then_x1[j, 0] and x[v, 1] == then_x1[j, 1] and x[v, 2] == then_x1[j, 2])
-    return same
-
-
-@njit(cache=True, nogil=True)
-def _same_ends(nodes, where, then_nodes, x0, x1, then_x0, then_x1):
-    """Per snapshot segment j: nodes[where[j]] is its node and both its ends are where they were."""
-    same = np.zeros(len(where), np.bool_)
-    for j in range(len(where)):
-        w = where[j]
-        if nodes[w] != then_nodes[j]:
-            continue
-        same[j] = (x0[w, 0] == then_x0[j, 0] and x0[w, 1] == then_x0[j, 1] and x0[w, 2] == then_x0[j, 2]
-                   and x1[w, 0] == then_x1[j, 0] and x1[w, 1] == then_x1[j, 1] and x1[w, 2] == then_x1[j, 2])
+def _same_ends(i0, i1, x0, x1, then_x0, then_x1):
+    """Per snapshot segment j: x0[i0[j]] and x1[i1[j]] are where its ends then_x0[j], then_x1[j] were."""
+    same = np.zeros(len(i0), np.bool_)
+    for j in range(len(i0)):
+        a, b = i0[j], i1[j]
+        same[j] = (x0[a, 0] == then_x0[j, 0] and x0[a, 1] == then_x0[j, 1] and x0[a, 2] == then_x0[j, 2]
+                   and x1[b, 0] == then_x1[j, 0] and x1[b, 1] == then_x1[j, 1] and x1[b, 2] == then_x1[j, 2])
     return same
 
 
@@ -376,8 +366,8 @@ class OtherTrees:
         base = self.bases.get(i)
         if base is not None:
             old, index = base
-            where = np.minimum(np.searchsorted(segs, old), len(segs) - 1)
-            same = (segs[where] == old) & _same_node_ends(x, parent, old, index.x0, index.x1)
+            where, same = _position(segs, old)         # segments never lose their parent: parent[old] >= 0
+            same &= _same_ends(parent[old], old, x, x, index.x0, index.x1)
             same &= radius[old] <= index.bound
             if len(segs) - same.sum() > self.rebuild * len(segs):
                 base = None
