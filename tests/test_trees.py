@@ -747,6 +747,46 @@ def test_level_order_and_children_table_of_a_random_forest_follow_the_parent_arr
     assert _level_order(parent)[1][-1] < n
 
 
+def test_swap_paths_end_below_the_lowest_common_ancestor_found_from_the_ancestor_lists():
+    """The annealing's two walks up from the old parents stop just below their lowest common ancestor and
+    refuse a swap where one segment lies above the other: checked against ancestor lists from the parent
+    array, on a deep random tree and on one pair per kind."""
+    from liverstudy.trees.annealing import _paths_to_lca
+
+    rng = np.random.default_rng(8)
+    n = 2000
+    parent = np.full(n, -1)
+    for k in range(1, n):
+        parent[k] = rng.integers(max(0, k - 30), k)          # deep: ~150 levels
+    parent = np.asarray(parent, np.int64)
+
+    def up(w):
+        out = []
+        while w >= 0:
+            out.append(w)
+            w = parent[w]
+        return out
+
+    mark = np.zeros(n, np.int64)
+    path1, path2 = np.empty(n, np.int64), np.empty(n, np.int64)
+    pairs = [tuple(rng.integers(1, n, 2)) for _ in range(3000)] + [(up(500)[5], 500), (500, up(500)[5])]
+    kinds = set()
+    for stamp, (u, v) in enumerate(pairs, start=1):
+        pu, pv = parent[u], parent[v]
+        if u == v or pu == pv:
+            continue
+        n1, n2 = _paths_to_lca(parent, mark, stamp, pu, pv, u, v, path1, path2)
+        a, b = up(pu), up(pv)
+        if v in a or u in b:
+            kinds.add("refused")
+            assert (n1, n2) == (-1, -1)
+            continue
+        lca = next(w for w in a if w in set(b))
+        kinds.add("lca is a parent" if lca in (pu, pv) else "lca above both")
+        assert path1[:n1].tolist() == a[:a.index(lca)] and path2[:n2].tolist() == b[:b.index(lca)]
+    assert kinds == {"refused", "lca is a parent", "lca above both"}
+
+
 def test_near_pairs_are_all_point_pairs_within_the_distance_by_brute_force():
     """Both ways of finding close pieces (point by point for a few scattered points against many, dual
     tree otherwise) give exactly the pairs a brute-force distance matrix gives."""

@@ -87,10 +87,10 @@ def _replace_child(children, p, old, new):
 
 
 @njit(cache=True, nogil=True)
-def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
+def _swap(parent, children, nterm, p23, pow23, u, v, a, b, path1, n1, path2, n2, d):
     """u moves under b, v under a; terminal counts change by +d on path1 and -d on path2.
 
-    (u, v, pu, pv, d) applies a swap, (u, v, pv, pu, -d) undoes it.
+    (u, v, pu, pv, d) applies a swap, (u, v, pv, pu, -d) undoes it. pow23[k] = k^(2/3).
     """
     parent[u] = b
     parent[v] = a
@@ -99,11 +99,47 @@ def _swap(parent, children, nterm, p23, u, v, a, b, path1, n1, path2, n2, d):
     for i in range(n1):
         w = path1[i]
         nterm[w] += d
-        p23[w] = nterm[w] ** (2.0 / 3.0)
+        p23[w] = pow23[nterm[w]]
     for i in range(n2):
         w = path2[i]
         nterm[w] -= d
-        p23[w] = nterm[w] ** (2.0 / 3.0)
+        p23[w] = pow23[nterm[w]]
+
+
+@njit(cache=True, nogil=True)
+def _paths_to_lca(parent, mark, stamp, pu, pv, u, v, path1, path2):
+    """The nodes from pu and from pv up to their lowest common ancestor (excluded): (n1, n2) in path1, path2.
+
+    Both walks go up in turns and stop where one meets the other's marks (``stamp`` is new per call),
+    so only the nodes below the ancestor are visited. (-1, -1) if v is above u or u above v: neither
+    can be above the ancestor, which is pv or above, so each shows on its own side's walk.
+    """
+    side_a, side_b = 2 * stamp, 2 * stamp + 1
+    a, b, n1, n2 = pu, pv, 0, 0
+    while a >= 0 or b >= 0:
+        if a >= 0:
+            if mark[a] == side_b:          # a is the ancestor: the walk from pv may have gone past it
+                for i in range(n2):
+                    if path2[i] == a:
+                        return n1, i
+            if a == v:
+                return -1, -1
+            mark[a] = side_a
+            path1[n1] = a
+            n1 += 1
+            a = parent[a]
+        if b >= 0:
+            if mark[b] == side_a:
+                for i in range(n1):
+                    if path1[i] == b:
+                        return i, n2
+            if b == u:
+                return -1, -1
+            mark[b] = side_b
+            path2[n2] = b
+            n2 += 1
+            b = parent[b]
+    return -1, -1
 
 
 @njit(cache=True, nogil=True)
@@ -128,6 +164,9 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
     mark = np.zeros(n, dtype=np.int64)
     seen = np.zeros(n, dtype=np.int64)
     stamp = 0
+    pow23 = np.empty(nterm.max() + 1)
+    for i in range(len(pow23)):
+        pow23[i] = i ** (2.0 / 3.0)
     p23 = np.empty(n)
     for i in range(n):
         p23[i] = nterm[i] ** (2.0 / 3.0)
@@ -153,35 +192,9 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
         if pu == pv:
             continue
         stamp += 1
-        w = pu
-        bad = False
-        n1 = 0
-        while w >= 0:          # pu and its ancestors; v among them: v is above u
-            if w == v:
-                bad = True
-                break
-            mark[w] = stamp
-            path1[n1] = w
-            n1 += 1
-            w = parent[w]
-        if bad:
+        n1, n2 = _paths_to_lca(parent, mark, stamp, pu, pv, u, v, path1, path2)
+        if n1 < 0:
             continue
-        w = pv
-        n2 = 0
-        while mark[w] != stamp:   # up from pv to the lowest common ancestor; u on it: u is above v
-            if w == u:
-                bad = True
-                break
-            path2[n2] = w
-            n2 += 1
-            w = parent[w]
-        if bad:
-            continue
-        lca = w
-        for i in range(n1):
-            if path1[i] == lca:
-                n1 = i
-                break
         valid += 1
         # the segments whose flow or length can change
         m = 0
@@ -213,7 +226,7 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
         f_old = _cost(x, parent, p23, aff, mm)
         # tentative swap
         d1 = nterm[v] - nterm[u]
-        _swap(parent, children, nterm, p23, u, v, pu, pv, path1, n1, path2, n2, d1)
+        _swap(parent, children, nterm, p23, pow23, u, v, pu, pv, path1, n1, path2, n2, d1)
         for q in range(3):
             old_pu[q] = x[pu, q]
             old_pv[q] = x[pv, q]
@@ -232,7 +245,7 @@ def _anneal(x, parent, children, nterm, free, cand, scale, n_swaps, t_start, t_e
         for q in range(3):
             x[pu, q] = old_pu[q]
             x[pv, q] = old_pv[q]
-        _swap(parent, children, nterm, p23, u, v, pv, pu, path1, n1, path2, n2, -d1)
+        _swap(parent, children, nterm, p23, pow23, u, v, pv, pu, path1, n1, path2, n2, -d1)
     return valid, accepted, total
 
 
