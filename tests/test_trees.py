@@ -602,7 +602,7 @@ def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach(where
     """SegmentIndex.clearance against a dense sampling of every vessel axis: exact (to the sampling's resolution)
     wherever a wall is within reach, and above reach wherever none is; thick vessels sit in their own octaves.
     Points over the whole box, and points close together (as the spots of one relocation, queried at once)."""
-    from liverstudy.trees.intersect import CLUSTER_SPREAD, SegmentIndex
+    from liverstudy.trees.intersect import SegmentIndex
 
     rng = np.random.default_rng(21)
     x0 = rng.uniform(0, 8, (200, 3))
@@ -615,7 +615,6 @@ def test_clearance_is_the_distance_to_the_nearest_vessel_wall_within_reach(where
         pts = rng.uniform(0, 8, (200, 3))
     else:
         pts = rng.uniform(3.2, 4.8, (200, 3))
-        assert np.linalg.norm(pts - 4.0, axis=1).max() < CLUSTER_SPREAD * (reach + index.h)
     got = index.clearance(pts, reach)
     u = np.linspace(0.0, 1.0, 2001)
     axis = (x0[:, None] + u[None, :, None] * (x1 - x0)[:, None]).reshape(-1, 3)
@@ -787,22 +786,26 @@ def test_swap_paths_end_below_the_lowest_common_ancestor_found_from_the_ancestor
     assert kinds == {"refused", "lca is a parent", "lca above both"}
 
 
-def test_near_pairs_are_all_point_pairs_within_the_distance_by_brute_force():
-    """Both ways of finding close pieces (point by point for a few scattered points against many, dual
-    tree otherwise) give exactly the pairs a brute-force distance matrix gives."""
-    from scipy.spatial import cKDTree
-
-    from liverstudy.trees.intersect import SCATTERED_RATIO, _near_pairs
+def test_grid_pairs_are_all_point_pairs_within_the_distance_by_brute_force():
+    """The grid broad phase gives exactly the pairs a brute-force distance matrix gives: points over a box, a
+    flat (planar) set whose grid is coarsened, one lone point, and queries outside the grid."""
+    from liverstudy.trees.piece_grid import build_grid, pairs_within
 
     rng = np.random.default_rng(12)
-    big = rng.uniform(0, 10, (3000, 3))
-    for n_small in (3000 // (4 * SCATTERED_RATIO), 3000 // 2):          # scattered few, then many
-        small = rng.uniform(0, 10, (n_small, 3))
-        i, j = _near_pairs(cKDTree(small), cKDTree(big), 0.83)
-        d = np.linalg.norm(small[:, None] - big[None], axis=2)
-        want = set(zip(*np.nonzero(d <= 0.83)))
-        assert len(want) > 20 and len(set(zip(i.tolist(), j.tolist()))) == len(i)
-        assert set(zip(i.tolist(), j.tolist())) == want
+    cases = {"box": rng.uniform(0, 10, (3000, 3)),
+             "plane": np.pad(rng.uniform(0, 10, (3000, 2)), ((0, 0), (0, 1))),
+             "one point": np.array([[4.0, 5.0, 6.0]])}
+    for name, points in cases.items():
+        grid = build_grid(points, 0.37)
+        assert np.prod(grid.dims) <= 4 * len(points) + 64, name
+        queries = np.vstack([rng.uniform(-1, 11, (700, 3)) * [1, 1, 0 if name == "plane" else 1], points[:1]])
+        for r in (0.2, 0.83, 2.9):
+            i, j = pairs_within(queries, grid, r)
+            d = np.linalg.norm(queries[:, None] - points[None], axis=2)
+            want = set(zip(*np.nonzero(d <= r)))
+            assert len(want) > (0 if name == "one point" else 20), name
+            assert len(set(zip(i.tolist(), j.tolist()))) == len(i) and set(zip(i.tolist(), j.tolist())) == want
+            assert np.all(np.diff(i) >= 0)
 
 
 def test_statistics_of_a_hand_built_tree_with_two_bifurcations():

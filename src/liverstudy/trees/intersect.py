@@ -1,19 +1,16 @@
-"""Exact segment-segment distances between trees, with a KD-tree broad phase.
+"""Exact segment-segment distances between trees, with a grid broad phase (:mod:`.piece_grid`).
 
 Two vessels a, b of different trees intersect when the distance between their axes is
 at most r_a + r_b + epsilon (docs/design.md, "Non-intersection").
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
-SCATTERED_RATIO = 8     # a KD-tree this many times smaller than the other is queried point by point
-CLUSTER_SPREAD = 4.0    # clearance queries within this many (reach + piece length) of their centre: one ball
+from .piece_grid import build_grid, pairs_within
 
 
 def segment_distance(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -82,8 +79,8 @@ def _radius_bins(r: np.ndarray) -> np.ndarray:
     return np.minimum(np.floor(np.log2(r_max / np.maximum(r, 1e-300 * r_max))), 12).astype(np.int64)
 
 
-def _grouped(piece_seg, mid, piece_r, piece_tree, mask=None) -> dict:
-    """Pieces by (tree, radius octave): (their indices, KD-tree of their midpoints, largest radius)."""
+def _grouped(piece_seg, mid, piece_r, piece_tree, h, mask=None) -> dict:
+    """Pieces by (tree, radius octave): (their indices, grid of their midpoints, largest radius)."""
     idx = np.flatnonzero(mask) if mask is not None else np.arange(len(piece_seg))
     bins = _radius_bins(piece_r) if len(piece_r) else piece_seg
     code = piece_tree[idx] * 64 + bins[idx]
@@ -93,7 +90,7 @@ def _grouped(piece_seg, mid, piece_r, piece_tree, mask=None) -> dict:
     groups = {}
     for part in np.split(idx, starts[1:]) if len(idx) else []:
         key = (int(piece_tree[part[0]]), int(bins[part[0]]))
-        groups[key] = (part, cKDTree(mid[part]), float(piece_r[part].max()))
+        groups[key] = (part, build_grid(mid[part], h), float(piece_r[part].max()))
     return groups
 
 
@@ -104,28 +101,13 @@ def _group_pairs(left: dict, right: dict, reach: float, wanted) -> tuple[list, l
         for kb in sorted(right):
             if not wanted(ka, kb):
                 continue
-            ia, kda, ra = left[ka]
-            ib, kdb, rb = right[kb]
-            i, j = _near_pairs(kda, kdb, reach + ra + rb)
+            ia, ga, ra = left[ka]
+            ib, gb, rb = right[kb]
+            i, j = pairs_within(ga.points, gb, reach + ra + rb)
             if len(i):
                 out_i.append(ia[i])
                 out_j.append(ib[j])
     return out_i, out_j
-
-
-def _near_pairs(kda: cKDTree, kdb: cKDTree, r: float) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i, j) of the points of kda and kdb within distance r of each other.
-
-    A few points scattered over a large tree are looked up one by one: the dual-tree search
-    visits most of the large tree when the small one's box spans it.
-    """
-    if kda.n * SCATTERED_RATIO < kdb.n:
-        near = kdb.query_ball_point(kda.data, r, return_sorted=False)
-        lens = np.fromiter(map(len, near), np.int64, count=len(near))
-        j = np.fromiter(itertools.chain.from_iterable(near), np.int64, count=int(lens.sum()))
-        return np.repeat(np.arange(kda.n), lens), j
-    pairs = kda.sparse_distance_matrix(kdb, r, output_type="ndarray")
-    return pairs["i"], pairs["j"]
 
 
 def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.ndarray, np.ndarray]:
@@ -141,11 +123,11 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
     h = max(float(np.median(ell)), 1e-9)
     piece_seg, mid = _pieces(x0, x1, h)
     args = (piece_seg, mid, radius[piece_seg], tree[piece_seg])
-    everything = _grouped(*args)
+    everything = _grouped(*args, h)
     if changed is None:
         left, wanted = everything, lambda ka, kb: kb[0] > ka[0]
     else:
-        left, wanted = _grouped(*args, changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
+        left, wanted = _grouped(*args, h, changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
     out_i, out_j = _group_pairs(left, everything, h + epsilon, wanted)
     if not out_i:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -201,7 +183,7 @@ class ChangedPairs:
             piece_seg, mid = _pieces(x0, x1, h)
             b = self.base = {"nodes": nodes.copy(), "x0": x0.copy(), "x1": x1.copy(), "radius": radius.copy(),
                              "h": h, "piece_seg": piece_seg,
-                             "groups": _grouped(piece_seg, mid, radius[piece_seg], tree[piece_seg])}
+                             "groups": _grouped(piece_seg, mid, radius[piece_seg], tree[piece_seg], h)}
             self.rebuilt += 1
             where, same = np.arange(len(nodes)), np.ones(len(nodes), bool)
         unchanged = np.zeros(len(nodes), bool)          # per current segment: as when the base was indexed
@@ -211,9 +193,9 @@ class ChangedPairs:
         piece_seg, mid = _pieces(x0[fresh], x1[fresh], h)
         piece_seg = fresh[piece_seg]
         args = (piece_seg, mid, radius[piece_seg], tree[piece_seg])
-        left = _grouped(*args, changed[piece_seg])
+        left = _grouped(*args, h, changed[piece_seg])
         other_tree = lambda ka, kb: kb[0] != ka[0]      # noqa: E731
-        li, lj = _group_pairs(left, _grouped(*args), h + epsilon, other_tree)
+        li, lj = _group_pairs(left, _grouped(*args, h), h + epsilon, other_tree)
         bi, bj = _group_pairs(left, b["groups"], h + epsilon, other_tree)
         i = [piece_seg[k] for k in li]
         j = [piece_seg[k] for k in lj]
@@ -271,23 +253,34 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
 
 
 class SegmentIndex:
-    """KD-trees over the pieces of a set of segments, per radius octave, for clearance queries.
+    """Grids over the pieces of a set of segments, one per radius octave, for clearance queries.
 
     ``bound`` >= ``radius`` (default: the radii) is the largest radius a query may later give a segment.
+    A query visits the cells within reach + the octave's largest radius + one piece length of each point
+    (:mod:`.piece_grid`), all octaves in one numba pass.
     """
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray, bound: np.ndarray | None = None):
-        self.x0, self.x1, self.radius = x0, x1, radius
-        self.bound = bound = radius if bound is None else bound
+        self.x0, self.x1 = np.ascontiguousarray(x0, float), np.ascontiguousarray(x1, float)
+        self.radius = np.asarray(radius, float)
+        self.bound = bound = self.radius if bound is None else bound
         ell = np.linalg.norm(x1 - x0, axis=1)
         self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
-        piece_seg, mid = _pieces(x0, x1, self.h)
-        # octaves below 1/16 of the largest radius share one KD-tree (one query each)
+        piece_seg, mid = _pieces(self.x0, self.x1, self.h)
+        # octaves below 1/16 of the largest radius share one grid
         bins = np.minimum(_radius_bins(bound[piece_seg]), 4) if len(piece_seg) else piece_seg
-        self.groups = []
-        for b in np.unique(bins):
-            idx = np.flatnonzero(bins == b)
-            self.groups.append((piece_seg[idx], cKDTree(mid[idx]), float(bound[piece_seg[idx]].max())))
+        groups = [np.flatnonzero(bins == b) for b in np.unique(bins)]
+        grids = [build_grid(mid[idx], self.h) for idx in groups]
+        self.n_groups = len(grids)
+        self.lo = np.array([g.lo for g in grids]).reshape(-1, 3)
+        self.cell = np.array([g.cell for g in grids], float)
+        self.dims = np.array([g.dims for g in grids], np.int64).reshape(-1, 3)
+        self.r_max = np.array([bound[piece_seg[idx]].max() for idx in groups], float)
+        piece_off = np.cumsum([0] + [g.n for g in grids])
+        self.cell_off = np.cumsum([0] + [len(g.start) for g in grids]).astype(np.int64)
+        self.start = np.concatenate([g.start + off for g, off in zip(grids, piece_off)] + [np.zeros(0, np.int64)])
+        self.seg = np.concatenate([piece_seg[idx][g.order] for idx, g in zip(groups, grids)]
+                                  + [np.zeros(0, np.int64)])
 
     def clearance(self, points: np.ndarray, reach: float, radius: np.ndarray | None = None,
                   skip: np.ndarray | None = None) -> np.ndarray:
@@ -297,52 +290,52 @@ class SegmentIndex:
         ``skip``: a mask of segments left out.
         """
         out = np.full(len(points), np.inf)
-        if len(points) == 0 or not self.groups:
+        if len(points) == 0 or self.n_groups == 0:
             return out
-        radius = self.radius if radius is None else radius
-        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
-        spread = float(np.sqrt(np.max(np.einsum("ij,ij->i", points - centre, points - centre))))
-        segs = []
-        if spread <= CLUSTER_SPREAD * (reach + self.h):
-            # points close together (the spots of one relocation): the segments near all of them at once
-            for piece_seg, kd, r_max in self.groups:
-                near = kd.query_ball_point(centre, spread + reach + r_max + self.h, return_sorted=False)
-                segs.append(piece_seg[np.asarray(near, dtype=np.int64)])
-            segs = np.unique(np.concatenate(segs))
-            if skip is not None:
-                segs = segs[~skip[segs]]
-            _min_wall_distance(points, self.x0, self.x1, radius, segs, out)
-        else:
-            rows = []
-            queries = cKDTree(points)
-            for piece_seg, kd, r_max in self.groups:
-                near = queries.sparse_distance_matrix(kd, reach + r_max + self.h, output_type="ndarray")
-                rows.append(near["i"])
-                segs.append(piece_seg[near["j"]])
-            rows, segs = np.concatenate(rows), np.concatenate(segs)
-            if skip is not None:
-                keep = ~skip[segs]
-                rows, segs = rows[keep], segs[keep]
-            np.minimum.at(out, rows, point_segment_distance(points[rows], self.x0[segs], self.x1[segs])
-                          - radius[segs])
+        radius = self.radius if radius is None else np.asarray(radius, float)
+        has_skip = skip is not None
+        _grid_clearance(np.ascontiguousarray(points, float), float(reach), self.x0, self.x1, radius,
+                        skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell, self.dims,
+                        self.r_max, self.h, self.cell_off, self.start, self.seg, out)
         out[out >= reach] = np.inf
         return out
 
 
 @njit(cache=True, nogil=True)
-def _min_wall_distance(points, x0, x1, radius, segs, out):
-    """out[i] = min(out[i], min over segments segs of (distance of points[i] from the axis - radius))."""
+def _wall_distance(p0, p1, p2, x0, x1, radius, j):
+    """Distance of the point (p0, p1, p2) from the axis of segment j, minus its radius."""
+    d0, d1, d2 = x1[j, 0] - x0[j, 0], x1[j, 1] - x0[j, 1], x1[j, 2] - x0[j, 2]
+    e0, e1, e2 = p0 - x0[j, 0], p1 - x0[j, 1], p2 - x0[j, 2]
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    t = min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0) if dd > 0 else 0.0
+    f0, f1, f2 = e0 - t * d0, e1 - t * d1, e2 - t * d2
+    return np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - radius[j]
+
+
+@njit(cache=True, nogil=True)
+def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
+                    seg, out):
+    """out[i] = min(out[i], wall distance of points[i] from every segment with a piece in the cells near it)."""
+    lower = np.empty(3, np.int64)
+    upper = np.empty(3, np.int64)
     for i in range(len(points)):
         best = out[i]
-        for j in segs:
-            d0, d1, d2 = x1[j, 0] - x0[j, 0], x1[j, 1] - x0[j, 1], x1[j, 2] - x0[j, 2]
-            e0, e1, e2 = points[i, 0] - x0[j, 0], points[i, 1] - x0[j, 1], points[i, 2] - x0[j, 2]
-            dd = d0 * d0 + d1 * d1 + d2 * d2
-            t = min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0) if dd > 0 else 0.0
-            f0, f1, f2 = e0 - t * d0, e1 - t * d1, e2 - t * d2
-            c = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - radius[j]
-            if c < best:
-                best = c
+        for g in range(len(cell)):
+            big = reach + r_max[g] + h
+            for a in range(3):
+                lower[a] = max(0, int(np.floor((points[i, a] - big - lo[g, a]) / cell[g])))
+                upper[a] = min(dims[g, a] - 1, int(np.floor((points[i, a] + big - lo[g, a]) / cell[g])))
+            for kz in range(lower[2], upper[2] + 1):
+                for ky in range(lower[1], upper[1] + 1):
+                    row = cell_off[g] + dims[g, 0] * (ky + dims[g, 1] * kz)
+                    for c in range(row + lower[0], row + upper[0] + 1):
+                        for k in range(start[c], start[c + 1]):
+                            j = seg[k]
+                            if has_skip and skip[j]:
+                                continue
+                            d = _wall_distance(points[i, 0], points[i, 1], points[i, 2], x0, x1, radius, j)
+                            if d < best:
+                                best = d
         out[i] = best
 
 
@@ -398,12 +391,3 @@ class IndexView:
         if self.delta is not None:
             out = np.minimum(out, self.delta.clearance(points, reach))
         return out
-
-
-def point_segment_distance(p: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
-    """Distance of points p (m, 3) from segments x0-x1 (m, 3)."""
-    d = x1 - x0
-    dd = np.einsum("ij,ij->i", d, d)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(dd > 0, np.clip(np.einsum("ij,ij->i", p - x0, d) / dd, 0.0, 1.0), 0.0)
-    return np.linalg.norm(p - x0 - t[:, None] * d, axis=1)
