@@ -59,21 +59,37 @@ def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv
         order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
         ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
     seg = parent >= 0
-    ell = np.zeros(n)
-    ell[seg] = np.linalg.norm(x[seg] - x[parent[seg]], axis=1)
     # the kernel runs in level order (node order[j] at j), so that it reads its arrays in sequence;
     # nodes left out of the levels keep their terminal flow, radius 0 and pressure 0
-    at = np.full(n, -1, np.int64)
-    at[order] = np.arange(len(order))
-    up = parent[order]
-    up = np.where(up >= 0, at[np.maximum(up, 0)], -1)
+    up, ell = _in_level_order(np.asarray(order, np.int64), np.asarray(parent, np.int64),
+                              np.ascontiguousarray(x, float))
     terminal_flow = np.asarray(terminal_flow, float)
-    Q, r, p = _hydraulics_kernel(ptr, up, ell[order], terminal_flow[order], 8.0 * eta / math.pi,
+    Q, r, p = _hydraulics_kernel(ptr, up, ell, terminal_flow[order], 8.0 * eta / math.pi,
                                  root_pressure[order], pressure_drop[order], sign[order])
     flow, radius, pressure = terminal_flow.copy(), np.zeros(n), np.zeros(n)
     flow[order], radius[order], pressure[order] = Q, r, p
     flow[~seg], radius[~seg] = np.nan, np.nan
     return Hydraulics(flow=flow, radius=radius, pressure=pressure)
+
+
+@njit(cache=True, nogil=True)
+def _in_level_order(order, parent, x):
+    """Per position j of the level order: the position of node order[j]'s parent (-1: a root) and the
+    length of its segment (0 on roots)."""
+    n = len(parent)
+    at = np.full(n, -1, np.int64)
+    for j in range(len(order)):
+        at[order[j]] = j
+    up = np.full(len(order), -1, np.int64)
+    ell = np.zeros(len(order))
+    for j in range(len(order)):
+        v = order[j]
+        p = parent[v]
+        if p >= 0:
+            up[j] = at[p]
+            d0, d1, d2 = x[v, 0] - x[p, 0], x[v, 1] - x[p, 1], x[v, 2] - x[p, 2]
+            ell[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return up, ell
 
 
 @njit(cache=True, nogil=True)
