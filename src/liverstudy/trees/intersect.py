@@ -256,7 +256,7 @@ class SegmentIndex:
     """Grids over the pieces of a set of segments, one per radius octave, for clearance queries.
 
     ``bound`` >= ``radius`` (default: the radii) is the largest radius a query may later give a segment.
-    A query visits the cells within reach + the octave's largest radius + one piece length of each point
+    A query visits the cells within reach + the octave's largest radius + half a piece length of each point
     (:mod:`.piece_grid`), all octaves in one numba pass.
     """
 
@@ -321,7 +321,7 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
     for i in range(len(points)):
         best = out[i]
         for g in range(len(cell)):
-            big = reach + r_max[g] + h
+            big = (reach + r_max[g] + 0.5 * h) * (1 + 1e-9)    # a piece's midpoint: within h / 2 of its points
             for a in range(3):
                 lower[a] = max(0, int(np.floor((points[i, a] - big - lo[g, a]) / cell[g])))
                 upper[a] = min(dims[g, a] - 1, int(np.floor((points[i, a] + big - lo[g, a]) / cell[g])))
