@@ -683,6 +683,19 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
     assert others.rebuilt == 4                                      # half of them moved: built again
 
 
+def test_position_of_earlier_nodes_among_the_current_ones():
+    """Where the segments of a snapshot are now: new nodes appended after them (no search), or some gone."""
+    from liverstudy.trees.intersect import _position
+
+    then = np.array([2, 3, 7, 9, 12])
+    where, there = _position(np.array([2, 3, 7, 9, 12, 20, 21]), then)
+    assert where.tolist() == [0, 1, 2, 3, 4] and there.all()
+    now = np.array([2, 7, 8, 9, 15])
+    where, there = _position(now, then)
+    assert there.tolist() == [True, False, True, True, False]
+    assert np.array_equal(now[where[there]], then[there])
+
+
 def test_changed_pairs_kept_between_rounds_find_the_violations_of_a_fresh_search():
     """find_violations of the changed segments with ChangedPairs (the others' pieces indexed once) against
     the search from scratch, over rounds of moves, radius changes and splits and one rebuild: the same pairs,

@@ -46,21 +46,20 @@ def _smoothed_length(x, u, v, delta):
 
 
 @njit(cache=True, nogil=True)
-def _mm_iteration(x, parent, w, fixed, order, delta):
+def _mm_iteration(x, parent, w, fixed, order, delta, rank, k, D, N, a, b):
     """One majorisation-minimisation step in place; returns the smoothed f after it.
 
     ``order``: the non-root nodes, deepest level first. Upward elimination writes
     x_v = a_v x_parent(v) + b_v for free v; the downward sweep then sets the positions.
+    f is summed over the nodes rank[0], rank[1], ... (the caller's numbering). k, D, N, a, b: work arrays.
     """
     n = len(parent)
-    k = np.zeros(n)
-    D = np.zeros(n)
-    N = np.zeros((n, 3))
-    a = np.zeros(n)
-    b = np.zeros((n, 3))
     for v in range(n):
-        if parent[v] >= 0:
-            k[v] = w[v] / _smoothed_length(x, v, parent[v], delta)
+        k[v] = w[v] / _smoothed_length(x, v, parent[v], delta) if parent[v] >= 0 else 0.0
+        a[v] = 0.0
+        for c in range(3):
+            N[v, c] = 0.0
+            b[v, c] = 0.0
         if fixed[v]:
             D[v] = 1.0
             for c in range(3):
@@ -82,7 +81,8 @@ def _mm_iteration(x, parent, w, fixed, order, delta):
             for c in range(3):
                 x[v, c] = a[v] * x[parent[v], c] + b[v, c]
     f = 0.0
-    for v in range(n):
+    for i in range(n):
+        v = rank[i]
         if parent[v] >= 0:
             f += w[v] * _smoothed_length(x, v, parent[v], delta)
     return f
@@ -97,20 +97,32 @@ def optimize_geometry(x: np.ndarray, parent: np.ndarray, w: np.ndarray, fixed: n
     ending in each node; fixed (n,) bool (roots and terminals). Stops when the relative
     decrease of the smoothed f over one iteration is below ``tol``.
     """
-    x = np.array(x, dtype=float, copy=True)
     lv = levels(parent) if lv is None else lv
-    fixed = np.asarray(fixed, bool) | (parent < 0)
-    order = np.concatenate([np.asarray(nodes, dtype=np.int64) for nodes in lv[:0:-1]] or
-                           [np.zeros(0, np.int64)])
     parent = np.asarray(parent, dtype=np.int64)
     w = np.asarray(w, dtype=float)
+    fixed = np.asarray(fixed, bool) | (parent < 0)
     f0 = f_prev = weighted_length(x, parent, w, min_length)
+    # the iterations run on the nodes numbered level by level (a level's parents are then the previous
+    # level's nodes, in sequence); every sum runs in the same order as in the caller's numbering
+    bfs = np.concatenate([np.asarray(nodes, dtype=np.int64) for nodes in lv])       # new number -> node
+    rank = np.empty(len(parent), np.int64)
+    rank[bfs] = np.arange(len(bfs))
+    sizes = [len(nodes) for nodes in lv]
+    ptr = np.cumsum([0] + sizes)
+    order = np.concatenate([np.arange(ptr[k], ptr[k + 1]) for k in range(len(lv) - 1, 0, -1)] or
+                           [np.zeros(0, np.int64)])
+    xs = np.array(x, dtype=float)[bfs]
+    ps = np.where(parent[bfs] >= 0, rank[np.maximum(parent[bfs], 0)], -1)
+    ws, fs = w[bfs], fixed[bfs]
+    n = len(parent)
+    work = np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3))
     rel, it, converged = np.inf, 0, False
     for it in range(1, max_iter + 1):
-        f = _mm_iteration(x, parent, w, fixed, order, float(min_length))
+        f = _mm_iteration(xs, ps, ws, fs, order, float(min_length), rank, *work)
         rel = (f_prev - f) / max(abs(f_prev), 1e-300)
         f_prev = f
         if rel < tol:
             converged = True
             break
+    x = xs[rank]
     return GeometryResult(x, f0, f_prev, it, converged, float(rel))

@@ -142,7 +142,12 @@ def _kept(nodes, x0, x1, then_nodes, then_x0, then_x1) -> tuple[np.ndarray, np.n
 
 
 def _position(nodes: np.ndarray, then_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of each of ``then_nodes`` among the ascending ``nodes`` (clipped), and whether it is there."""
+    """Index of each of ``then_nodes`` among the ascending ``nodes`` (clipped), and whether it is there.
+
+    Usually the same nodes with new ones after them (a repair appends its excursion nodes): no search then.
+    """
+    if len(then_nodes) <= len(nodes) and np.array_equal(nodes[:len(then_nodes)], then_nodes):
+        return np.arange(len(then_nodes)), np.ones(len(then_nodes), bool)
     where = np.minimum(np.searchsorted(nodes, then_nodes), len(nodes) - 1)
     return where, nodes[where] == then_nodes
 
