@@ -484,6 +484,8 @@ def test_solve_hydraulics_gives_a_flowless_branch_no_radius_and_its_parent_s_pre
     assert h.radius[3:].tolist() == [0.0, 0.0, 0.0] and h.pressure[3:].tolist() == [h.pressure[1]] * 3
     with pytest.raises(ValueError, match="unknown tree kind 'artery'"):
         solve_hydraulics(X4, parent, q, ETA, 0.9, 0.25, "artery")
+    with pytest.raises(ValueError, match=r"positions must be an \(n, 3\) array .*\(4, 2\)"):
+        solve_hydraulics(X4[:, :2], parent, q, ETA, 0.9, 0.25, "supply")
 
 
 def test_forest_hydraulics_shares_the_flow_among_the_active_terminals_of_each_tree():

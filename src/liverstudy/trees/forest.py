@@ -12,6 +12,14 @@ import numpy as np
 KINDS = ("supply", "drain")
 
 
+def as_xyz(points, what: str = "positions") -> np.ndarray:
+    """``points`` as a contiguous float (n, 3) array; the numba kernels read three coordinates per point."""
+    points = np.ascontiguousarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{what} must be an (n, 3) array of x, y, z (got shape {points.shape})")
+    return points
+
+
 @dataclass(frozen=True)
 class TreeInfo:
     """Per-tree parameters (config ``trees.networks.<name>``) and results."""

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .forest import levels
+from .forest import as_xyz, levels
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,7 @@ def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv
     seg = parent >= 0
     # the kernel runs in level order (node order[j] at j), so that it reads its arrays in sequence;
     # nodes left out of the levels keep their terminal flow, radius 0 and pressure 0
-    up, ell = _in_level_order(np.asarray(order, np.int64), np.asarray(parent, np.int64),
-                              np.ascontiguousarray(x, float))
+    up, ell = _in_level_order(np.asarray(order, np.int64), np.asarray(parent, np.int64), as_xyz(x))
     terminal_flow = np.asarray(terminal_flow, float)
     Q, r, p = _hydraulics_kernel(ptr, up, ell, terminal_flow[order], 8.0 * eta / math.pi,
                                  root_pressure[order], pressure_drop[order], sign[order])

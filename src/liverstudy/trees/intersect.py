@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .forest import as_xyz
 from .piece_grid import build_grid, pairs_within
 
 
@@ -266,7 +267,7 @@ class SegmentIndex:
     """
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray, bound: np.ndarray | None = None):
-        self.x0, self.x1 = np.ascontiguousarray(x0, float), np.ascontiguousarray(x1, float)
+        self.x0, self.x1 = as_xyz(x0, "segment starts"), as_xyz(x1, "segment ends")
         self.radius = np.asarray(radius, float)
         self.bound = bound = self.radius if bound is None else bound
         ell = np.linalg.norm(x1 - x0, axis=1)
@@ -299,7 +300,7 @@ class SegmentIndex:
             return out
         radius = self.radius if radius is None else np.asarray(radius, float)
         has_skip = skip is not None
-        _grid_clearance(np.ascontiguousarray(points, float), float(reach), self.x0, self.x1, radius,
+        _grid_clearance(as_xyz(points, "query points"), float(reach), self.x0, self.x1, radius,
                         skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell, self.dims,
                         self.r_max, self.h, self.cell_off, self.start, self.seg, out)
         out[out >= reach] = np.inf

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .forest import as_xyz
+
 
 @dataclass(frozen=True)
 class PieceGrid:
@@ -30,7 +32,7 @@ class PieceGrid:
 
 def build_grid(points: np.ndarray, min_cell: float) -> PieceGrid:
     """A grid over ``points`` (n, 3), n >= 1, with about one point per cell and cells of at least min_cell."""
-    points = np.ascontiguousarray(points, float)
+    points = as_xyz(points, "grid points")
     lo = points.min(axis=0)
     extent = points.max(axis=0) - lo
     volume = float(np.prod(np.maximum(extent, min_cell)))
@@ -48,7 +50,7 @@ def build_grid(points: np.ndarray, min_cell: float) -> PieceGrid:
 
 def pairs_within(queries: np.ndarray, grid: PieceGrid, r: float) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j): queries[i] and grid.points[j] at most r apart, i ascending."""
-    queries = np.ascontiguousarray(queries, float)
+    queries = as_xyz(queries, "query points")
     args = (queries, float(r), grid.lo, float(grid.cell), grid.dims, grid.start, grid.sorted_points)
     counts = np.zeros(len(queries), np.int64)
     _pairs(*args, counts, np.zeros(0, np.int64), False)
