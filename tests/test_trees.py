@@ -504,6 +504,8 @@ def test_forest_hydraulics_shares_the_flow_among_the_active_terminals_of_each_tr
     assert pressure[7] == pytest.approx(0.07) and radius[3] == 0.0
     all_on = forest_hydraulics(x, parent, tree, infos, ETA)[0]
     assert np.allclose(all_on[1:4], [0.7, 0.35, 0.35])
+    with pytest.raises(IndexError):         # a node of a third tree, with two trees described
+        forest_hydraulics(x, parent, np.array([0, 0, 0, 0, 1, 1, 1, 2]), infos, ETA)
 
 
 def test_check_hydraulics_on_single_children_flowless_branches_and_a_lone_segment():

@@ -36,9 +36,8 @@ def solve_hydraulics(x: np.ndarray, parent: np.ndarray, terminal_flow: np.ndarra
     terminal_flow (n,): the flow drawn at each terminal (0 elsewhere, and on inactive
     terminals); segments without flow get radius 0 and the pressure of their parent.
     """
-    n = len(parent)
-    return _solve(x, parent, terminal_flow, eta, np.full(n, float(root_pressure)),
-                  np.full(n, float(pressure_drop)), np.full(n, _sign(kind)), lv)
+    return _solve(x, parent, terminal_flow, eta, np.zeros(len(parent), np.int64), np.array([float(root_pressure)]),
+                  np.array([float(pressure_drop)]), np.array([_sign(kind)]), lv)
 
 
 def _sign(kind: str) -> float:
@@ -48,47 +47,68 @@ def _sign(kind: str) -> float:
     return -1.0 if kind == "supply" else 1.0
 
 
-def _solve(x, parent, terminal_flow, eta, root_pressure, pressure_drop, sign, lv) -> Hydraulics:
-    """:func:`solve_hydraulics` with per-node root pressure, pressure drop and sign (of the node's tree)."""
+def _solve(x, parent, terminal_flow, eta, tree, root_pressure, pressure_drop, sign, lv) -> Hydraulics:
+    """:func:`solve_hydraulics` with the root pressure, pressure drop and sign of each node's tree (arrays
+    over the trees, ``tree`` (n,) the node's tree)."""
     n = len(parent)
+    parent = np.asarray(parent, np.int64)
     if lv is None:
-        order, ptr = _level_order(np.asarray(parent, np.int64))
+        order, ptr = _level_order(parent)
         if ptr[-1] != n:
             raise ValueError(f"{n - ptr[-1]} nodes are not connected to a root (cycle?)")
     else:
-        order = np.concatenate(lv) if lv else np.zeros(0, np.int64)
+        order = np.concatenate(lv).astype(np.int64) if lv else np.zeros(0, np.int64)
         ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes in lv])]).astype(np.int64)
-    seg = parent >= 0
     # the kernel runs in level order (node order[j] at j), so that it reads its arrays in sequence;
     # nodes left out of the levels keep their terminal flow, radius 0 and pressure 0
-    up, ell = _in_level_order(np.asarray(order, np.int64), np.asarray(parent, np.int64), as_xyz(x))
     terminal_flow = np.asarray(terminal_flow, float)
-    Q, r, p = _hydraulics_kernel(ptr, up, ell, terminal_flow[order], 8.0 * eta / math.pi,
-                                 root_pressure[order], pressure_drop[order], sign[order])
-    flow, radius, pressure = terminal_flow.copy(), np.zeros(n), np.zeros(n)
-    flow[order], radius[order], pressure[order] = Q, r, p
-    flow[~seg], radius[~seg] = np.nan, np.nan
+    tree = np.asarray(tree, np.int64)
+    if n and (tree.min() < 0 or tree.max() >= len(root_pressure)):       # the kernel has no bounds checks
+        raise ValueError(f"tree index outside 0..{len(root_pressure) - 1}")
+    inputs = _in_level_order(order, parent, as_xyz(x), tree, terminal_flow,
+                             np.asarray(root_pressure, float), np.asarray(pressure_drop, float),
+                             np.asarray(sign, float))
+    Q, r, p = _hydraulics_kernel(ptr, *inputs[:3], 8.0 * eta / math.pi, *inputs[3:])
+    flow, radius, pressure = _from_level_order(order, parent, terminal_flow, Q, r, p)
     return Hydraulics(flow=flow, radius=radius, pressure=pressure)
 
 
 @njit(cache=True, nogil=True)
-def _in_level_order(order, parent, x):
-    """Per position j of the level order: the position of node order[j]'s parent (-1: a root) and the
-    length of its segment (0 on roots)."""
+def _in_level_order(order, parent, x, tree, terminal_flow, root_pressure, pressure_drop, sign):
+    """Per position j of the level order: the position of node order[j]'s parent (-1: a root), the length
+    of its segment (0 on roots), its terminal flow, and its tree's root pressure, pressure drop and sign."""
     n = len(parent)
+    m = len(order)
     at = np.full(n, -1, np.int64)
-    for j in range(len(order)):
+    for j in range(m):
         at[order[j]] = j
-    up = np.full(len(order), -1, np.int64)
-    ell = np.zeros(len(order))
-    for j in range(len(order)):
+    up = np.full(m, -1, np.int64)
+    ell = np.zeros(m)
+    q, rp, dp, sg = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    for j in range(m):
         v = order[j]
         p = parent[v]
         if p >= 0:
             up[j] = at[p]
             d0, d1, d2 = x[v, 0] - x[p, 0], x[v, 1] - x[p, 1], x[v, 2] - x[p, 2]
             ell[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    return up, ell
+        t = tree[v]
+        q[j], rp[j], dp[j], sg[j] = terminal_flow[v], root_pressure[t], pressure_drop[t], sign[t]
+    return up, ell, q, rp, dp, sg
+
+
+@njit(cache=True, nogil=True)
+def _from_level_order(order, parent, terminal_flow, Q, r, p):
+    """Flow, radius and pressure per node from the level order; NaN flow and radius on roots."""
+    n = len(parent)
+    flow, radius, pressure = terminal_flow.copy(), np.zeros(n), np.zeros(n)
+    for j in range(len(order)):
+        v = order[j]
+        flow[v], radius[v], pressure[v] = Q[j], r[j], p[j]
+    for v in range(n):
+        if parent[v] < 0:
+            flow[v], radius[v] = np.nan, np.nan
+    return flow, radius, pressure
 
 
 @njit(cache=True, nogil=True)
@@ -207,14 +227,11 @@ def forest_hydraulics(x, parent, tree, infos, eta: float, active=None, terminals
     leaf = (np.bincount(parent[parent >= 0], minlength=n) == 0) & (parent >= 0) & active
     if terminals is not None:
         leaf &= np.asarray(terminals, bool)
-    qt = np.zeros(n)
-    for i, info in enumerate(infos):
-        mine = leaf & (tree == i)
-        qt[mine] = info.flow / max(int(np.sum(mine)), 1)
-    root_pressure = np.array([t.root_pressure for t in infos], float)[tree]
-    pressure_drop = np.array([t.pressure_drop for t in infos], float)[tree]
-    sign = np.array([_sign(t.kind) for t in infos])[tree]
-    h = _solve(x, parent, qt, eta, root_pressure, pressure_drop, sign, None)
+    per_tree = np.bincount(tree[leaf], minlength=len(infos))
+    q_tree = np.array([info.flow / max(int(k), 1) for info, k in zip(infos, per_tree)], float)
+    qt = np.where(leaf, q_tree[tree], 0.0)
+    h = _solve(x, parent, qt, eta, tree, np.array([t.root_pressure for t in infos], float),
+               np.array([t.pressure_drop for t in infos], float), np.array([_sign(t.kind) for t in infos]), None)
     return h.flow, h.radius, h.pressure
 
 

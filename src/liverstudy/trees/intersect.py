@@ -263,16 +263,17 @@ class SegmentIndex:
 
     ``bound`` >= ``radius`` (default: the radii) is the largest radius a query may later give a segment.
     A query visits the cells within reach + the octave's largest radius + half a piece length of each point
-    (:mod:`.piece_grid`), all octaves in one numba pass.
+    (:mod:`.piece_grid`), all octaves in one numba pass. Each piece carries its segment's ends, in the
+    order of the cells, so that a query reads them in sequence.
     """
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: np.ndarray, bound: np.ndarray | None = None):
-        self.x0, self.x1 = as_xyz(x0, "segment starts"), as_xyz(x1, "segment ends")
+        self.x0, self.x1 = x0, x1 = as_xyz(x0, "segment starts"), as_xyz(x1, "segment ends")
         self.radius = np.asarray(radius, float)
         self.bound = bound = self.radius if bound is None else bound
         ell = np.linalg.norm(x1 - x0, axis=1)
         self.h = max(float(np.median(ell)), 1e-9) if len(ell) else 1.0
-        piece_seg, mid = _pieces(self.x0, self.x1, self.h)
+        piece_seg, mid = _pieces(x0, x1, self.h)
         # octaves below 1/16 of the largest radius share one grid
         bins = np.minimum(_radius_bins(bound[piece_seg]), 4) if len(piece_seg) else piece_seg
         groups = [np.flatnonzero(bins == b) for b in np.unique(bins)]
@@ -287,22 +288,24 @@ class SegmentIndex:
         self.start = np.concatenate([g.start + off for g, off in zip(grids, piece_off)] + [np.zeros(0, np.int64)])
         self.seg = np.concatenate([piece_seg[idx][g.order] for idx, g in zip(groups, grids)]
                                   + [np.zeros(0, np.int64)])
+        self.piece_x0, self.piece_x1 = x0[self.seg], x1[self.seg]
+        self.piece_radius = self.radius[self.seg]
 
-    def clearance(self, points: np.ndarray, reach: float, radius: np.ndarray | None = None,
-                  skip: np.ndarray | None = None) -> np.ndarray:
+    def clearance(self, points: np.ndarray, reach: float, piece_radius: np.ndarray | None = None,
+                  piece_skip: np.ndarray | None = None) -> np.ndarray:
         """Per point: min of (axis distance - radius) over the segments where below ``reach``, else +inf.
 
-        ``radius``: the segments' radii now (at most ``bound``; default: those of the index);
-        ``skip``: a mask of segments left out.
+        ``piece_radius``: the segments' radii now (at most ``bound``), per piece (``radius_now[self.seg]``;
+        default: those of the index); ``piece_skip``: per piece, whether its segment is left out.
         """
         out = np.full(len(points), np.inf)
         if len(points) == 0 or self.n_groups == 0:
             return out
-        radius = self.radius if radius is None else np.asarray(radius, float)
-        has_skip = skip is not None
-        _grid_clearance(as_xyz(points, "query points"), float(reach), self.x0, self.x1, radius,
-                        skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell, self.dims,
-                        self.r_max, self.h, self.cell_off, self.start, self.seg, out)
+        radius = self.piece_radius if piece_radius is None else piece_radius
+        has_skip = piece_skip is not None
+        _grid_clearance(as_xyz(points, "query points"), float(reach), self.piece_x0, self.piece_x1, radius,
+                        piece_skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell,
+                        self.dims, self.r_max, self.h, self.cell_off, self.start, out)
         out[out >= reach] = np.inf
         return out
 
@@ -320,8 +323,9 @@ def _wall_distance(p0, p1, p2, x0, x1, radius, j):
 
 @njit(cache=True, nogil=True)
 def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
-                    seg, out):
-    """out[i] = min(out[i], wall distance of points[i] from every segment with a piece in the cells near it)."""
+                    out):
+    """out[i] = min(out[i], wall distance of points[i] from every piece's segment in the cells near it);
+    x0, x1, radius, skip per piece."""
     lower = np.empty(3, np.int64)
     upper = np.empty(3, np.int64)
     for i in range(len(points)):
@@ -334,14 +338,14 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
             for kz in range(lower[2], upper[2] + 1):
                 for ky in range(lower[1], upper[1] + 1):
                     row = cell_off[g] + dims[g, 0] * (ky + dims[g, 1] * kz)
-                    for c in range(row + lower[0], row + upper[0] + 1):
-                        for k in range(start[c], start[c + 1]):
-                            j = seg[k]
-                            if has_skip and skip[j]:
-                                continue
-                            d = _wall_distance(points[i, 0], points[i, 1], points[i, 2], x0, x1, radius, j)
-                            if d < best:
-                                best = d
+                    if lower[0] > upper[0]:
+                        continue
+                    for k in range(start[row + lower[0]], start[row + upper[0] + 1]):
+                        if has_skip and skip[k]:
+                            continue
+                        d = _wall_distance(points[i, 0], points[i, 1], points[i, 2], x0, x1, radius, k)
+                        if d < best:
+                            best = d
         out[i] = best
 
 
@@ -374,26 +378,26 @@ class OtherTrees:
             index = SegmentIndex(x[parent[segs]], x[segs], radius[segs], bound=(1 + self.slack) * radius[segs])
             self.bases[i] = (segs, index)
             self.rebuilt += 1
-            return IndexView(index, radius[segs], None, None)
+            return IndexView(index, None, None, None)
         fresh = np.ones(len(segs), bool)
         fresh[where[same]] = False
         fresh = segs[fresh]
         delta = SegmentIndex(x[parent[fresh]], x[fresh], radius[fresh]) if len(fresh) else None
-        return IndexView(index, radius[old], ~same, delta)
+        return IndexView(index, radius[old][index.seg], ~same[index.seg], delta)
 
 
 @dataclass(frozen=True)
 class IndexView:
-    """The base index (its segments' current radii, the stale ones skipped) and the changed segments."""
+    """The base index (per piece: its segment's current radius, whether it is stale) and the changed segments."""
 
     base: SegmentIndex
-    radius: np.ndarray
-    skip: np.ndarray | None
+    piece_radius: np.ndarray | None
+    piece_skip: np.ndarray | None
     delta: SegmentIndex | None
 
     def clearance(self, points: np.ndarray, reach: float) -> np.ndarray:
         """As :meth:`SegmentIndex.clearance` over the current segments."""
-        out = self.base.clearance(points, reach, self.radius, self.skip)
+        out = self.base.clearance(points, reach, self.piece_radius, self.piece_skip)
         if self.delta is not None:
             out = np.minimum(out, self.delta.clearance(points, reach))
         return out
