@@ -193,6 +193,27 @@ def test_exact_segment_test_agrees_with_dense_sampling_of_the_analytic_shape(mes
     assert np.array_equal(exact, dense)
 
 
+def test_segments_found_inside_from_the_roots_down_match_the_exact_test_where_paths_leave_and_come_back(meshes):
+    """A random tree over the C-shape's bounding box (root inside): its paths leave through the slot and
+    come back; from-the-roots-down inside flags equal the exact per-segment test and the analytic shape."""
+    from liverstudy.trees.containment import tree_segments_inside
+    mesh = meshes["c-shape"]
+    grid = CellGrid.from_mesh(mesh)
+    rng = np.random.default_rng(5)
+    n = 1500
+    x = rng.uniform([-OUTER, -OUTER, -HALF_H], [OUTER, OUTER, HALF_H], (n, 3)) * 1.05
+    x[0] = [-30.0, 3.0, 1.0]
+    parent = np.concatenate([[-1], rng.integers(0, np.arange(1, n))])      # each node hangs off an earlier one
+    seg = np.flatnonzero(parent >= 0)
+    exact = grid.segments_inside(x[parent[seg]], x[seg])
+    node_out = depth_c(x) > 0
+    assert 0.1 < exact.mean() < 0.9 and node_out[parent[seg][~exact]].mean() > 0.2
+    assert np.array_equal(tree_segments_inside(x, parent, grid), exact)
+    samples, owner = _dense_samples(x, parent, step=0.01)
+    dense = (np.bincount(owner, weights=depth_c(samples) > 0, minlength=n) == 0)[seg]
+    assert np.array_equal(tree_segments_inside(x, parent, grid, levels(parent)), dense)
+
+
 def test_trees_optimised_on_several_threads_give_the_same_forest(meshes):
     """Three trees in the C-shape optimised one after the other and on three threads at once: the same
     positions, topology, radii, flows and pressures bit for bit (the kernels share the mesh, not state)."""

@@ -56,6 +56,16 @@ class CellGrid:
         b = np.ascontiguousarray(np.atleast_2d(b), dtype=float)
         return _segments_inside_flat(*self.arrays, a, b)
 
+    def segments_cross(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether each segment a-b crosses the boundary (where it ends does not matter).
+
+        Cheaper than :meth:`segments_inside` (no point location): along a tree whose root is inside,
+        a segment is inside when its proximal node is and it crosses nothing.
+        """
+        a = np.ascontiguousarray(np.atleast_2d(a), dtype=float)
+        b = np.ascontiguousarray(np.atleast_2d(b), dtype=float)
+        return _segments_cross_flat(*self.arrays, a, b)
+
 
 def cell_faces(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The distinct faces of simplices (n, d): sorted node indices (k, d - 1); for face j of cell c (face j
@@ -151,12 +161,17 @@ def segment_inside(g, x, i, j):
 
     One end inside and no boundary triangle crossed: the other end is then inside too.
     """
-    lo, h, shape = g[0], g[1], g[2]
-    fstart, faces, tri = g[7], g[8], g[9]
     p0, p1, p2 = x[i, 0], x[i, 1], x[i, 2]
-    d0, d1, d2 = x[j, 0] - p0, x[j, 1] - p1, x[j, 2] - p2
     if not point_inside(g, p0, p1, p2):
         return False
+    return not _crosses_boundary(g, p0, p1, p2, x[j, 0] - p0, x[j, 1] - p1, x[j, 2] - p2)
+
+
+@njit(cache=True, nogil=True)
+def _crosses_boundary(g, p0, p1, p2, d0, d1, d2):
+    """Whether p + t d, 0 < t < 1, meets a boundary triangle of grid ``g`` (:func:`_crosses`)."""
+    lo, h, shape = g[0], g[1], g[2]
+    fstart, faces, tri = g[7], g[8], g[9]
     n = max(1, int(np.ceil(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / h)))     # pieces no longer than a voxel
     for piece in range(n):
         ta, tb = piece / n, (piece + 1) / n
@@ -172,8 +187,8 @@ def segment_inside(g, x, i, j):
                     v = (vi * shape[1] + vj) * shape[2] + vk
                     for q in range(fstart[v], fstart[v + 1]):
                         if _crosses(tri, faces[q], p0, p1, p2, d0, d1, d2):
-                            return False
-    return True
+                            return True
+    return False
 
 
 @njit(cache=True, nogil=True)
@@ -206,3 +221,13 @@ def _locate_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, p)
 @njit(cache=True, nogil=True)
 def _segments_inside_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
     return _segments_inside_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), a, b)
+
+
+@njit(cache=True, nogil=True)
+def _segments_cross_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
+    g = (lo, h, shape, start, cells, origin, inv, fstart, faces, tri)
+    out = np.empty(a.shape[0], dtype=np.bool_)
+    for n in range(a.shape[0]):
+        out[n] = _crosses_boundary(g, a[n, 0], a[n, 1], a[n, 2], b[n, 0] - a[n, 0], b[n, 1] - a[n, 1],
+                                   b[n, 2] - a[n, 2])
+    return out

@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..mesh.cell_grid import CellGrid, cell_faces
 from ..mesh.domain import Mesh
+from .forest import levels
 from .geometry import GeometryResult, optimize_geometry, weighted_length
 
 
@@ -33,6 +34,25 @@ def outside_segments(x, parent, grid: CellGrid) -> np.ndarray:
     return seg[~grid.segments_inside(x[parent[seg]], x[seg])]
 
 
+def tree_segments_inside(x, parent, grid: CellGrid, lv=None) -> np.ndarray:
+    """:meth:`CellGrid.segments_inside` of the segments (distal nodes ``flatnonzero(parent >= 0)``), found
+    from the roots down: a node across a segment that crosses no boundary triangle is on the same side
+    as its parent, so only the roots and the far ends of crossing segments are located (the crossing
+    test is the cheap part). The same answer except for a node within round-off of the boundary."""
+    n = len(parent)
+    seg = np.flatnonzero(parent >= 0)
+    lv = levels(parent) if lv is None else lv
+    cross = np.zeros(n, bool)
+    cross[seg] = grid.segments_cross(x[parent[seg]], x[seg])
+    node_in = np.zeros(n, bool)
+    located = np.concatenate([np.flatnonzero(parent < 0), seg[cross[seg]]])
+    node_in[located] = grid.contains(x[located])
+    for nodes in lv[1:]:
+        same = nodes[~cross[nodes]]
+        node_in[same] = node_in[parent[same]]
+    return node_in[parent[seg]] & ~cross[seg]
+
+
 def contained_geometry(x, parent, w, fixed, grid: CellGrid, tol: float, max_iter: int,
                        min_length: float, lv=None, passes: int = 8) -> tuple[GeometryResult, int]:
     """The optimal geometry among positions that take no segment outside that was inside at ``x``.
@@ -40,12 +60,13 @@ def contained_geometry(x, parent, w, fixed, grid: CellGrid, tol: float, max_iter
     Returns the geometry result and the number of nodes held at their start position.
     """
     seg = np.flatnonzero(parent >= 0)
-    was_in = grid.segments_inside(x[parent[seg]], x[seg])
+    lv = levels(parent) if lv is None else lv
+    was_in = tree_segments_inside(x, parent, grid, lv)
     held = np.asarray(fixed, bool).copy()
     start = x
     for _ in range(passes):
         g = optimize_geometry(start, parent, w, held, tol, max_iter, min_length, lv)
-        now_in = grid.segments_inside(g.position[parent[seg]], g.position[seg])
+        now_in = tree_segments_inside(g.position, parent, grid, lv)
         broke = seg[was_in & ~now_in]
         if len(broke) == 0:
             return g, int(np.sum(held & ~fixed))
