@@ -763,6 +763,21 @@ def test_level_order_and_children_table_of_a_random_forest_follow_the_parent_arr
     assert _level_order(parent)[1][-1] < n
 
 
+def test_annealing_candidates_are_each_node_s_nearest_other_nodes_by_brute_force():
+    """k nearest among the given nodes (a clustered set, queried in grid order), -1 for the nodes left out."""
+    from liverstudy.trees.annealing import neighbour_candidates
+    rng = np.random.default_rng(8)
+    x = np.vstack([rng.normal(size=(300, 3)) * [4.0, 1.0, 0.3], rng.uniform(10, 12, (200, 3))])
+    nodes = np.sort(rng.choice(len(x), 420, replace=False))
+    cand = neighbour_candidates(x, nodes, 6)
+    d = np.linalg.norm(x[nodes][:, None] - x[nodes][None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    expect = nodes[np.argsort(d, axis=1, kind="stable")[:, :6]]
+    assert np.array_equal(cand[nodes], expect)
+    left_out = np.setdiff1d(np.arange(len(x)), nodes)
+    assert (cand[left_out] == -1).all()
+
+
 def test_swap_paths_end_below_the_lowest_common_ancestor_found_from_the_ancestor_lists():
     """The annealing's two walks up from the old parents stop just below their lowest common ancestor and
     refuse a swap where one segment lies above the other: checked against ancestor lists from the parent
