@@ -763,6 +763,39 @@ def test_level_order_and_children_table_of_a_random_forest_follow_the_parent_arr
     assert _level_order(parent)[1][-1] < n
 
 
+def test_tree_steps_share_the_workers_in_turn_so_that_no_tree_runs_alone_at_the_end():
+    """3 trees x 6 steps on 2 slots: never more than 2 at once, and while all trees have steps left, a tree
+    that finishes a step waits behind the others (no tree gets two in a row), the waits accounted per tree."""
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from liverstudy.trees.generate import Slots
+    slots, lock = Slots(2), threading.Lock()
+    grants, running, peak = [], [0], [0]
+    accounts = [{} for _ in range(3)]
+
+    def tree(i):
+        for _ in range(6):
+            with slots(accounts[i]):
+                with lock:
+                    grants.append(i)
+                    running[0] += 1
+                    peak[0] = max(peak[0], running[0])
+                time.sleep(0.02)
+                with lock:
+                    running[0] -= 1
+
+    with ThreadPoolExecutor(3) as pool:
+        list(pool.map(tree, range(3)))
+    assert peak[0] == 2 and sorted(grants) == [0] * 6 + [1] * 6 + [2] * 6
+    started = max(grants.index(i) for i in range(3))
+    first_done = min(len(grants) - 1 - grants[::-1].index(i) for i in range(3))
+    while_all_run = grants[started:first_done + 1]
+    assert len(while_all_run) >= 10 and all(a != b for a, b in zip(while_all_run, while_all_run[1:]))
+    assert all(a["time_waiting_s"] > 0.02 for a in accounts)
+
+
 def test_annealing_candidates_are_each_node_s_nearest_other_nodes_by_brute_force():
     """k nearest among the given nodes (a clustered set, queried in grid order), -1 for the nodes left out."""
     from liverstudy.trees.annealing import neighbour_candidates

@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -139,15 +142,17 @@ def _weights(parent, lv, scale):
 
 def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: float, m_b: float,
                   cfg: dict, seed: int, name: str, grid: CellGrid | None = None,
-                  split_coords: np.ndarray | None = None) -> TreeBuild:
+                  split_coords: np.ndarray | None = None, slot=nullcontext) -> TreeBuild:
     """Topology and geometry of one tree (power-optimal at Murray radii), positions in mm.
 
     With a ``grid`` no step takes a segment outside the domain;
-    ``split_coords`` are the terminals' coordinates for the initial grouping.
+    ``split_coords`` are the terminals' coordinates for the initial grouping; every step (topology,
+    each geometry and annealing pass) runs inside ``with slot():`` (see :class:`Slots`).
     """
     t0 = time.perf_counter()
-    x, parent, fixed = hierarchical_tree(root, terminals, split_coords,
-                                         inside=None if grid is None else grid.contains)
+    with slot():
+        x, parent, fixed = hierarchical_tree(root, terminals, split_coords,
+                                             inside=None if grid is None else grid.contains)
     t_topology = time.perf_counter() - t0
     n_term = len(terminals)
     scale = weight_coefficient(eta, m_b) * (flow / n_term) ** (2.0 / 3.0)
@@ -159,13 +164,14 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
     seconds = {"geometry": 0.0, "annealing": 0.0}
 
     def geometry(x, parent, w, lv):
-        t = time.perf_counter()
-        if grid is None:
-            g = optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
-        else:
-            g, held = contained_geometry(x, parent, w, fixed, grid, gcfg["tol"], gcfg["max_iter"], delta, lv)
-            report["geometry_nodes_held"].append(held)
-        seconds["geometry"] += time.perf_counter() - t
+        with slot():
+            t = time.perf_counter()
+            if grid is None:
+                g = optimize_geometry(x, parent, w, fixed, gcfg["tol"], gcfg["max_iter"], delta, lv)
+            else:
+                g, held = contained_geometry(x, parent, w, fixed, grid, gcfg["tol"], gcfg["max_iter"], delta, lv)
+                report["geometry_nodes_held"].append(held)
+            seconds["geometry"] += time.perf_counter() - t
         return g
 
     g = geometry(x, parent, w, lv)
@@ -180,11 +186,13 @@ def optimise_tree(root: np.ndarray, terminals: np.ndarray, flow: float, eta: flo
     for k in range(acfg["rounds"]):
         t1 = time.perf_counter()
         factor = acfg["cooling"] ** k
-        a = anneal(x, parent, nt, ~fixed, scale, int(acfg["swaps_per_node"] * len(parent)),
-                   acfg["t_start"] * mean_seg * factor, acfg["t_end"] * mean_seg * factor,
-                   acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"],
-                   grid=grid)
-        seconds["annealing"] += time.perf_counter() - t1
+        with slot():
+            t_anneal = time.perf_counter()
+            a = anneal(x, parent, nt, ~fixed, scale, int(acfg["swaps_per_node"] * len(parent)),
+                       acfg["t_start"] * mean_seg * factor, acfg["t_end"] * mean_seg * factor,
+                       acfg["neighbours"], stream_seed(seed, "annealing", name, k), acfg["relocate"],
+                       grid=grid)
+            seconds["annealing"] += time.perf_counter() - t_anneal
         parent, x = a.parent, a.position
         lv = levels(parent)
         nt, w = _weights(parent, lv, scale)
@@ -267,6 +275,34 @@ class _Lazy:
             return self._value
 
 
+class Slots:
+    """At most ``n`` steps at once, granted in the order they were asked for (no thread can overtake
+    one that waits); ``with slots(account):`` adds the seconds waited to account["time_waiting_s"]."""
+
+    def __init__(self, n: int):
+        self.free, self.queue, self.cond = int(n), deque(), threading.Condition()
+
+    @contextmanager
+    def __call__(self, account: dict | None = None):
+        t = time.perf_counter()
+        me = object()
+        with self.cond:
+            self.queue.append(me)
+            while self.queue[0] is not me or self.free == 0:
+                self.cond.wait()
+            self.queue.popleft()
+            self.free -= 1
+            self.cond.notify_all()
+        if account is not None:
+            account["time_waiting_s"] = account.get("time_waiting_s", 0.0) + time.perf_counter() - t
+        try:
+            yield
+        finally:
+            with self.cond:
+                self.free += 1
+                self.cond.notify_all()
+
+
 FINAL_CHECKS = 4     # rounds of final containment check, routing and intersection repair
 
 
@@ -312,33 +348,42 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Fores
     geodesic = _geodesic_topology(mesh, cfg["initial_topology"])
     tissue = _Lazy(lambda: TissueGraph.from_mesh(mesh))
 
+    workers = max(1, min(int(workers), len(infos)))
+    slot = Slots(workers)
+
     def build(i: int) -> TreeBuild:
         info, root, term = infos[i], roots[i], terminals[i]
-        coords = organ_coordinates(mesh, grid, term) if geodesic else None
+        waited = {"time_waiting_s": 0.0}
+        step = partial(slot, waited)
+        with step():
+            coords = organ_coordinates(mesh, grid, term) if geodesic else None
         b = optimise_tree(root, term, info.flow, eta, m_b, cfg, seed=cfg["seed"], name=info.name,
-                          grid=grid, split_coords=coords)
-        before = b.x.copy()
-        b.report["short_segments_left"] = enforce_min_length(b.x, b.parent, b.fixed, cfg["min_length"])
-        if grid is not None:
-            undo_outside(b.x, before, b.parent, grid)
-            out = outside_segments(b.x, b.parent, grid)
-            if len(out):
-                b.x, b.parent, src = route_segments(b.x, b.parent, out, tissue(), grid)
-                b.fixed = np.concatenate([b.fixed, np.zeros(len(src), bool)])
-            b.report["segments_routed"] = int(len(out))
-            log.info("%s: topology %s, %d segments routed through the tissue, %s nodes held by the "
-                     "organ wall in the geometry passes", info.name, "geodesic" if geodesic else "euclidean",
-                     len(out), b.report["geometry_nodes_held"])
+                          grid=grid, split_coords=coords, slot=step)
+        with step():
+            before = b.x.copy()
+            b.report["short_segments_left"] = enforce_min_length(b.x, b.parent, b.fixed, cfg["min_length"])
+            if grid is not None:
+                undo_outside(b.x, before, b.parent, grid)
+                out = outside_segments(b.x, b.parent, grid)
+                if len(out):
+                    b.x, b.parent, src = route_segments(b.x, b.parent, out, tissue(), grid)
+                    b.fixed = np.concatenate([b.fixed, np.zeros(len(src), bool)])
+                b.report["segments_routed"] = int(len(out))
+                log.info("%s: topology %s, %d segments routed through the tissue, %s nodes held by the "
+                         "organ wall in the geometry passes", info.name, "geodesic" if geodesic else "euclidean",
+                         len(out), b.report["geometry_nodes_held"])
+        b.report.update(waited)
         return b
 
     t_optimise = time.perf_counter()
-    workers = max(1, min(int(workers), len(infos)))
     if workers == 1:
         builds = [build(i) for i in range(len(infos))]
     else:
+        # every tree has its own thread, and up to ``workers`` of their steps run at once, granted in
+        # turn, so that all workers stay busy until the end (3 trees on 2 workers: no tree runs alone);
         # the trees are independent and their kernels release the GIL; each tree's result does not
         # depend on the thread it ran in (numba keeps one random state per thread, seeded per call)
-        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="tree") as pool:
+        with ThreadPoolExecutor(max_workers=len(infos), thread_name_prefix="tree") as pool:
             builds = list(pool.map(build, range(len(infos))))
     t_optimise = time.perf_counter() - t_optimise
     x, parent, tree, fixed = _assemble(builds)
