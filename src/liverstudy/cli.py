@@ -45,8 +45,8 @@ STEPS = {
                  "gmsh mesh of the domain: .msh plus .xdmf/.h5 for DOLFINx and ParaView, .json summary"),
     "trees": Step("trees.step", ("domain", "trees"), {"mesh": "mesh"},
                   "power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics)",
-                  options=(("threads", int, "optimise up to N trees at once, one per thread (default 1; "
-                            "the forest does not depend on N)"),)),
+                  options=(("threads", int, "run up to N tree optimisation steps at once, one thread per tree "
+                            "(default 1; the forest does not depend on N)"),)),
     "resect": Step("resect.step", ("domain", "resection"), {"mesh": "mesh", "trees": "trees"},
                    "cut mesh and trees by resection.plane, orphans, redistributed flow: trees.nc, mesh.msh"),
     "homogenize": Step("homogenize.step", ("homogenization",), {"mesh": "mesh", "trees": "trees"},

@@ -315,7 +315,8 @@ def _geodesic_topology(mesh: Mesh, choice: str) -> bool:
 def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Forest:
     """All trees of ``trees`` config ``cfg`` in ``mesh`` (domain config ``domain``).
 
-    The trees are optimised on up to ``workers`` threads at once; the forest is the same for any number.
+    Up to ``workers`` tree optimisation steps run at once (one thread per tree); the forest is the same
+    for any number.
     """
     t_start = time.perf_counter()
     locator = MeshLocator(mesh)

@@ -18,7 +18,7 @@ log = get_logger("trees")
 
 def run(domain: dict, trees: dict, mesh: Path, out: Path, threads: int | None = None) -> TreesOutputs:
     """Power-optimal, non-intersecting vascular trees in the mesh: trees.nc (+ .vtp, statistics .md/.csv);
-    up to ``threads`` trees are optimised at once."""
+    up to ``threads`` tree optimisation steps run at once."""
     if threads is not None and threads < 1:
         raise InputError(f"--threads {threads}: at least 1")
     outs = TreesOutputs.at(out)
