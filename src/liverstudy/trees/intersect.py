@@ -335,11 +335,11 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
             for a in range(3):
                 lower[a] = max(0, int(np.floor((points[i, a] - big - lo[g, a]) / cell[g])))
                 upper[a] = min(dims[g, a] - 1, int(np.floor((points[i, a] + big - lo[g, a]) / cell[g])))
+            if lower[0] > upper[0]:        # beside the grid: start[row + lower[0]] would be past its cells
+                continue
             for kz in range(lower[2], upper[2] + 1):
                 for ky in range(lower[1], upper[1] + 1):
                     row = cell_off[g] + dims[g, 0] * (ky + dims[g, 1] * kz)
-                    if lower[0] > upper[0]:
-                        continue
                     for k in range(start[row + lower[0]], start[row + upper[0] + 1]):
                         if has_skip and skip[k]:
                             continue
