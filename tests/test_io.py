@@ -130,3 +130,83 @@ def test_a_step_failing_on_one_rank_ends_the_mpi_job_instead_of_hanging(tmp_path
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=clean_mpi_env())
     assert proc.returncode != 0
     assert not (tmp_path / "o.txt").exists()
+
+
+# --------------------------------------------------------------------------- gmsh 2.2 ASCII reader
+
+GMSH22 = """$MeshFormat
+2.2 0 8
+$EndMeshFormat
+$PhysicalNames
+1
+3 7 "liver"
+$EndPhysicalNames
+$Nodes
+6
+10 0 0 0
+11 1.5 0 0
+13 0 2.25 0
+14 0 0 3.125
+20 1 1 1
+21 -1 0.5 0.25
+$EndNodes
+$Elements
+5
+1 2 2 0 1 10 11 13
+2 4 3 7 1 0 10 11 13 14
+3 4 3 7 1 0 11 13 14 20
+4 2 2 0 1 13 14 21
+5 1 2 0 1 10 21
+$EndElements
+"""
+
+
+def test_the_lean_gmsh_reader_gives_meshio_s_points_and_cells(tmp_path):
+    """Against meshio: a hand-written file (node ids with gaps, physical names, element types interleaved, 2 and 3
+    tags), meshes the mesh step writes in 2D and 3D; gmsh 4.1 and binary files are left to meshio."""
+    import meshio
+    from liverstudy.io.gmsh_ascii import read_gmsh22
+    from liverstudy.io.mesh_files import read_mesh, write_mesh
+    from liverstudy.mesh import generate
+
+    hand = tmp_path / "hand.msh"
+    hand.write_text(GMSH22)
+    rng_ = np.random.default_rng(4)
+    pts = rng_.uniform(size=(300, 3))
+    own = {}
+    for dim, mesh in ((2, generate.disk(5.0, 1.3)), (3, generate.ellipsoid((4.0, 3.0, 2.5), 1.7))):
+        own[dim] = tmp_path / f"own{dim}.msh"
+        write_mesh(mesh, own[dim], {})
+    for path in (hand, own[2], own[3]):
+        points, blocks = read_gmsh22(path)
+        ref = meshio.read(path)
+        assert np.array_equal(points, ref.points)
+        want = {}
+        for c in ref.cells:
+            want.setdefault(c.type, []).append(c.data)
+        assert sorted(blocks) == sorted(want)
+        for k, v in want.items():
+            assert np.array_equal(blocks[k], np.concatenate(v)), (path.name, k)
+    assert np.array_equal(read_gmsh22(hand)[1]["tetra"], [[0, 1, 2, 3], [1, 2, 3, 4]])
+    mesh = read_mesh(own[3])
+    assert mesh.dim == 3 and mesh.cells.shape[1] == 4 and len(mesh.facets) > 0
+    tets = meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3], [4, 5, 6, 7]]))])
+    for fmt, binary in (("gmsh", False), ("gmsh22", True)):
+        other = tmp_path / f"other-{fmt}-{binary}.msh"
+        meshio.write(other, tets, file_format=fmt, binary=binary)
+        assert read_gmsh22(other) is None
+        assert np.array_equal(read_mesh(other).cells, [[0, 1, 2, 3], [4, 5, 6, 7]])
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace("6\n10 0 0 0", "7\n10 0 0 0"), "announces 7 nodes"),
+    (lambda t: t.replace("5\n1 2 2", "6\n1 2 2"), "announces 6 elements but holds 5"),
+    (lambda t: t.replace("10 21\n", "10 99\n"), "node ids that are not in"),
+    (lambda t: t.replace("$EndNodes", ""), "not closed"),
+])
+def test_a_broken_gmsh_file_is_an_error_naming_the_file_and_the_fault(tmp_path, edit, message):
+    from liverstudy.io.mesh_files import MeshFileError, read_mesh
+    bad = tmp_path / "bad.msh"
+    bad.write_text(edit(GMSH22))
+    with pytest.raises(MeshFileError, match=f"bad.msh.*{message}"):
+        read_mesh(bad)

@@ -1,14 +1,18 @@
-"""Mesh files: gmsh .msh (the cell order of record), XDMF for DOLFINx and ParaView, a JSON summary."""
+"""Mesh files: gmsh .msh (the cell order of record), XDMF for DOLFINx and ParaView, a JSON summary.
+
+meshio is imported where a function needs it: reading the step's own .msh (gmsh 2.2 ASCII) goes
+through the lean gmsh_ascii reader, so that steps that only read a mesh start fast.
+"""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 from ..mesh.domain import Mesh
 from .atomic import atomic_outputs
+from .gmsh_ascii import read_gmsh22
 from .layout import MeshOutputs
 
 
@@ -16,7 +20,9 @@ class MeshFileError(ValueError):
     """A mesh file that is missing or unusable."""
 
 
-def _meshio(mesh: Mesh) -> meshio.Mesh:
+def _meshio(mesh: Mesh):
+    import meshio
+
     facet_type = {2: "line", 3: "triangle"}[mesh.dim]
     return meshio.Mesh(
         mesh.points,
@@ -35,6 +41,8 @@ def write_mesh(mesh: Mesh, msh_path: str | Path, attributes: dict, extra: dict |
     out = MeshOutputs.at(msh_path)
     if out.msh.suffix != ".msh":
         raise MeshFileError(f"mesh output must end in .msh: {out.msh}")
+    import meshio
+
     labels = {k: [np.asarray(v, np.int32)] for k, v in (cell_labels or {}).items()}
     with atomic_outputs(*out.paths()) as (msh, xdmf, _h5, js):
         meshio.write(msh, _meshio(mesh), file_format="gmsh22", binary=False)
@@ -49,22 +57,35 @@ def read_mesh(path: str | Path) -> Mesh:
     if not path.exists():
         raise MeshFileError(f"mesh file not found: {path}")
     try:
-        m = meshio.read(path)
-    except Exception as exc:  # meshio raises many types
+        lean = read_gmsh22(path) if path.suffix == ".msh" else None
+    except ValueError as exc:
         raise MeshFileError(f"cannot read mesh file {path}: {exc}") from None
-    blocks = {c.type: c.data for c in m.cells}
+    if lean is not None:
+        points, blocks = lean
+    else:
+        import meshio
+
+        try:
+            m = meshio.read(path)
+        except Exception as exc:  # meshio raises many types
+            raise MeshFileError(f"cannot read mesh file {path}: {exc}") from None
+        points = m.points
+        blocks = {}
+        for c in m.cells:
+            blocks.setdefault(c.type, []).append(c.data)
+        blocks = {k: np.concatenate(v) for k, v in blocks.items()}
     for dim, ctype, ftype in ((3, "tetra", "triangle"), (2, "triangle", "line")):
         if ctype in blocks:
-            cells = np.concatenate([c.data for c in m.cells if c.type == ctype]).astype(np.int64)
-            facets = np.concatenate([c.data for c in m.cells if c.type == ftype]).astype(np.int64) \
-                if ftype in blocks else np.zeros((0, dim), np.int64)
-            return Mesh(points=np.ascontiguousarray(m.points[:, :dim], dtype=float),
-                        cells=cells, facets=facets)
+            cells = blocks[ctype].astype(np.int64)
+            facets = blocks[ftype].astype(np.int64) if ftype in blocks else np.zeros((0, dim), np.int64)
+            return Mesh(points=np.ascontiguousarray(points[:, :dim], dtype=float), cells=cells, facets=facets)
     raise MeshFileError(f"{path}: no triangle or tetrahedron cells (found {sorted(blocks)})")
 
 
 def read_cell_labels(path: str | Path) -> dict[str, np.ndarray]:
     """The per-cell labels of a mesh's .xdmf (e.g. ``couinaud_segment``), in cell order."""
+    import meshio
+
     xdmf = MeshOutputs.at(Path(path).with_suffix(".msh")).xdmf
     try:
         m = meshio.read(xdmf)
