@@ -55,6 +55,7 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
         sizes = res["sizes"]
         assert [s["steps"] for s in sizes] == [3, 3] and sizes[0]["cells"] < sizes[1]["cells"]
         assert all(s["volume_ratio_end"] > 1.0 and len(s["mechanics_s"]) == 3 for s in sizes)
+        assert all(len(s["perfusion_setup_s"]) == 3 and s["step_over_fresh_perfusion"] > 0 for s in sizes)
     else:
         sizes = res["liver"]["sizes"]
         assert len(sizes) == 2 and all(abs(s["mass_balance_relative"]) < 1e-6 for s in sizes)

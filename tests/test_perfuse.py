@@ -180,6 +180,81 @@ def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk)
         prob.solve()
 
 
+def _toy_matrix(scale: float, n: int = 400):
+    """A blocked SPD matrix (3 coupled chains) whose diagonal grows with ``scale``, as scipy CSR."""
+    import scipy.sparse as sps
+    chain = sps.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1])
+    couple = np.array([[2.0, -1.3, 0.0], [-1.3, 3.1, -0.7], [0.0, -0.7, 1.9]])
+    diag = sps.diags(np.repeat(scale * np.random.default_rng(0).uniform(0.5, 1.5, n), 3))
+    return (sps.kron(chain, np.diag([1.0, 0.3, 2.0])) + 1e-3 * sps.kron(sps.eye(n), couple) + 1e-3 * diag).tocsr()
+
+
+def test_a_kept_preconditioner_is_renewed_once_it_needs_too_many_iterations_or_fails():
+    """One matrix refilled in place, as the growth loop does. The AMG of an easy operator (large diagonal) kept
+    for a hard one costs more than 1.5 x its own iterations: the next solve sets it up again and needs what a
+    fresh solver needs; with max_it below the kept one's count it fails and the same solve sets up and solves
+    again. Every solution against scipy's direct solve."""
+    from petsc4py import PETSc
+    from scipy.sparse.linalg import spsolve
+    rhs = np.sin(0.01 * np.arange(1200))
+    first = _toy_matrix(3000.0)
+
+    def run(solver, scales):
+        A = PETSc.Mat().createAIJ(size=first.shape, csr=(first.indptr, first.indices, first.data))
+        A.assemble()
+        b, x = A.createVecRight(), A.createVecRight()
+        b.setArray(rhs)
+        out = []
+        for scale in scales:
+            M = _toy_matrix(scale)
+            A.zeroEntries()
+            for row in range(M.shape[0]):
+                span = slice(M.indptr[row], M.indptr[row + 1])
+                A.setValues(row, M.indices[span], M.data[span])
+            A.assemble()
+            x.set(0.0)
+            info = solver.solve(A, b, x)
+            ref = spsolve(M.tocsc(), rhs)
+            assert np.abs(x.getArray() - ref).max() < 1e-8 * np.abs(ref).max()
+            out.append(info)
+        solver.destroy()
+        return out
+
+    fresh = run(LinearSolver(MPI.COMM_WORLD, "iterative", 1e-10, 1000), (1.0,))[0].iterations
+    kept = run(LinearSolver(MPI.COMM_WORLD, "iterative", 1e-10, 1000, reuse_factor=1.5), (3000.0, 1.0, 1.0, 1.0))
+    assert [i.reused for i in kept] == [False, True, False, True]
+    easy, stale = kept[0].iterations, kept[1].iterations
+    assert stale > 1.5 * easy and stale > fresh + 10
+    assert kept[2].iterations == kept[3].iterations == fresh
+    limit = (stale + fresh) // 2
+    failed = run(LinearSolver(MPI.COMM_WORLD, "iterative", 1e-10, limit, reuse_factor=1.5), (3000.0, 1.0))
+    assert [i.reused for i in failed] == [False, False] and failed[1].iterations == fresh
+
+
+def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_changes():
+    """The growth loop's use: F changes a little between solves; each solution equals a direct solve with the
+    same F, the hierarchy set up at the first solve serves the next ones, and solving again for the same F
+    from its own solution takes no iteration."""
+    mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 5, 5, 5)
+    m = mesh.topology.index_map(3).size_global
+    rng = np.random.default_rng(5)
+    c = replace(_uniform(m, 3, K=0.2), source_in=rng.uniform(0.1, 1.0, m),
+                beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
+    F = dolfinx.fem.Constant(mesh, np.eye(3))
+    kept = PerfusionProblem(mesh, c, 0.3, degree=1, solver="iterative", F=F, reuse_preconditioner=1.5,
+                            warm_start=True)
+    direct = PerfusionProblem(mesh, c, 0.3, degree=1, solver="direct", F=F)
+    infos = []
+    for shear in (0.0, 0.04, 0.08, 0.08):
+        F.value[:] = np.array([[1.0 + shear, shear, 0.0], [0.0, 1.0, 0.5 * shear], [0.0, 0.0, 1.0 - shear]])
+        infos.append(kept.solve())
+        direct.solve()
+        ref = direct.p.x.array
+        assert np.abs(kept.p.x.array - ref).max() < 1e-7 * np.abs(ref).max()
+    assert [i.reused for i in infos] == [False, True, True, True]
+    assert infos[0].iterations > 5 and infos[-1].iterations == 0
+
+
 def test_reference_configuration_pulls_back_K_micro():
     """F = c I in 3D: J F^-1 K F^-T = c K, so the solution equals the one with K_micro scaled by c."""
     mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 4, 4)

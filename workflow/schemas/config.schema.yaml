@@ -544,7 +544,7 @@ properties:
         enum: [gamg, fieldsplit]
         default: gamg
         description: >-
-          Preconditioner of the iterative solver (CG): gamg = smoothed-aggregation AMG on the
+          Preconditioner of the iterative solver (CG): gamg = aggregation AMG on the
           whole blocked system (near-null space one constant per compartment); fieldsplit =
           symmetric block Gauss-Seidel over the compartments, one GAMG per compartment.
       rtol:
@@ -553,6 +553,17 @@ properties:
         maximum: 0.1
         default: 1.0e-10
         description: Relative residual tolerance of the iterative solver.
+      reuse_preconditioner:
+        type: number
+        minimum: 0
+        default: 1.5
+        x-changes-results: false
+        description: >-
+          The growth loop solves the perfusion problem at every step with K_micro pulled back by
+          the current F, starting from the last step's pressures, and keeps the AMG hierarchy of
+          an earlier step until a solve needs more than this factor x the CG iterations of the solve
+          right after its setup (or fails, which sets it up and solves again); 0 sets it up at every
+          step. The pressures agree to perfusion.rtol either way, so changing it reruns no job.
       max_it:
         type: integer
         minimum: 1

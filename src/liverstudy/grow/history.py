@@ -26,6 +26,7 @@ class GrowthHistory:
     perfusion_iterations: list = field(default_factory=list)
     step_seconds: list = field(default_factory=list)
     perfusion_seconds: list = field(default_factory=list)   # of step_seconds: the perfusion solve
+    perfusion_setup_seconds: list = field(default_factory=list)   # of perfusion_seconds: preconditioner setup
     mechanics_seconds: list = field(default_factory=list)   # of step_seconds: the mechanics Newton solve
     mass_balance: list = field(default_factory=list)
     snapshots: dict = field(default_factory=dict)       # t_h -> {"theta", "q_supply", "J"}
@@ -77,6 +78,8 @@ def to_dataset(h: GrowthHistory, cell_volume: np.ndarray, on_boundary: np.ndarra
                            ("step_perfusion_iterations", h.perfusion_iterations, "perfusion solver iterations"),
                            ("step_seconds", h.step_seconds, "wall time of the step [s]"),
                            ("step_perfusion_seconds", h.perfusion_seconds, "wall time of the perfusion solve [s]"),
+                           ("step_perfusion_setup_seconds", h.perfusion_setup_seconds,
+                            "of it, preconditioner setup (0 where an earlier step's was kept) [s]"),
                            ("step_mechanics_seconds", h.mechanics_seconds, "wall time of the mechanics solve [s]"),
                            ("step_mass_balance", h.mass_balance, "relative perfusion mass-balance error")):
         data[name] = ("step", np.array(vals), {"units": "s" if name.endswith("seconds") else "1", "long_name": ln})

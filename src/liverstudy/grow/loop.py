@@ -63,7 +63,7 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
     mech = Mechanics(mesh, g["E"], g["nu"], g["alpha"], g["u0"], degree=g["degree"],
                      quadrature_degree=g["quadrature_degree"], k_tangential=g["tangential_stiffness"])
     perf = PerfusionProblem.from_config(mesh, coefficients, perfusion, F=mech.F(),
-                                        quadrature_degree=g["quadrature_degree"])
+                                        quadrature_degree=g["quadrature_degree"], repeated=True)
     p_micro = perf.p[1]
     if p_micro_ref is not None:
         ref = compat.cell_values_to_function(compat.function_space(mesh, "DG", 0), p_micro_ref, "p_micro_ref")
@@ -94,6 +94,7 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
         hist.newton_iterations.append(ninfo.iterations)
         hist.krylov_iterations.append(ninfo.krylov_iterations)
         hist.perfusion_seconds.append(t1 - t0)
+        hist.perfusion_setup_seconds.append(pinfo.setup_seconds)
         hist.mechanics_seconds.append(t2 - t1)
         hist.load_increments.append(ninfo.increments)
         hist.perfusion_iterations.append(pinfo.iterations)

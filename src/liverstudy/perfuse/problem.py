@@ -7,7 +7,9 @@
 
 For the growth step pass F (a UFL deformation gradient of a displacement Function that
 the caller updates between solves): the problem is then posed in the reference
-configuration with K_micro pulled back and is reassembled at every solve.
+configuration with K_micro pulled back and is reassembled at every solve; there each
+solve may start from the last pressures (``warm_start``) and keep the AMG hierarchy of an
+earlier step (``reuse_preconditioner``, see solver.py).
 """
 from __future__ import annotations
 
@@ -29,7 +31,8 @@ class PerfusionProblem:
     def __init__(self, mesh, coefficients: Coefficients, K_micro: float, degree: int = 2, solver: str = "auto",
                  direct_max_dofs: int = 300_000, direct_max_dofs_3d: int = 10_000, rtol: float = 1e-10,
                  max_it: int = 1000, preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
-                 quadrature_degree: int | None = None, bounds: PressureBounds | None = None):
+                 quadrature_degree: int | None = None, bounds: PressureBounds | None = None,
+                 reuse_preconditioner: float = 0.0, warm_start: bool = False):
         if not K_micro > 0:
             raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
         self.mesh, self.degree, self.F, self.K_micro, self.bounds = mesh, degree, F, float(K_micro), bounds
@@ -43,23 +46,27 @@ class PerfusionProblem:
         self.n_dofs = self.P.dofmap.index_map.size_global * self.P.dofmap.index_map_bs
         method = choose(solver, self.n_dofs, direct_max_dofs if mesh.geometry.dim == 2 else direct_max_dofs_3d)
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
-                                   base=None if method == "direct" else PRECONDITIONERS[preconditioner])
+                                   base=None if method == "direct" else PRECONDITIONERS[preconditioner],
+                                   reuse_factor=reuse_preconditioner, warm_start=warm_start)
         self.A = dolfinx.fem.petsc.create_matrix(self.a)
         self.b = dolfinx.fem.petsc.create_vector(self.L)
         self.assembly_seconds = 0.0
 
     @classmethod
     def from_config(cls, mesh, coefficients: Coefficients, perfusion: dict, F=None,
-                    quadrature_degree: int | None = None) -> "PerfusionProblem":
+                    quadrature_degree: int | None = None, repeated: bool = False) -> "PerfusionProblem":
         """The problem as the ``perfusion`` config section sets it up (K_micro, degree, solver, the pressure
-        check against the trees' pressures recorded in the coefficients)."""
+        check against the trees' pressures recorded in the coefficients); ``repeated``: solved again and
+        again for a slowly changing F (the growth loop), each solve starting from the last pressures and
+        keeping the preconditioner as ``perfusion.reuse_preconditioner`` says."""
         p = perfusion
         return cls(mesh, coefficients, p["K_micro"], degree=p["degree"], solver=p["solver"],
                    direct_max_dofs=p["direct_max_dofs"], direct_max_dofs_3d=p["direct_max_dofs_3d"],
                    rtol=p["rtol"], max_it=p["max_it"],
                    preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
                    quadrature_degree=quadrature_degree,
-                   bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]))
+                   bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]),
+                   reuse_preconditioner=p["reuse_preconditioner"] if repeated else 0.0, warm_start=repeated)
 
     def assemble(self) -> None:
         t0 = time.perf_counter()
