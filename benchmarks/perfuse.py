@@ -2,7 +2,8 @@
 
 - 3D liver-like organ at three mesh sizes (P2, up to > 1.5 M dofs): assembly, solve time and CG
   iterations of the coupled solve (CG + GAMG), side by side with three independent single-compartment
-  solves (each compartment's diagonal block, scalar P2, same AMG and tolerance);
+  solves (each compartment's diagonal block, scalar P2, same AMG and tolerance), and the coupled solve
+  with lumped zeroth-order terms (perfusion.mass_lumping: diagonal coupling blocks);
 - the paper's disk (about 46,000 P2 triangles, full-size trees, AV 1 mm, r_thresh 0.1 mm):
   assembly + solve, direct and iterative, and the paper's two observations as numbers.
 
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import ufl
 from petsc4py import PETSc
-from _common import OUT_DIR, peak_rss_mib, write
+from _common import OUT_DIR, peak_rss_mib, rss_mib, write
 
 import dolfinx.fem
 import dolfinx.fem.petsc
@@ -92,14 +93,17 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
         rec["homogenize_s"] = round(time.perf_counter() - t0, 2)
         with tempfile.TemporaryDirectory() as tmp:
             dm = dolfinx_mesh(mesh, tmp)
+            rss0 = rss_mib()
             prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
                                                                        rtol=rtol))
             info = prob.solve()
             mb = prob.mass_balance()
             rec.update(dofs=prob.n_dofs, assembly_s=round(prob.assembly_seconds, 3),
-                       coupled_solve_s=round(info.seconds, 3),
+                       coupled_solve_s=round(info.seconds, 3), coupled_setup_s=round(info.setup_seconds, 3),
                        coupled_iterations=info.iterations, residual=info.residual,
-                       mass_balance_relative=mb["mass_balance_relative"])
+                       mass_balance_relative=mb["mass_balance_relative"],
+                       coupled_nnz=int(prob.A.getInfo()["nz_used"]),
+                       coupled_kib_per_dof=round((rss_mib() - rss0) * 1024 / prob.n_dofs, 2))
             single = single_compartment_solves(prob, rtol)
             rec["single_compartment"] = single
             rec["three_single_s"] = round(sum(s["seconds"] for s in single), 3)
@@ -112,8 +116,22 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
                 rec.update(fieldsplit_iterations=fi.iterations, fieldsplit_solve_s=round(fi.seconds, 3))
             except RuntimeError as exc:
                 rec["fieldsplit"] = str(exc)
+            p_consistent = prob.p.x.array.copy()
             prob.destroy()
             fs.destroy()
+            lumped = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
+                                                                         rtol=rtol, mass_lumping=True))
+            li = lumped.solve()
+            lmb = lumped.mass_balance()
+            rec.update(lumped_assembly_s=round(lumped.assembly_seconds, 3), lumped_solve_s=round(li.seconds, 3),
+                       lumped_setup_s=round(li.setup_seconds, 3), lumped_iterations=li.iterations,
+                       lumped_nnz=int(lumped.A.getInfo()["nz_used"]),
+                       lumped_over_three_single=round(li.seconds / rec["three_single_s"], 3),
+                       lumped_mass_balance_relative=lmb["mass_balance_relative"],
+                       lumped_p_max=float(lumped.p.x.array.max()), consistent_p_max=float(p_consistent.max()),
+                       lumped_minus_consistent_max_relative=float(np.abs(lumped.p.x.array - p_consistent).max()
+                                                                 / np.abs(p_consistent).max()))
+            lumped.destroy()
         rec["peak_rss_mib"] = round(peak_rss_mib(), 1)
         print(rec, flush=True)
         rows.append(rec)

@@ -7,6 +7,7 @@ import pytest
 import ufl
 import xarray as xr
 from mpi4py import MPI
+from petsc4py import PETSc
 
 import dolfinx
 import dolfinx.fem
@@ -16,8 +17,10 @@ from liverstudy.fem import cellwise, compat
 from liverstudy.io.coefficients_files import FIELDS as COEFF_FIELDS
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate
+from liverstudy.mesh.domain import Mesh
 from liverstudy.homogenize.coefficients import Coefficients, validate, with_beta_floor
 from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
+from liverstudy.perfuse.lumped import LumpedSystem
 from liverstudy.perfuse.postprocess import boundary_cells, darcy_velocities
 from liverstudy.perfuse.problem import PerfusionProblem
 from liverstudy.perfuse.solver import LinearSolver, SolverError
@@ -42,7 +45,7 @@ def _exact(x, d):
     return p, K, beta_s, beta_d, beta_out
 
 
-def _mms_errors(d, n, degree):
+def _mms_errors(d, n, degree, lumped=False):
     mesh = (dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n) if d == 2
             else dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, n, n, n))
     x = ufl.SpatialCoordinate(mesh)
@@ -57,11 +60,14 @@ def _mms_errors(d, n, degree):
     dx = compat.ufl_mesh_measure(mesh, qd)
     ds = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": qd})
     P = compat.pressure_space(mesh, degree)
-    a = dolfinx.fem.form(bilinear_form(P, c, dx))
     L = dolfinx.fem.form(linear_form(P, c, dx, f=f, g=g, ds=ds))
-    A = dolfinx.fem.petsc.assemble_matrix(a)
-    A.assemble()
+    if lumped:
+        A = LumpedSystem(P, c, degree, dx).assemble()
+    else:
+        A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(bilinear_form(P, c, dx)))
+        A.assemble()
     b = dolfinx.fem.petsc.assemble_vector(L)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     ph = dolfinx.fem.Function(P)
     LinearSolver(mesh.comm, "direct").solve(A, b, compat.petsc_vec(ph))
     ph.x.scatter_forward()
@@ -87,6 +93,74 @@ def test_manufactured_solution_converges_at_the_optimal_rates(d, degree, sizes):
     assert abs(rates[-1, 1] - degree) < 0.2, rates
     assert abs(rates[-1, 2] - degree) < 0.25, rates
     assert np.all(np.diff(errs[:, 0]) < 0)
+
+
+@pytest.mark.parametrize("d, degree, sizes, l2_rate, h1_rate",
+                         [(2, 1, (4, 8, 16), 2, 1), (3, 1, (3, 6, 12), 2, 1), (2, 2, (8, 16, 32), 2, 1)],
+                         ids=["P1-triangles", "P1-tetrahedra", "P2-triangles"])
+def test_lumped_zeroth_order_terms_keep_p1_rates_and_cost_p2_one_order(d, degree, sizes, l2_rate, h1_rate):
+    """perfusion.mass_lumping on the manufactured solution: P1 keeps L2 rate 2 and H1 rate 1; P2 drops to
+    the same orders (the lumped rule is exact for linear functions only), which the schema states."""
+    errs = np.array([_mms_errors(d, n, degree, lumped=True) for n in sizes])
+    rates = np.log(errs[:-1] / errs[1:]) / np.log(np.array(sizes[1:]) / np.array(sizes[:-1]))[:, None]
+    print(f"lumped d={d} P{degree} L2, H1 rates {rates.round(3).tolist()}")
+    assert abs(rates[-1, 0] - l2_rate) < 0.2, rates
+    assert abs(rates[-1, 1] - h1_rate) < 0.2, rates
+
+
+@pytest.mark.parametrize("d, vertex, edge", [(2, 1 / 19, 16 / 57), (3, 1 / 36, 4 / 27)],
+                         ids=["triangle", "tetrahedron"])
+def test_lumped_weights_of_one_p2_cell_are_the_hrz_fractions_of_its_volume(tmp_path, d, vertex, edge):
+    """HRZ lumping of the P2 mass matrix by hand: diag(M) = |e| (1/30, 8/45) on triangles and (1/70, 8/105)
+    on tetrahedra, scaled to sum |e|; with g = 2.5 every weight is 2.5 times that."""
+    pts = np.array([[0.1, 0.0, 0.0], [1.3, 0.2, 0.0], [0.4, 0.9, 0.0], [0.3, 0.2, 0.7]])[: d + 1, :d]
+    cells = np.arange(d + 1)[None, :]
+    facets = np.array([np.delete(cells[0], i) for i in range(d + 1)])
+    write_mesh(Mesh(pts, cells, facets), tmp_path / "mesh.msh", {})
+    mesh = compat.read_mesh(tmp_path / "mesh.xdmf")
+    P = compat.pressure_space(mesh, 2)
+    K = ufl.Identity(d)
+    c = UFLCoefficients(K=(K, K, K), beta_supply=1.0, beta_drain=1.0, beta_out=1.0, p_out=0.0, source_in=1.0)
+    system = LumpedSystem(P, c, 2, compat.ufl_mesh_measure(mesh, 4))
+    vol = abs(np.linalg.det(pts[1:] - pts[0])) / (2 if d == 2 else 6)
+    w = system.weights(2.5, compat.ufl_mesh_measure(mesh, 4))
+    geo = mesh.geometry.x[:, :d]
+    nodes = system.V.tabulate_dof_coordinates()[:, :d]
+    at_vertex = np.array([np.min(np.linalg.norm(geo - x, axis=1)) < 1e-12 for x in nodes])
+    assert at_vertex.sum() == d + 1
+    assert np.allclose(w[at_vertex], 2.5 * vertex * vol, rtol=1e-12)
+    assert np.allclose(w[~at_vertex], 2.5 * edge * vol, rtol=1e-12)
+
+
+def test_lumped_matrix_is_the_stiffness_plus_the_hand_built_nodal_couplings(disk):
+    """A_lumped - (the blocked stiffness-only form) = per node [[ws, -ws, 0], [-ws, ws+wd, -wd], [0, -wd, wd+wo]],
+    and it stores a third of the consistent matrix's non-zeros."""
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _random(mesh_np, seed=4)
+    lumped = PerfusionProblem(mesh, c, K_MICRO, degree=2, solver="direct", mass_lumping=True)
+    consistent = PerfusionProblem(mesh, c, K_MICRO, degree=2, solver="direct")
+    lumped.assemble()
+    consistent.assemble()
+    uc = consistent.coefficients
+    no_zeroth_order = replace(uc, beta_supply=0.0, beta_drain=0.0, beta_out=0.0)
+    stiff = dolfinx.fem.form(bilinear_form(consistent.P, no_zeroth_order, compat.ufl_mesh_measure(mesh, 4)))
+    S = dolfinx.fem.petsc.assemble_matrix(stiff)
+    S.assemble()
+    to_scipy = lambda M: __import__("scipy.sparse").sparse.csr_matrix(M.getValuesCSR()[::-1], shape=M.getSize())
+    D = (to_scipy(lumped.A) - to_scipy(S)).toarray()
+    w = lumped.lumped.w
+    n = len(w["supply"])
+    ws, wd, wo = w["supply"], w["drain"], w["out"]
+    want = np.zeros_like(D)
+    r = 3 * np.arange(n)
+    for (i, j), val in {(0, 0): ws, (0, 1): -ws, (1, 0): -ws, (1, 1): ws + wd, (1, 2): -wd, (2, 1): -wd,
+                        (2, 2): wd + wo}.items():
+        want[r + i, r + j] = val
+    assert np.abs(D - want).max() < 1e-12 * np.abs(want).max()
+    assert np.isclose(ws.sum(), np.sum(c.beta_supply * mesh_np.cell_volumes()), rtol=1e-12)
+    nnz = lumped.A.getInfo()["nz_used"] / consistent.A.getInfo()["nz_used"]
+    assert 0.3 < nnz < 0.4, nnz
 
 
 # --------------------------------------------------------------------------- meshes with coefficient arrays
@@ -121,12 +195,13 @@ def _random(mesh, seed=1):
                         p_out=0.05 * out_region, source_in=np.exp(-(xc ** 2).sum(1)))
 
 
-def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk):
+@pytest.mark.parametrize("lumping", [False, True], ids=["consistent", "lumped"])
+def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk, lumping):
     """theta, beta constant: p_d = p_out + theta/beta_out, p_m = p_d + theta/beta_d, p_s = p_m + theta/beta_s."""
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
     c = _uniform(len(mesh_np.cells), 2)
-    prob = PerfusionProblem(mesh, c, 0.01, degree=2, solver="direct")
+    prob = PerfusionProblem(mesh, c, 0.01, degree=2, solver="direct", mass_lumping=lumping)
     prob.solve()
     p_d = 0.1 + 0.3 / 4.0
     p_m = p_d + 0.3 / 3.0
@@ -140,12 +215,15 @@ def test_uniform_source_and_sink_give_the_exact_uniform_pressures(disk):
     assert np.abs(cells["w_supply_magnitude"]).max() < 1e-11
 
 
+@pytest.mark.parametrize("lumping", [False, True], ids=["consistent", "lumped"])
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_mass_balance_holds_to_solver_tolerance_on_a_nonuniform_case(disk, solver):
-    """int theta_in = int beta_out (p_drain - p_out), outflow only in part of the domain."""
+def test_mass_balance_holds_to_solver_tolerance_on_a_nonuniform_case(disk, solver, lumping):
+    """int theta_in = int beta_out (p_drain - p_out), outflow only in part of the domain (lumped: both sums
+    with the lumped rule, as the system integrates them)."""
     mesh_np, xdmf, _ = disk
     mesh = compat.read_mesh(xdmf)
-    prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=2, solver=solver, rtol=1e-11)
+    prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=2, solver=solver, rtol=1e-11,
+                            mass_lumping=lumping)
     info = prob.solve()
     mb = prob.mass_balance()
     assert info.method == solver
@@ -255,6 +333,30 @@ def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_
     assert infos[0].iterations > 5 and infos[-1].iterations == 0
 
 
+def test_lumped_solves_follow_a_changing_F_like_a_fresh_problem_would():
+    """The lumped system keeps its Mat and assembles only the pulled-back K_micro block again: after F changed,
+    the pressures equal those of a problem created for that F."""
+    mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 5, 3)
+    m = mesh.topology.index_map(3).size_global
+    rng = np.random.default_rng(8)
+    c = replace(_uniform(m, 3, K=0.3), source_in=rng.uniform(0.1, 1.0, m),
+                beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
+    F = dolfinx.fem.Constant(mesh, np.eye(3))
+    kept = PerfusionProblem(mesh, c, 0.2, degree=2, solver="direct", F=F, mass_lumping=True)
+    for shear in (0.0, 0.07):
+        F.value[:] = np.array([[1.0 + shear, shear, 0.0], [0.0, 1.0, 0.6 * shear],
+                               [0.1 * shear, 0.0, 1.0 - shear]])
+        kept.solve()
+    G = dolfinx.fem.Constant(mesh, np.array(F.value))
+    fresh = PerfusionProblem(mesh, c, 0.2, degree=2, solver="direct", F=G, mass_lumping=True)
+    fresh.solve()
+    ref = fresh.p.x.array
+    assert np.abs(kept.p.x.array - ref).max() < 1e-12 * np.abs(ref).max()
+    unsheared = PerfusionProblem(mesh, c, 0.2, degree=2, solver="direct", mass_lumping=True)
+    unsheared.solve()
+    assert np.abs(unsheared.p.x.array - ref).max() > 1e-3 * np.abs(ref).max()
+
+
 def test_reference_configuration_pulls_back_K_micro():
     """F = c I in 3D: J F^-1 K F^-T = c K, so the solution equals the one with K_micro scaled by c."""
     mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 4, 4)
@@ -327,17 +429,17 @@ def _coefficients_file(path, mesh, c: Coefficients, attrs: dict | None = None):
     assert set(COEFF_FIELDS) - {"sink_rate", "p_supply_bar", "p_drain_bar"} <= set(data)
 
 
-def test_cli_writes_the_contract_and_mpi_matches_serial(disk, cli, tmp_path):
+@pytest.mark.parametrize("lumping", ["false", "true"], ids=["consistent", "lumped"])
+def test_cli_writes_the_contract_and_mpi_matches_serial(disk, cli, tmp_path, lumping):
     mesh_np, _, d = disk
     coeff = tmp_path / "homogenized.nc"
     _coefficients_file(coeff, mesh_np, _random(mesh_np))
     serial = tmp_path / "serial" / "perfusion.nc"
-    cli("perfuse", "--set", "perfusion.solver=iterative", "--mesh", d / "mesh.msh", "--coefficients", coeff,
-        "--out", serial, check=True)
+    opts = ["--set", "perfusion.solver=iterative", "--set", f"perfusion.mass_lumping={lumping}"]
+    cli("perfuse", *opts, "--mesh", d / "mesh.msh", "--coefficients", coeff, "--out", serial, check=True)
     par = tmp_path / "mpi" / "perfusion.nc"
-    proc = subprocess.run(["mpirun", "-n", "2", str(BIN / "liverstudy"), "perfuse", "--set",
-                           "perfusion.solver=iterative", "--mesh", str(d / "mesh.msh"),
-                           "--coefficients", str(coeff), "--out", str(par)],
+    proc = subprocess.run(["mpirun", "-n", "2", str(BIN / "liverstudy"), "perfuse", *opts,
+                           "--mesh", str(d / "mesh.msh"), "--coefficients", str(coeff), "--out", str(par)],
                           capture_output=True, text=True, env=clean_mpi_env())
     assert proc.returncode == 0, proc.stderr
     for suffix in (".nc", ".xdmf", ".h5", ".png"):

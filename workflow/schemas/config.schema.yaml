@@ -553,6 +553,15 @@ properties:
         maximum: 0.1
         default: 1.0e-10
         description: Relative residual tolerance of the iterative solver.
+      mass_lumping:
+        type: boolean
+        default: false
+        description: >-
+          Integrate the terms without derivatives (the exchanges beta_supply, beta_drain, the
+          outflow beta_out and the sources) with the row-scaled (HRZ) lumped rule: the coupling
+          blocks of the matrix become diagonal, a third of the non-zeros, and the coupled solve
+          about 1.5x faster on the liver (README, "Perfusion"). Mass balance and the exact uniform
+          state are kept; P2's L2 convergence rate drops from 3 to 2.
       reuse_preconditioner:
         type: number
         minimum: 0

@@ -9,7 +9,8 @@ For the growth step pass F (a UFL deformation gradient of a displacement Functio
 the caller updates between solves): the problem is then posed in the reference
 configuration with K_micro pulled back and is reassembled at every solve; there each
 solve may start from the last pressures (``warm_start``) and keep the AMG hierarchy of an
-earlier step (``reuse_preconditioner``, see solver.py).
+earlier step (``reuse_preconditioner``, see solver.py). ``mass_lumping`` integrates the terms
+without derivatives with the lumped rule of lumped.py (diagonal coupling blocks).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from ..homogenize.coefficients import Coefficients
 from . import postprocess
 from .bounds import PressureBounds, check_pressures
 from .forms import bilinear_form, coefficient_functions, linear_form
+from .lumped import LumpedSystem
 from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
 
 
@@ -32,7 +34,7 @@ class PerfusionProblem:
                  direct_max_dofs: int = 300_000, direct_max_dofs_3d: int = 10_000, rtol: float = 1e-10,
                  max_it: int = 1000, preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
                  quadrature_degree: int | None = None, bounds: PressureBounds | None = None,
-                 reuse_preconditioner: float = 0.0, warm_start: bool = False):
+                 reuse_preconditioner: float = 0.0, warm_start: bool = False, mass_lumping: bool = False):
         if not K_micro > 0:
             raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
         self.mesh, self.degree, self.F, self.K_micro, self.bounds = mesh, degree, F, float(K_micro), bounds
@@ -48,8 +50,13 @@ class PerfusionProblem:
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
                                    base=None if method == "direct" else PRECONDITIONERS[preconditioner],
                                    reuse_factor=reuse_preconditioner, warm_start=warm_start)
-        self.A = dolfinx.fem.petsc.create_matrix(self.a)
-        self.b = dolfinx.fem.petsc.create_vector(self.L)
+        self.lumped = LumpedSystem(self.P, self.coefficients, degree, dx, variable=(1,) if F is not None else ()) \
+            if mass_lumping else None
+        if self.lumped is None:
+            self.A = dolfinx.fem.petsc.create_matrix(self.a)
+            self.b = dolfinx.fem.petsc.create_vector(self.L)
+        else:
+            self.A, self.b = None, self.lumped.b
         self.assembly_seconds = 0.0
 
     @classmethod
@@ -66,10 +73,15 @@ class PerfusionProblem:
                    preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
                    quadrature_degree=quadrature_degree,
                    bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]),
-                   reuse_preconditioner=p["reuse_preconditioner"] if repeated else 0.0, warm_start=repeated)
+                   reuse_preconditioner=p["reuse_preconditioner"] if repeated else 0.0, warm_start=repeated,
+                   mass_lumping=p["mass_lumping"])
 
     def assemble(self) -> None:
         t0 = time.perf_counter()
+        if self.lumped is not None:                 # b is constant there
+            self.A = self.lumped.assemble()
+            self.assembly_seconds = time.perf_counter() - t0
+            return
         self.A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(self.A, self.a)
         self.A.assemble()
@@ -103,9 +115,15 @@ class PerfusionProblem:
         return postprocess.cell_results(self.mesh, self.p, self.coefficients, self.degree, self.F)
 
     def mass_balance(self) -> dict:
+        """Inflow, outflow and their relative difference [mm^3/s], integrated as the solved system does."""
+        if self.lumped is not None:
+            return self.lumped.mass_balance(self.p.x.array.reshape(-1, 3)[:self.lumped.n_owned, 2])
         return postprocess.mass_balance(self.mesh, self.p, self.coefficients, self.degree)
 
     def destroy(self) -> None:
         self.solver.destroy()
-        self.A.destroy()
-        self.b.destroy()
+        if self.lumped is not None:
+            self.lumped.destroy()
+        else:
+            self.A.destroy()
+            self.b.destroy()

@@ -42,8 +42,11 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
     dmesh = read_dolfinx_mesh(mesh, comm)
     t0 = time.perf_counter()
     prob = PerfusionProblem.from_config(dmesh, coeff, pc)
-    log.info("perfusion: P%d, %d dofs on %d rank(s), %s solver", pc["degree"], prob.n_dofs, comm.size,
-             prob.solver.method)
+    log.info("perfusion: P%d, %d dofs on %d rank(s), %s solver%s", pc["degree"], prob.n_dofs, comm.size,
+             prob.solver.method, ", lumped zeroth-order terms" if pc["mass_lumping"] else "")
+    if pc["mass_lumping"] and pc["degree"] > 1:
+        log.warning("perfusion.mass_lumping with perfusion.degree %d: the lumped rule is exact for linear "
+                    "functions only, so the pressures converge at P1's orders (L2 h^2, H1 h)", pc["degree"])
     info = prob.solve()
     balance = prob.mass_balance()
     cells = prob.cell_results()

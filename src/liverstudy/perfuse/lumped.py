@@ -1,0 +1,189 @@
+"""Lumped zeroth-order terms: a perfusion matrix whose coupling blocks are diagonal (``perfusion.mass_lumping``).
+
+The terms without a derivative in the forms of forms.py -- the exchanges beta_supply (p_s - p_m) and
+beta_drain (p_m - p_d), the outflow beta_out p_d and the sources theta_in, beta_out p_out (paper,
+eqs. reduced_multi_compartment1a-c) -- are integrated with the row-scaled (HRZ) lumped rule: the weight
+of node i for a coefficient g is
+
+    w_i(g) = sum_e |e| int_e g phi_i^2 dx / sum_j int_e phi_j^2 dx,
+
+so every cell keeps its total int_e g and every weight is positive (the row sums of P2 would give the
+vertices -|e|/20). On affine simplices the ratio in the denominator is the same for all cells, which
+gives w = diag(M_g) |Omega| / sum_i diag(M_1)_i; for a P2 tetrahedron with constant g that is
+|e|/36 per vertex and 4|e|/27 per edge node (P2 triangle: 1/19 and 16/57; P1: row sums).
+
+The matrix is then the three scalar stiffness blocks interleaved (dof 3 n + i, as in the blocked
+space) plus 7 entries per node, a third of the non-zeros of the consistent system's full 3 x 3
+blocks; it is stored as AIJ with block size 3, so GAMG aggregates the three pressures of a node
+together as before. All zeroth-order terms use the same rule, so the uniform state stays exact and
+the mass balance exact (the stiffness rows sum to zero, the exchange rows cancel); the rule is exact
+for linear functions only, which costs P2 its L2 rate 3 (tests/test_perfuse.py measures what remains).
+"""
+from __future__ import annotations
+
+import time
+
+import dolfinx.fem
+import dolfinx.fem.petsc
+import numpy as np
+import scipy.sparse as sp
+import ufl
+from petsc4py import PETSc
+
+from ..fem import compat
+from .forms import UFLCoefficients
+
+
+def _csr(A: PETSc.Mat, n_cols: int) -> sp.csr_matrix:
+    """The locally owned rows of a PETSc AIJ matrix (global column indices)."""
+    ai, aj, av = A.getValuesCSR()
+    return sp.csr_matrix((av, aj, ai), shape=(A.getLocalSize()[0], n_cols))
+
+
+def _same_numbering(V, P) -> None:
+    """The scalar space's node numbering is the blocked space's (so that dof 3 n + i is node n, component i)."""
+    iv, ip = V.dofmap.index_map, P.dofmap.index_map
+    lv, lp = V.dofmap.list, P.dofmap.list
+    lv = np.asarray(lv.array if hasattr(lv, "array") else lv)
+    lp = np.asarray(lp.array if hasattr(lp, "array") else lp)
+    if (iv.size_local != ip.size_local or not np.array_equal(iv.local_range, ip.local_range)
+            or not np.array_equal(iv.ghosts, ip.ghosts) or not np.array_equal(lv, lp)):
+        raise RuntimeError("perfusion.mass_lumping: the scalar and the blocked pressure spaces number their "
+                           "nodes differently on this DOLFINx version")
+
+
+def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, w_supply, w_drain, w_out) -> sp.csr_matrix:
+    """The interleaved matrix A[3 r + i, 3 c + i] = blocks[i][r, c] plus, per node, the lumped zeroth-order
+    block [[ws, -ws, 0], [-ws, ws + wd, -wd], [0, -wd, wd + wo]].
+
+    blocks: the three scalar stiffness matrices' owned rows (first_node = global index of row 0; global
+    columns; every row holds its diagonal). Every stored entry is kept, zeros included, so the pattern
+    is the same at every call whatever the values. In row 3 r + i the couplings to 3 r + i -+ 1 sit
+    right beside the diagonal: the nearest other columns of that row are 3 (r -+ 1) + i.
+    """
+    n, n_cols = blocks[0].shape
+    left, right = np.array([0, 1, 1]), np.array([1, 1, 0])        # couplings to i - 1 and i + 1 per compartment
+    lengths = np.stack([np.diff(b.indptr) + left[i] + right[i] for i, b in enumerate(blocks)], axis=1).ravel()
+    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    indices = np.empty(indptr[-1], dtype=np.int64)
+    data = np.zeros(indptr[-1])
+    node = first_node + np.arange(n)
+    diagonal = (w_supply, w_supply + w_drain, w_drain + w_out)
+    off = {(0, 1): w_supply, (1, 0): w_supply, (1, 2): w_drain, (2, 1): w_drain}
+    for i, b in enumerate(blocks):
+        rows = np.repeat(np.arange(n), np.diff(b.indptr))
+        offset = np.arange(b.nnz) - b.indptr[rows]
+        at_diag = np.flatnonzero(b.indices == node[rows])
+        if len(at_diag) != n:
+            raise RuntimeError(f"stiffness block {i}: {n - len(at_diag)} rows without a diagonal entry")
+        diag_offset = offset[at_diag]
+        shift = left[i] * (b.indices >= node[rows]) + right[i] * (b.indices > node[rows])
+        start = indptr[3 * np.arange(n) + i]
+        pos = start[rows] + offset + shift
+        indices[pos] = 3 * b.indices + i
+        data[pos] = b.data
+        d = start + diag_offset + left[i]
+        data[d] += diagonal[i]
+        if left[i]:
+            indices[d - 1] = 3 * node + i - 1
+            data[d - 1] = -off[(i, i - 1)]
+        if right[i]:
+            indices[d + 1] = 3 * node + i + 1
+            data[d + 1] = -off[(i, i + 1)]
+    return sp.csr_matrix((data, indices, indptr), shape=(3 * n, 3 * n_cols))
+
+
+class LumpedSystem:
+    """A and b of the perfusion problem with lumped zeroth-order terms on the blocked space P.
+
+    ``assemble()`` fills A (created once, AIJ with block size 3) and b; when ``variable`` names
+    compartments whose K depends on the caller's state (the pulled-back K_micro of the growth loop), only
+    their stiffness blocks are assembled again at later calls.
+    """
+
+    def __init__(self, P, c: UFLCoefficients, degree: int, dx, variable: tuple[int, ...] = ()):
+        mesh = P.mesh
+        self.comm = mesh.comm
+        self.V = compat.function_space(mesh, "Lagrange", degree)
+        _same_numbering(self.V, P)
+        imap = self.V.dofmap.index_map
+        self.n_owned, self.n_global = imap.size_local, imap.size_global
+        self.first = imap.local_range[0]
+        self.variable = tuple(variable)
+        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        self._stiffness = [dolfinx.fem.form(ufl.inner(K * ufl.grad(u), ufl.grad(v)) * dx) for K in c.K]
+        self._blocks: list[sp.csr_matrix | None] = [None, None, None]
+        self._K = dolfinx.fem.petsc.create_matrix(self._stiffness[0])
+        scale = self._hrz_scale(dx)
+        w = {k: self.weights(g, dx, scale) for k, g in (("supply", c.beta_supply), ("drain", c.beta_drain),
+                                                          ("out", c.beta_out), ("source", c.source_in),
+                                                          ("out_p", c.beta_out * c.p_out))}
+        self.w = w
+        self.A: PETSc.Mat | None = None
+        self.b = PETSc.Vec().createMPI((3 * self.n_owned, 3 * self.n_global), bsize=3, comm=self.comm)
+        arr = np.zeros((self.n_owned, 3))
+        arr[:, 0], arr[:, 2] = w["source"], w["out_p"]
+        self.b.setArray(arr.ravel())
+        self.compose_seconds = 0.0
+
+    def _diagonal(self, g, dx) -> np.ndarray:
+        """diag(M_g) on owned nodes."""
+        if isinstance(ufl.as_ufl(g), ufl.constantvalue.Zero):
+            return np.zeros(self.n_owned)
+        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        M = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(g * u * v * dx))
+        M.assemble()
+        d = M.getDiagonal()
+        out = d.getArray().copy()
+        d.destroy()
+        M.destroy()
+        return out
+
+    def _hrz_scale(self, dx) -> float:
+        """|Omega| / sum_i diag(M_1)_i: the common ratio |e| / sum_j int_e phi_j^2 of affine simplices."""
+        one = dolfinx.fem.Constant(self.V.mesh, PETSc.ScalarType(1.0))
+        volume = self.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * dx)))
+        return volume / self.comm.allreduce(float(self._diagonal(one, dx).sum()))
+
+    def weights(self, g, dx, scale: float | None = None) -> np.ndarray:
+        """w_i(g) on owned nodes (see the module docstring)."""
+        return self._diagonal(g, dx) * (self._hrz_scale(dx) if scale is None else scale)
+
+    def _block(self, i: int) -> sp.csr_matrix:
+        if self._blocks[i] is None or i in self.variable:
+            self._K.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(self._K, self._stiffness[i])
+            self._K.assemble()
+            self._blocks[i] = _csr(self._K, self.n_global)
+        return self._blocks[i]
+
+    def assemble(self) -> PETSc.Mat:
+        """A = interleaved stiffness blocks + nodal couplings, in the same Mat (and pattern) at every call."""
+        t0 = time.perf_counter()
+        full = lumped_matrix([self._block(i) for i in range(3)], self.first, self.w["supply"], self.w["drain"],
+                             self.w["out"])
+        indptr = full.indptr.astype(PETSc.IntType)
+        indices = full.indices.astype(PETSc.IntType)
+        if self.A is None:
+            size = (3 * self.n_owned, 3 * self.n_global)
+            self.A = PETSc.Mat().createAIJ(size=(size, size), bsize=3, csr=(indptr, indices, full.data),
+                                           comm=self.comm)
+        else:
+            self.A.zeroEntries()
+            self.A.setValuesCSR(indptr, indices, full.data)
+        self.A.assemble()
+        self.compose_seconds = time.perf_counter() - t0
+        return self.A
+
+    def mass_balance(self, p_drain_owned: np.ndarray) -> dict:
+        """Inflow sum w(theta_in), outflow sum w(beta_out) p_d - w(beta_out p_out) [mm^3/s]."""
+        inflow = self.comm.allreduce(float(self.w["source"].sum()))
+        outflow = self.comm.allreduce(float(self.w["out"] @ p_drain_owned - self.w["out_p"].sum()))
+        return {"inflow": inflow, "outflow": outflow,
+                "mass_balance_relative": (inflow - outflow) / inflow if inflow else outflow}
+
+    def destroy(self) -> None:
+        self._K.destroy()
+        self.b.destroy()
+        if self.A is not None:
+            self.A.destroy()
