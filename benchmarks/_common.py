@@ -41,12 +41,6 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def rss_mib() -> float:
-    """Resident memory of this process now [MiB]."""
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
 @contextmanager
 def timer(record: dict, key: str = "seconds"):
     t0 = time.perf_counter()

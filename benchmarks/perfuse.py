@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import ufl
 from petsc4py import PETSc
-from _common import OUT_DIR, peak_rss_mib, rss_mib, write
+from _common import OUT_DIR, peak_rss_mib, write
 
 import dolfinx.fem
 import dolfinx.fem.petsc
@@ -45,6 +45,13 @@ def fields_of(c):
 def dolfinx_mesh(mesh, tmp):
     write_mesh(mesh, Path(tmp) / "mesh.msh", {})
     return compat.read_mesh(Path(tmp) / "mesh.xdmf")
+
+
+def aij_kib_per_dof(A) -> float:
+    """Storage of an AIJ matrix per row [KiB]: 8-byte value + 4-byte column per stored entry, 4-byte row pointer
+    (PETSc's own memory log is off in Debian's build)."""
+    rows = A.getSize()[0]
+    return round((12 * A.getInfo()["nz_used"] + 4 * rows) / 1024 / rows, 3)
 
 
 def single_compartment_solves(prob, rtol):
@@ -93,7 +100,6 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
         rec["homogenize_s"] = round(time.perf_counter() - t0, 2)
         with tempfile.TemporaryDirectory() as tmp:
             dm = dolfinx_mesh(mesh, tmp)
-            rss0 = rss_mib()
             prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
                                                                        rtol=rtol))
             info = prob.solve()
@@ -103,7 +109,7 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
                        coupled_iterations=info.iterations, residual=info.residual,
                        mass_balance_relative=mb["mass_balance_relative"],
                        coupled_nnz=int(prob.A.getInfo()["nz_used"]),
-                       coupled_kib_per_dof=round((rss_mib() - rss0) * 1024 / prob.n_dofs, 2))
+                       coupled_matrix_kib_per_dof=aij_kib_per_dof(prob.A))
             single = single_compartment_solves(prob, rtol)
             rec["single_compartment"] = single
             rec["three_single_s"] = round(sum(s["seconds"] for s in single), 3)
@@ -126,6 +132,7 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
             rec.update(lumped_assembly_s=round(lumped.assembly_seconds, 3), lumped_solve_s=round(li.seconds, 3),
                        lumped_setup_s=round(li.setup_seconds, 3), lumped_iterations=li.iterations,
                        lumped_nnz=int(lumped.A.getInfo()["nz_used"]),
+                       lumped_matrix_kib_per_dof=aij_kib_per_dof(lumped.A),
                        lumped_over_three_single=round(li.seconds / rec["three_single_s"], 3),
                        lumped_mass_balance_relative=lmb["mass_balance_relative"],
                        lumped_p_max=float(lumped.p.x.array.max()), consistent_p_max=float(p_consistent.max()),

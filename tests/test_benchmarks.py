@@ -59,8 +59,10 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
     else:
         sizes = res["liver"]["sizes"]
         assert len(sizes) == 2 and all(abs(s["mass_balance_relative"]) < 1e-6 for s in sizes)
-        assert all(abs(s["lumped_mass_balance_relative"]) < 1e-6 and 0.3 < s["lumped_nnz"] / s["coupled_nnz"] < 0.4
-                   and s["lumped_over_three_single"] > 0 and "coupled_kib_per_dof" in s for s in sizes)
+        for s in sizes:
+            assert abs(s["lumped_mass_balance_relative"]) < 1e-6 and 0.3 < s["lumped_nnz"] / s["coupled_nnz"] < 0.4
+            assert s["lumped_over_three_single"] > 0
+            assert s["lumped_matrix_kib_per_dof"] < 0.5 * s["coupled_matrix_kib_per_dof"]
 
 
 def test_disk_benchmark_runs_a_tiny_study_to_300_h(tmp_path):
