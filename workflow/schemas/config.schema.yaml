@@ -559,9 +559,9 @@ properties:
         description: >-
           Integrate the terms without derivatives (the exchanges beta_supply, beta_drain, the
           outflow beta_out and the sources) with the row-scaled (HRZ) lumped rule: the coupling
-          blocks of the matrix become diagonal, a third of the non-zeros, and the coupled solve
-          about 1.5x faster on the liver (README, "Perfusion"). Mass balance and the exact uniform
-          state are kept; P2's L2 convergence rate drops from 3 to 2.
+          blocks of the matrix become diagonal (35 % of the non-zeros) and the coupled solve
+          1.4-1.8x faster on the liver (README, "Perfusion"). Mass balance and the exact uniform
+          state are kept, P1 keeps its convergence rates; P2 drops to P1's (L2 h^2, H1 h).
       reuse_preconditioner:
         type: number
         minimum: 0
