@@ -52,7 +52,8 @@ def _same_numbering(V, P) -> None:
                            "nodes differently on this DOLFINx version")
 
 
-def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, w_supply, w_drain, w_out) -> sp.csr_matrix:
+def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, w_supply, w_drain, w_out,
+                  index_dtype=np.int64) -> sp.csr_matrix:
     """The interleaved matrix A[3 r + i, 3 c + i] = blocks[i][r, c] plus, per node, the lumped zeroth-order
     block [[ws, -ws, 0], [-ws, ws + wd, -wd], [0, -wd, wd + wo]].
 
@@ -64,8 +65,8 @@ def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, w_supply, w_drai
     n, n_cols = blocks[0].shape
     left, right = np.array([0, 1, 1]), np.array([1, 1, 0])        # couplings to i - 1 and i + 1 per compartment
     lengths = np.stack([np.diff(b.indptr) + left[i] + right[i] for i, b in enumerate(blocks)], axis=1).ravel()
-    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    indices = np.empty(indptr[-1], dtype=np.int64)
+    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(index_dtype)
+    indices = np.empty(indptr[-1], dtype=index_dtype)
     data = np.zeros(indptr[-1])
     node = first_node + np.arange(n)
     diagonal = (w_supply, w_supply + w_drain, w_drain + w_out)
@@ -150,20 +151,24 @@ class LumpedSystem:
         return self._diagonal(g, dx) * (self._hrz_scale(dx) if scale is None else scale)
 
     def _block(self, i: int) -> sp.csr_matrix:
-        if self._blocks[i] is None or i in self.variable:
-            self._K.zeroEntries()
-            dolfinx.fem.petsc.assemble_matrix(self._K, self._stiffness[i])
-            self._K.assemble()
-            self._blocks[i] = _csr(self._K, self.n_global)
-        return self._blocks[i]
+        """Stiffness block i; the constant ones are kept for later calls when some block is variable."""
+        if self._blocks[i] is not None and i not in self.variable:
+            return self._blocks[i]
+        self._K.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(self._K, self._stiffness[i])
+        self._K.assemble()
+        block = _csr(self._K, self.n_global)
+        if self.variable and i not in self.variable:
+            self._blocks[i] = block
+        return block
 
     def assemble(self) -> PETSc.Mat:
         """A = interleaved stiffness blocks + nodal couplings, in the same Mat (and pattern) at every call."""
         t0 = time.perf_counter()
         full = lumped_matrix([self._block(i) for i in range(3)], self.first, self.w["supply"], self.w["drain"],
-                             self.w["out"])
-        indptr = full.indptr.astype(PETSc.IntType)
-        indices = full.indices.astype(PETSc.IntType)
+                             self.w["out"], index_dtype=PETSc.IntType)
+        indptr = full.indptr.astype(PETSc.IntType, copy=False)
+        indices = full.indices.astype(PETSc.IntType, copy=False)
         if self.A is None:
             size = (3 * self.n_owned, 3 * self.n_global)
             self.A = PETSc.Mat().createAIJ(size=(size, size), bsize=3, csr=(indptr, indices, full.data),
