@@ -129,7 +129,8 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
                                                                          rtol=rtol, mass_lumping=True))
             li = lumped.solve()
             lmb = lumped.mass_balance()
-            rec.update(lumped_assembly_s=round(lumped.assembly_seconds, 3), lumped_solve_s=round(li.seconds, 3),
+            rec.update(lumped_weights_s=round(lumped.lumped.weights_seconds, 3),
+                       lumped_assembly_s=round(lumped.assembly_seconds, 3), lumped_solve_s=round(li.seconds, 3),
                        lumped_setup_s=round(li.setup_seconds, 3), lumped_iterations=li.iterations,
                        lumped_nnz=int(lumped.A.getInfo()["nz_used"]),
                        lumped_matrix_kib_per_dof=aij_kib_per_dof(lumped.A),

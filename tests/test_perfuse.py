@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import scipy.sparse
 import ufl
 import xarray as xr
 from mpi4py import MPI
@@ -147,7 +148,7 @@ def test_lumped_matrix_is_the_stiffness_plus_the_hand_built_nodal_couplings(disk
     stiff = dolfinx.fem.form(bilinear_form(consistent.P, no_zeroth_order, compat.ufl_mesh_measure(mesh, 4)))
     S = dolfinx.fem.petsc.assemble_matrix(stiff)
     S.assemble()
-    to_scipy = lambda M: __import__("scipy.sparse").sparse.csr_matrix(M.getValuesCSR()[::-1], shape=M.getSize())
+    to_scipy = lambda M: scipy.sparse.csr_matrix(M.getValuesCSR()[::-1], shape=M.getSize())
     D = (to_scipy(lumped.A) - to_scipy(S)).toarray()
     w = lumped.lumped.w
     n = len(w["supply"])
@@ -309,15 +310,20 @@ def test_a_kept_preconditioner_is_renewed_once_it_needs_too_many_iterations_or_f
     assert [i.reused for i in failed] == [False, False] and failed[1].iterations == fresh
 
 
+def _random_exchange(mesh, K: float, seed: int) -> Coefficients:
+    """Uniform isotropic K on a DOLFINx mesh, random per-cell sources and exchange coefficients."""
+    m = mesh.topology.index_map(3).size_global
+    rng = np.random.default_rng(seed)
+    return replace(_uniform(m, 3, K=K), source_in=rng.uniform(0.1, 1.0, m),
+                   beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
+
+
 def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_changes():
     """The growth loop's use: F changes a little between solves; each solution equals a direct solve with the
     same F, the hierarchy set up at the first solve serves the next ones, and solving again for the same F
     from its own solution takes no iteration."""
     mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 5, 5, 5)
-    m = mesh.topology.index_map(3).size_global
-    rng = np.random.default_rng(5)
-    c = replace(_uniform(m, 3, K=0.2), source_in=rng.uniform(0.1, 1.0, m),
-                beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
+    c = _random_exchange(mesh, K=0.2, seed=5)
     F = dolfinx.fem.Constant(mesh, np.eye(3))
     kept = PerfusionProblem(mesh, c, 0.3, degree=1, solver="iterative", F=F, reuse_preconditioner=1.5,
                             warm_start=True)
@@ -337,10 +343,7 @@ def test_lumped_solves_follow_a_changing_F_like_a_fresh_problem_would():
     """The lumped system keeps its Mat and assembles only the pulled-back K_micro block again: after F changed,
     the pressures equal those of a problem created for that F."""
     mesh = dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, 4, 5, 3)
-    m = mesh.topology.index_map(3).size_global
-    rng = np.random.default_rng(8)
-    c = replace(_uniform(m, 3, K=0.3), source_in=rng.uniform(0.1, 1.0, m),
-                beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
+    c = _random_exchange(mesh, K=0.3, seed=8)
     F = dolfinx.fem.Constant(mesh, np.eye(3))
     kept = PerfusionProblem(mesh, c, 0.2, degree=2, solver="direct", F=F, mass_lumping=True)
     for shear in (0.0, 0.07):

@@ -115,29 +115,29 @@ class LumpedSystem:
         self._stiffness = [dolfinx.fem.form(ufl.inner(K * ufl.grad(u), ufl.grad(v)) * dx) for K in c.K]
         self._blocks: list[sp.csr_matrix | None] = [None, None, None]
         self._K = dolfinx.fem.petsc.create_matrix(self._stiffness[0])
+        t0 = time.perf_counter()
         scale = self._hrz_scale(dx)
-        w = {k: self.weights(g, dx, scale) for k, g in (("supply", c.beta_supply), ("drain", c.beta_drain),
-                                                          ("out", c.beta_out), ("source", c.source_in),
-                                                          ("out_p", c.beta_out * c.p_out))}
-        self.w = w
+        self.w = {k: self.weights(g, dx, scale) for k, g in (("supply", c.beta_supply), ("drain", c.beta_drain),
+                                                               ("out", c.beta_out), ("source", c.source_in),
+                                                               ("out_p", c.beta_out * c.p_out))}
+        self.weights_seconds = time.perf_counter() - t0
         self.A: PETSc.Mat | None = None
         self.b = PETSc.Vec().createMPI((3 * self.n_owned, 3 * self.n_global), bsize=3, comm=self.comm)
         arr = np.zeros((self.n_owned, 3))
-        arr[:, 0], arr[:, 2] = w["source"], w["out_p"]
+        arr[:, 0], arr[:, 2] = self.w["source"], self.w["out_p"]
         self.b.setArray(arr.ravel())
-        self.compose_seconds = 0.0
 
     def _diagonal(self, g, dx) -> np.ndarray:
         """diag(M_g) on owned nodes."""
         if isinstance(ufl.as_ufl(g), ufl.constantvalue.Zero):
             return np.zeros(self.n_owned)
         u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
-        M = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(g * u * v * dx))
-        M.assemble()
-        d = M.getDiagonal()
+        self._K.zeroEntries()                  # the mass matrix has the stiffness blocks' pattern
+        dolfinx.fem.petsc.assemble_matrix(self._K, dolfinx.fem.form(g * u * v * dx))
+        self._K.assemble()
+        d = self._K.getDiagonal()
         out = d.getArray().copy()
         d.destroy()
-        M.destroy()
         return out
 
     def _hrz_scale(self, dx) -> float:
@@ -164,7 +164,6 @@ class LumpedSystem:
 
     def assemble(self) -> PETSc.Mat:
         """A = interleaved stiffness blocks + nodal couplings, in the same Mat (and pattern) at every call."""
-        t0 = time.perf_counter()
         full = lumped_matrix([self._block(i) for i in range(3)], self.first, self.w["supply"], self.w["drain"],
                              self.w["out"], index_dtype=PETSc.IntType)
         indptr = full.indptr.astype(PETSc.IntType, copy=False)
@@ -177,7 +176,6 @@ class LumpedSystem:
             self.A.zeroEntries()
             self.A.setValuesCSR(indptr, indices, full.data)
         self.A.assemble()
-        self.compose_seconds = time.perf_counter() - t0
         return self.A
 
     def mass_balance(self, p_drain_owned: np.ndarray) -> dict:

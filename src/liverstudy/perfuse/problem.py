@@ -43,8 +43,6 @@ class PerfusionProblem:
         self.coefficients = coefficient_functions(mesh, coefficients, K_micro, F)
         qd = quadrature_degree or (2 * degree + (2 if F is not None else 0))
         dx = compat.ufl_mesh_measure(mesh, qd)
-        self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
-        self.L = dolfinx.fem.form(linear_form(self.P, self.coefficients, dx))
         self.n_dofs = self.P.dofmap.index_map.size_global * self.P.dofmap.index_map_bs
         method = choose(solver, self.n_dofs, direct_max_dofs if mesh.geometry.dim == 2 else direct_max_dofs_3d)
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
@@ -53,6 +51,8 @@ class PerfusionProblem:
         self.lumped = LumpedSystem(self.P, self.coefficients, degree, dx, variable=(1,) if F is not None else ()) \
             if mass_lumping else None
         if self.lumped is None:
+            self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
+            self.L = dolfinx.fem.form(linear_form(self.P, self.coefficients, dx))
             self.A = dolfinx.fem.petsc.create_matrix(self.a)
             self.b = dolfinx.fem.petsc.create_vector(self.L)
         else:
