@@ -37,8 +37,12 @@ trees:
       pressure_drop: 0.045
 
 homogenization:
-  r_thresh: 0.2                    # mm
-  av_radius: 5.0                   # mm
+  # the paper's 0.2 mm at 890,782 terminals per tree, scaled like the vessel radii (r ~ N^(-1/3)) to
+  # 2,000 terminals: 0.2 (890782 / 2000)^(1/3); at 0.2 mm (or with AV 5 mm) most averaging volumes hold
+  # no lower-hierarchy vessel and the perfusion step refuses the impossible pressures. Scale both again
+  # when you change the terminal counts (config/liver.yaml: 32,000 terminals, 0.606 mm).
+  r_thresh: 1.5                    # mm
+  av_radius: 8.0                   # mm
 
 resection:
   plane: null                      # or {point: [x, y, z], normal: [nx, ny, nz]} in mm; the side the normal points to is removed
