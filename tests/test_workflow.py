@@ -253,39 +253,44 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
                             stderr=subprocess.DEVNULL, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if list((wd / "results").glob("**/grow-*/growth.nc")):      # one growth run done ...
-            time.sleep(1.0)                                         # ... and booked by Snakemake
-            break
-        time.sleep(0.1)
+    # with one core the second growth job starts (writes its log) once the first is done and booked: interrupt it
+    while time.time() < deadline and proc.poll() is None and len(_files(wd / "results", "grow.log")) < 2:
+        time.sleep(0.05)
+    assert proc.poll() is None, "Snakemake ended before the second growth job could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)
     proc.wait(timeout=120)
     growth = sorted((wd / "results").glob("**/grow-*/growth.nc"))
-    assert len(growth) < 2, "interrupted too late"
+    assert len(growth) == 1, "interrupted too late or too early"
     perfusion = list((wd / "results").glob("**/perfusion.nc"))
     dry = _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout)
     expected = {"perfuse": 2 - len(perfusion), "grow": 2 - len(growth), "collect": 1, "report": 1, "all": 1}
     assert dry == {k: v for k, v in expected.items() if v}      # nothing that finished is redone
-    if growth:                          # the partial report: the finished run, the other named as missing
-        _snakemake(wd, "report_partial")
-        partial = (wd / "results/default/study/partial/report.md").read_text()
-        done = "0.01" if "k_plus~0.01" in str(growth[0]) else "0.02"
-        missing = "0.02" if done == "0.01" else "0.01"
-        assert "1 runs; swept: growth.k_plus." in partial
-        assert "## Missing runs\n\nA partial study: 1 of the 2 runs" in partial
-        assert f"| growth.k_plus |\n|---:|\n| {missing} |" in partial
-        assert _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout) == dry     # it changed nothing
-        # it reports the files there and schedules nothing upstream, even where a parameter has changed since
-        config = wd / "config" / "config.yaml"
-        kept = config.read_text()
-        config.write_text(yaml.safe_dump(dict(yaml.safe_load(kept), perfusion={"pressure_tolerance": 1.5})))
-        assert _job_counts(_snakemake(wd, "report_partial", "-n", "--forcerun", "collect_partial").stdout) == {
-            "collect_partial": 1, "report_partial": 1}
-        config.write_text(kept)
+    # the partial report: the finished run, the other named as missing
+    _snakemake(wd, "report_partial")
+    partial = (wd / "results/default/study/partial/report.md").read_text()
+    done = "0.01" if "k_plus~0.01" in str(growth[0]) else "0.02"
+    missing = "0.02" if done == "0.01" else "0.01"
+    assert "1 runs; swept: growth.k_plus." in partial
+    assert "## Missing runs\n\nA partial study: 1 of the 2 runs" in partial
+    assert f"| growth.k_plus |\n|---:|\n| {missing} |" in partial
+    assert _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout) == dry     # it changed nothing
+    # it reports the files there and schedules nothing upstream, even where a parameter has changed since
+    config = wd / "config" / "config.yaml"
+    kept = config.read_text()
+    config.write_text(yaml.safe_dump(dict(yaml.safe_load(kept), perfusion={"pressure_tolerance": 1.5})))
+    assert _job_counts(_snakemake(wd, "report_partial", "-n", "--forcerun", "collect_partial").stdout) == {
+        "collect_partial": 1, "report_partial": 1}
+    config.write_text(kept)
     _snakemake(wd, "--rerun-incomplete")
     assert len(list((wd / "results").glob("**/grow-*/growth.nc"))) == 2
     assert (wd / "results/default/study/report.md").exists()
     assert (wd / "results/default/logs/mesh-base/mesh.log").read_text().count("meshed disk") == 1
+
+
+def _files(root: Path, name: str) -> list[str]:
+    """The files called ``name`` below ``root`` while a running study creates and removes folders there."""
+    import os
+    return [os.path.join(folder, name) for folder, _, files in os.walk(root) if name in files]
 
 
 def _new_log(root: Path, rule: str, since: float) -> bool:
