@@ -193,6 +193,29 @@ def test_exact_segment_test_agrees_with_dense_sampling_of_the_analytic_shape(mes
     assert np.array_equal(exact, dense)
 
 
+@pytest.mark.parametrize("shape", ["c-shape", "torus"])
+def test_points_decided_by_their_voxel_agree_with_the_cells_and_the_analytic_shape(meshes, shape):
+    """Voxels no boundary triangle meets answer "inside?" from their centre: the same answers as the cell
+    search, the locator and (C-shape: the mesh is the shape) the analytic shape, for points in every state."""
+    from liverstudy.mesh.cell_grid import INSIDE, MIXED, OUTSIDE
+    mesh = meshes[shape]
+    grid = CellGrid.from_mesh(mesh)
+    lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
+    p = np.random.default_rng(3).uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (40000, 3))
+    inside = grid.contains(p)
+    assert 0.1 < inside.mean() < 0.8
+    assert np.array_equal(inside, grid.locate(p) >= 0)
+    assert np.array_equal(inside, MeshLocator(mesh).contains(p))
+    if shape == "c-shape":
+        assert np.array_equal(inside, depth_c(p) == 0)
+    g = grid.arrays
+    ijk = np.floor((p - g[0]) / g[1]).astype(int)
+    in_grid = np.all((ijk >= 0) & (ijk < g[2]), axis=1)
+    state = g[10][(ijk[in_grid, 0] * g[2][1] + ijk[in_grid, 1]) * g[2][2] + ijk[in_grid, 2]]
+    assert np.all(inside[in_grid][state == INSIDE]) and not np.any(inside[in_grid][state == OUTSIDE])
+    assert min(np.sum(state == s) for s in (INSIDE, OUTSIDE, MIXED)) > 1000
+
+
 def test_segments_found_inside_from_the_roots_down_match_the_exact_test_where_paths_leave_and_come_back(meshes):
     """A random tree over the C-shape's bounding box (root inside): its paths leave through the slot and
     come back; from-the-roots-down inside flags equal the exact per-segment test and the analytic shape."""

@@ -7,6 +7,8 @@ bounding boxes meet it. A point is inside when one of its voxel's cells contains
 coordinates, as in the locator). A segment is inside when both ends are inside and it crosses no
 boundary triangle (Moeller-Trumbore; touching counts as crossing, an end on the boundary does not):
 exact, where sampling would miss a segment that clips a reflex edge between two samples.
+A voxel that no boundary triangle meets lies wholly inside or wholly outside; its state, from its
+centre, answers "inside?" for any point in it without testing cells (4 of 5 voxels of the liver).
 """
 from __future__ import annotations
 
@@ -39,7 +41,9 @@ class CellGrid:
         fstart, faces = _voxel_lists(tri, lo, h, shape)
         inv = np.linalg.inv(np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1)))
         arrays = (lo.astype(float), float(h), shape, start, cells, np.ascontiguousarray(x[:, 0]),
-                  np.ascontiguousarray(inv), fstart, faces, np.ascontiguousarray(tri))
+                  np.ascontiguousarray(inv), fstart, faces, np.ascontiguousarray(tri),
+                  np.full(int(shape.prod()), MIXED, np.int8))
+        arrays[10][:] = _voxel_states(arrays)
         return cls(arrays, float(h))
 
     def locate(self, points: np.ndarray) -> np.ndarray:
@@ -48,7 +52,8 @@ class CellGrid:
         return _locate_flat(*self.arrays, points)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
-        return self.locate(points) >= 0
+        points = np.ascontiguousarray(np.atleast_2d(points), dtype=float)
+        return _contains_flat(*self.arrays, points)
 
     def segments_inside(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Whether each segment a-b (rows of (m, 3) arrays) lies inside the mesh."""
@@ -98,6 +103,25 @@ def _voxel_lists(simplices: np.ndarray, lo, h, shape) -> tuple[np.ndarray, np.nd
 
 
 TOL = 1e-9     # barycentric tolerance: a point on a shared face belongs to both cells
+OUTSIDE, INSIDE, MIXED = 0, 1, 2      # voxel states
+
+
+@njit(cache=True, nogil=True)
+def _voxel_states(g):
+    """Per voxel: INSIDE or OUTSIDE (its centre's side) where no boundary triangle meets it, else MIXED."""
+    lo, h, shape, fstart = g[0], g[1], g[2], g[7]
+    state = np.empty(shape[0] * shape[1] * shape[2], np.int8)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            for k in range(shape[2]):
+                v = (i * shape[1] + j) * shape[2] + k
+                if fstart[v + 1] > fstart[v]:
+                    state[v] = MIXED
+                elif cell_of(g, lo[0] + (i + 0.5) * h, lo[1] + (j + 0.5) * h, lo[2] + (k + 0.5) * h) >= 0:
+                    state[v] = INSIDE
+                else:
+                    state[v] = OUTSIDE
+    return state
 
 
 @njit(cache=True, nogil=True)
@@ -125,6 +149,15 @@ def cell_of(g, px, py, pz):
 
 @njit(cache=True, nogil=True)
 def point_inside(g, px, py, pz):
+    lo, h, shape, state = g[0], g[1], g[2], g[10]
+    i = int(np.floor((px - lo[0]) / h))
+    j = int(np.floor((py - lo[1]) / h))
+    k = int(np.floor((pz - lo[2]) / h))
+    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+        return False
+    s = state[(i * shape[1] + j) * shape[2] + k]
+    if s != MIXED:
+        return s == INSIDE
     return cell_of(g, px, py, pz) >= 0
 
 
@@ -212,20 +245,29 @@ def _segments_inside_many(g, a, b):
 
 
 # Entry points from Python take the grid's arrays one by one: numba types a tuple argument in Python on every
-# call (~180 us for the ten arrays), single arrays in C, and the repair calls these once per candidate move.
+# call (~180 us for the eleven arrays), single arrays in C, and the repair calls these once per candidate move.
 @njit(cache=True, nogil=True)
-def _locate_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, p):
-    return _locate_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), p)
-
-
-@njit(cache=True, nogil=True)
-def _segments_inside_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
-    return _segments_inside_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri), a, b)
+def _locate_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state, p):
+    return _locate_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state), p)
 
 
 @njit(cache=True, nogil=True)
-def _segments_cross_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, a, b):
-    g = (lo, h, shape, start, cells, origin, inv, fstart, faces, tri)
+def _contains_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state, p):
+    g = (lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state)
+    out = np.empty(p.shape[0], dtype=np.bool_)
+    for n in range(p.shape[0]):
+        out[n] = point_inside(g, p[n, 0], p[n, 1], p[n, 2])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _segments_inside_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state, a, b):
+    return _segments_inside_many((lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state), a, b)
+
+
+@njit(cache=True, nogil=True)
+def _segments_cross_flat(lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state, a, b):
+    g = (lo, h, shape, start, cells, origin, inv, fstart, faces, tri, state)
     out = np.empty(a.shape[0], dtype=np.bool_)
     for n in range(a.shape[0]):
         out[n] = _crosses_boundary(g, a[n, 0], a[n, 1], a[n, 2], b[n, 0] - a[n, 0], b[n, 1] - a[n, 1],
