@@ -19,7 +19,6 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from ..mesh.cell_grid import CellGrid, segment_inside
-from .morton import morton_order
 from .piece_grid import build_grid
 
 
@@ -308,22 +307,13 @@ def anneal(x: np.ndarray, parent: np.ndarray, nterm: np.ndarray, free: np.ndarra
     Temperatures are in the units of f (power). With a ``grid``, a swap that takes one of the
     segments it moves outside the domain is rejected.
     """
-    # numbered along a Z-order curve for the run: a proposal's nodes (u, its neighbour v, their parents and
-    # paths) then lie close in memory; the result is numbered as the input
-    order = morton_order(x)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    x = np.array(x, dtype=float)[order]
-    parent = np.asarray(parent, dtype=np.int64)[order]
-    parent = np.where(parent >= 0, rank[np.maximum(parent, 0)], -1)
-    nterm = np.array(nterm, dtype=np.int64)[order]
+    x = np.array(x, dtype=float, copy=True)
+    parent = np.array(parent, dtype=np.int64, copy=True)
+    nterm = np.array(nterm, dtype=np.int64, copy=True)
     movable = np.flatnonzero(parent >= 0)
     cand = neighbour_candidates(x, movable, neighbours)
     valid, accepted, total = _anneal(x, parent, children_table(parent), nterm,
-                                     np.asarray(free, dtype=np.bool_)[order], cand, float(scale),
+                                     np.asarray(free, dtype=np.bool_), cand, float(scale),
                                      int(n_swaps), float(t_start), float(t_end), int(relocate),
                                      int(seed) % (2**32), (grid or _NO_GRID).arrays, grid is not None)
-    x_out, parent_out, nterm_out = np.empty_like(x), np.empty_like(parent), np.empty_like(nterm)
-    x_out[order], nterm_out[order] = x, nterm
-    parent_out[order] = np.where(parent >= 0, order[np.maximum(parent, 0)], -1)
-    return AnnealResult(x_out, parent_out, nterm_out, int(n_swaps), int(valid), int(accepted), float(total))
+    return AnnealResult(x, parent, nterm, int(n_swaps), int(valid), int(accepted), float(total))

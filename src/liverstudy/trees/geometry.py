@@ -46,12 +46,12 @@ def _smoothed_length(x, u, v, delta):
 
 
 @njit(cache=True, nogil=True)
-def _mm_iteration(x, parent, w, fixed, order, delta, k, D, N, a, b):
+def _mm_iteration(x, parent, w, fixed, order, delta, rank, k, D, N, a, b):
     """One majorisation-minimisation step in place; returns the smoothed f after it.
 
     ``order``: the non-root nodes, deepest level first. Upward elimination writes
     x_v = a_v x_parent(v) + b_v for free v; the downward sweep then sets the positions.
-    k, D, N, a, b: work arrays.
+    f is summed over the nodes rank[0], rank[1], ... (the caller's numbering). k, D, N, a, b: work arrays.
     """
     n = len(parent)
     for v in range(n):
@@ -81,7 +81,8 @@ def _mm_iteration(x, parent, w, fixed, order, delta, k, D, N, a, b):
             for c in range(3):
                 x[v, c] = a[v] * x[parent[v], c] + b[v, c]
     f = 0.0
-    for v in range(n):
+    for i in range(n):
+        v = rank[i]
         if parent[v] >= 0:
             f += w[v] * _smoothed_length(x, v, parent[v], delta)
     return f
@@ -102,7 +103,7 @@ def optimize_geometry(x: np.ndarray, parent: np.ndarray, w: np.ndarray, fixed: n
     fixed = np.asarray(fixed, bool) | (parent < 0)
     f0 = f_prev = weighted_length(x, parent, w, min_length)
     # the iterations run on the nodes numbered level by level (a level's parents are then the previous
-    # level's nodes, in sequence), and so does the sum of f: every array is read in sequence
+    # level's nodes, in sequence); every sum runs in the same order as in the caller's numbering
     bfs = np.concatenate([np.asarray(nodes, dtype=np.int64) for nodes in lv])       # new number -> node
     rank = np.empty(len(parent), np.int64)
     rank[bfs] = np.arange(len(bfs))
@@ -117,7 +118,7 @@ def optimize_geometry(x: np.ndarray, parent: np.ndarray, w: np.ndarray, fixed: n
     work = np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3))
     rel, it, converged = np.inf, 0, False
     for it in range(1, max_iter + 1):
-        f = _mm_iteration(xs, ps, ws, fs, order, float(min_length), *work)
+        f = _mm_iteration(xs, ps, ws, fs, order, float(min_length), rank, *work)
         rel = (f_prev - f) / max(abs(f_prev), 1e-300)
         f_prev = f
         if rel < tol:
