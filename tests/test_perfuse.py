@@ -51,7 +51,8 @@ def _mms_errors(d, n, degree, lumped=False):
             else dolfinx.mesh.create_unit_cube(MPI.COMM_WORLD, n, n, n))
     x = ufl.SpatialCoordinate(mesh)
     p, K, bs, bd, bo = _exact(x, d)
-    c = UFLCoefficients(K=tuple(K), beta_supply=bs, beta_drain=bd, beta_out=bo, p_out=0.0, source_in=0.0)
+    c = UFLCoefficients(K=tuple(K), beta_supply=(bs,), beta_drain=(bd,), beta_out=(bo,), p_out=(0.0,),
+                        source_in=(0.0,))
     f = (-ufl.div(K[0] * ufl.grad(p[0])) + bs * (p[0] - p[1]),
          -ufl.div(K[1] * ufl.grad(p[1])) + bs * (p[1] - p[0]) + bd * (p[1] - p[2]),
          -ufl.div(K[2] * ufl.grad(p[2])) + bd * (p[2] - p[1]) + bo * p[2])
@@ -121,7 +122,8 @@ def test_lumped_weights_of_one_p2_cell_are_the_hrz_fractions_of_its_volume(tmp_p
     mesh = compat.read_mesh(tmp_path / "mesh.xdmf")
     P = compat.pressure_space(mesh, 2)
     K = ufl.Identity(d)
-    c = UFLCoefficients(K=(K, K, K), beta_supply=1.0, beta_drain=1.0, beta_out=1.0, p_out=0.0, source_in=1.0)
+    c = UFLCoefficients(K=(K, K, K), beta_supply=(1.0,), beta_drain=(1.0,), beta_out=(1.0,), p_out=(0.0,),
+                        source_in=(1.0,))
     system = LumpedSystem(P, c, 2, compat.ufl_mesh_measure(mesh, 4))
     vol = abs(np.linalg.det(pts[1:] - pts[0])) / (2 if d == 2 else 6)
     w = system.weights(2.5, compat.ufl_mesh_measure(mesh, 4))
@@ -144,15 +146,15 @@ def test_lumped_matrix_is_the_stiffness_plus_the_hand_built_nodal_couplings(disk
     lumped.assemble()
     consistent.assemble()
     uc = consistent.coefficients
-    no_zeroth_order = replace(uc, beta_supply=0.0, beta_drain=0.0, beta_out=0.0)
+    no_zeroth_order = replace(uc, beta_supply=(0.0,), beta_drain=(0.0,), beta_out=(0.0,))
     stiff = dolfinx.fem.form(bilinear_form(consistent.P, no_zeroth_order, compat.ufl_mesh_measure(mesh, 4)))
     S = dolfinx.fem.petsc.assemble_matrix(stiff)
     S.assemble()
     to_scipy = lambda M: scipy.sparse.csr_matrix(M.getValuesCSR()[::-1], shape=M.getSize())
     D = (to_scipy(lumped.A) - to_scipy(S)).toarray()
     w = lumped.lumped.w
-    n = len(w["supply"])
-    ws, wd, wo = w["supply"], w["drain"], w["out"]
+    n = len(w["supply"][0])
+    ws, wd, wo = w["supply"][0], w["drain"][0], w["out"][0]
     want = np.zeros_like(D)
     r = 3 * np.arange(n)
     for (i, j), val in {(0, 0): ws, (0, 1): -ws, (1, 0): -ws, (1, 1): ws + wd, (1, 2): -wd, (2, 1): -wd,
@@ -588,8 +590,8 @@ def test_velocities_in_the_current_configuration_are_the_piola_push_forward():
     grads = np.array([[0.3, -1.2, 0.5], [1.1, 0.4, -0.2], [-0.6, 0.9, 1.4]])
     p = ufl.as_vector([sum(g[k] * x[k] for k in range(3)) for g in grads])
     K = np.array([[2.0, 0.3, 0.1], [0.3, 1.5, -0.2], [0.1, -0.2, 0.7]])
-    c = UFLCoefficients(K=(ufl.as_matrix(K.tolist()),) * 3, beta_supply=1.0, beta_drain=1.0, beta_out=1.0,
-                        p_out=0.0, source_in=0.0)
+    c = UFLCoefficients(K=(ufl.as_matrix(K.tolist()),) * 3, beta_supply=(1.0,), beta_drain=(1.0,),
+                        beta_out=(1.0,), p_out=(0.0,), source_in=(0.0,))
     F = np.array([[1.1, 0.4, 0.0], [-0.2, 0.9, 0.3], [0.1, 0.0, 1.2]])
     w = darcy_velocities(p, c, ufl.as_matrix(F.tolist()))
     for i, name in enumerate(("supply", "micro", "drain")):

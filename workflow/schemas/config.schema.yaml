@@ -480,6 +480,26 @@ properties:
         description: >-
           Standard deviation of the Gaussian that spreads each resolved outlet's flow; null
           means av_radius / 3 (3 sigma = the AV radius, so the inflow stays within the AV).
+      compartments:
+        type: string
+        enum: [lumped, per_tree]
+        default: lumped
+        description: >-
+          lumped = the paper's three compartments (all supplying trees feed one supply
+          compartment, all draining trees empty one drain compartment, plus the
+          microcirculation); per_tree = every tree its own compartment (the liver's artery,
+          portal vein, micro and hepatic vein: four coupled Darcy fields). The growth stimulus
+          q_supply is the total supply inflow into the microcirculation in both.
+      compartments:
+        type: string
+        enum: [lumped, per_tree]
+        default: lumped
+        description: >-
+          lumped = the paper's three compartments (all supplying trees feed one supply
+          compartment, all draining trees empty one drain compartment, plus the
+          microcirculation); per_tree = every tree its own compartment (the liver's artery,
+          portal vein, micro and hepatic vein: four coupled Darcy fields). The growth stimulus
+          q_supply is the total supply inflow into the microcirculation in both.
 
   perfusion:
     type: object

@@ -121,9 +121,11 @@ def plot_sections(panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], 
 
 
 def plot_coefficients(mesh: Mesh, c, path: str | Path) -> None:
-    """beta_supply, beta_drain, tr K_supply and theta_in of homogenized coefficients (homogenize.Coefficients)."""
-    panels = [(r"$\beta_{supply}$ [mm s kg$^{-1}$]", c.beta_supply), (r"$\beta_{drain}$", c.beta_drain),
-              (r"tr $K_{supply}$ [mm$^3$ s kg$^{-1}$]", np.trace(c.K_supply, axis1=1, axis2=2)),
-              (r"$\theta_{in}$ [s$^{-1}$]", c.source_in)]
+    """beta_supply, beta_drain, tr K_supply and theta_in of homogenized coefficients (homogenize.Coefficients),
+    summed over the compartments of a side with per-tree compartments."""
+    panels = [(r"$\beta_{supply}$ [mm s kg$^{-1}$]", c.total("beta_supply")),
+              (r"$\beta_{drain}$", c.total("beta_drain")),
+              (r"tr $K_{supply}$ [mm$^3$ s kg$^{-1}$]", np.trace(c.total("K_supply"), axis1=1, axis2=2)),
+              (r"$\theta_{in}$ [s$^{-1}$]", c.total("source_in"))]
     plot_cell_fields(mesh, panels, path, ncols=4,
                      title=f"AV radius {c.attrs['av_radius']:g} mm, r_thresh {c.attrs['r_thresh']:g} mm")

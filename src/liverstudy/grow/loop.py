@@ -64,7 +64,7 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
                      quadrature_degree=g["quadrature_degree"], k_tangential=g["tangential_stiffness"])
     perf = PerfusionProblem.from_config(mesh, coefficients, perfusion, F=mech.F(),
                                         quadrature_degree=g["quadrature_degree"], repeated=True)
-    p_micro = perf.p[1]
+    p_micro = perf.p[perf.micro]
     if p_micro_ref is not None:
         ref = compat.cell_values_to_function(compat.function_space(mesh, "DG", 0), p_micro_ref, "p_micro_ref")
         mech.set_pressure(p_micro - ref)

@@ -3,7 +3,8 @@
 A_upper = {a: r_a > r_thresh} stays resolved, A_lower = {a: r_a <= r_thresh} is
 homogenized; V_conn = V_upper cap V_lower are the nodes where the resolved tree hands its
 flow to the lower hierarchy, A_conn the lower segments leaving them. Supplying trees (one
-or several) form compartment supply, draining trees compartment drain.
+or several) form compartment supply, draining trees compartment drain
+(``homogenization.compartments: lumped``); with ``per_tree`` every tree forms its own.
 
 Outlets of the resolved tree: every V_conn node, with the net flow of its A_conn
 segments, and every terminal reached by an upper segment (a resolved vessel that feeds
@@ -21,8 +22,9 @@ from ..trees.forest import Forest
 
 @dataclass(frozen=True)
 class Compartment:
-    """One homogenized compartment (supply or drain) of a forest."""
+    """One homogenized compartment (supplying or draining) of a forest."""
 
+    name: str                  # supply / drain (lumped) or the tree's name (per_tree)
     kind: str
     lower: np.ndarray          # segments (distal node index) of the lower hierarchy
     upper: np.ndarray          # resolved segments
@@ -33,13 +35,25 @@ class Compartment:
     flow: float                # total perfusion flow of its trees, mm^3/s
 
 
-def compartmentalize(forest: Forest, r_thresh: float) -> dict[str, Compartment]:
-    """Supply and drain compartments of the active part of a forest."""
+def compartment_trees(forest: Forest, per_tree: bool) -> dict[str, tuple[str, np.ndarray]]:
+    """name -> (kind, tree indices) of every compartment, supplying ones first, in the forest's tree order."""
+    kinds = np.array([t.kind for t in forest.trees])
+    out = {}
+    for kind in ("supply", "drain"):
+        trees = np.flatnonzero(kinds == kind)
+        if per_tree:
+            out.update({forest.trees[i].name: (kind, np.array([i])) for i in trees})
+        else:
+            out[kind] = (kind, trees)
+    return out
+
+
+def compartmentalize(forest: Forest, r_thresh: float, per_tree: bool = False) -> dict[str, Compartment]:
+    """The compartments of the active part of a forest, by name (see :func:`compartment_trees`)."""
     if not r_thresh > 0:
         raise ValueError(f"homogenization.r_thresh must be > 0, got {r_thresh}")
     f = forest
     n = f.n_nodes
-    kind_of_tree = np.array([t.kind for t in f.trees])
     seg = f.segments(active_only=True)
     seg = seg[np.nan_to_num(f.flow[seg]) > 0]            # sealed ends carry nothing
     lower_mask = np.zeros(n, bool)
@@ -57,8 +71,7 @@ def compartmentalize(forest: Forest, r_thresh: float) -> dict[str, Compartment]:
     is_terminal = np.zeros(n, bool)
     is_terminal[seg[nchild[seg] == 0]] = True
     out = {}
-    for kind in ("supply", "drain"):
-        trees = np.flatnonzero(kind_of_tree == kind)
+    for name, (kind, trees) in compartment_trees(f, per_tree).items():
         mine = np.isin(f.tree, trees)
         a_conn = np.flatnonzero(lower_mask & mine & conn[np.maximum(f.parent, 0)] & (f.parent >= 0))
         q = np.zeros(n)
@@ -68,8 +81,8 @@ def compartmentalize(forest: Forest, r_thresh: float) -> dict[str, Compartment]:
         outlets = np.flatnonzero(q > 0)
         flows = np.array([t.flow for t in f.trees])[trees]
         p_term = np.array([t.terminal_pressure for t in f.trees])[trees]
-        out[kind] = Compartment(
-            kind=kind, lower=np.flatnonzero(lower_mask & mine), upper=np.flatnonzero(upper_mask & mine),
+        out[name] = Compartment(
+            name=name, kind=kind, lower=np.flatnonzero(lower_mask & mine), upper=np.flatnonzero(upper_mask & mine),
             terminals=np.flatnonzero(is_terminal & mine), outlets=outlets, outlet_flow=q[outlets],
             micro_pressure=float(np.sum(flows * p_term) / flows.sum()) if len(trees) else float("nan"),
             flow=float(flows.sum()) if len(trees) else 0.0)

@@ -2,7 +2,7 @@
 
 For the averaging volume (AV) of radius R at every cell centroid (a ball in 3D; in 2D a
 disk times 1 mm, V_AV = pi R^2 * 1 mm, in-plane components) and each compartment
-(supply, drain) of lower-hierarchy segments (paper, Estimation of permeability tensors):
+(supply, drain; or one per tree) of lower-hierarchy segments (paper, Estimation of permeability tensors):
 
     K = pi / (8 eta V_AV) sum_a r_a^4 dx_a (x) dx_a / l_a     (segments clipped to the AV)
     p_bar = sum_a p_a V_a / sum_a V_a,  p_a = (p_u + p_v) / 2, V_a = pi r_a^2 l_a (clipped)
@@ -84,60 +84,101 @@ def _pressure_range(forest: Forest) -> dict:
             "tree_inflow_factor": float(forest.attrs.get("inflow_factor", 1.0))}
 
 
-def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
-               source_sigma: float | None, eta: float) -> Coefficients:
-    """All per-cell coefficients of the three-compartment model for one AV radius."""
-    if not av_radius > 0:
-        raise ValueError(f"homogenization.av_radius must be > 0, got {av_radius}")
-    sigma = av_radius / 3.0 if source_sigma is None else float(source_sigma)
-    comps = compartmentalize(forest, r_thresh)
-    vol = mesh.cell_volumes()
-    K_s, beta_s, p_s = _compartment_fields(mesh, forest, comps["supply"], av_radius, eta)
-    K_d, beta_d, p_d = _compartment_fields(mesh, forest, comps["drain"], av_radius, eta)
-    sup, drn = comps["supply"], comps["drain"]
-    # sources and sinks only where their compartment exists: elsewhere nothing could carry them
-    has_supply = _carries(K_s, beta_s, "supply", av_radius, r_thresh)
-    has_drain = _carries(K_d, beta_d, "drain", av_radius, r_thresh)
-    source_factor = float(forest.attrs.get("source_factor", 1.0))       # resection.vessel_response: source_only
-    inflow_spread = spread(mesh, forest.position[sup.outlets], sup.outlet_flow, sigma, allowed=has_supply)
-    source_in = source_factor * inflow_spread.per_cell[:, 0] / vol
-    # outflow: distributed drain outlet flows, their pressures, and the coefficient that passes them
-    q_out = drn.outlet_flow
-    outflow_spread = spread(mesh, forest.position[drn.outlets],
-                            np.stack([q_out, q_out * forest.pressure[drn.outlets]], 1), sigma, allowed=has_drain)
-    sums = outflow_spread.per_cell
-    sink_rate = sums[:, 0] / vol
+def _supply_fields(mesh: Mesh, forest: Forest, comp: Compartment, R: float, eta: float, sigma: float,
+                   source_factor: float, r_thresh: float) -> dict:
+    """K, beta, p_bar of a supplying compartment and its source theta_in (cell means, exact mass)."""
+    K, beta, p_bar = _compartment_fields(mesh, forest, comp, R, eta)
+    exists = _carries(K, beta, comp.name, R, r_thresh)      # sources only where the compartment exists
+    spread_in = spread(mesh, forest.position[comp.outlets], comp.outlet_flow, sigma, allowed=exists)
+    return {"K_supply": K, "beta_supply": beta, "p_supply_bar": p_bar,
+            "source_in": source_factor * spread_in.per_cell[:, 0] / mesh.cell_volumes(),
+            "exists": exists, "displaced": _share(spread_in.displaced, comp.outlet_flow)}
+
+
+def _drain_fields(mesh: Mesh, forest: Forest, comp: Compartment, R: float, eta: float, sigma: float,
+                  r_thresh: float) -> dict:
+    """K, beta, p_bar of a draining compartment and its outflow: the distributed drain outlet flows, their
+    pressures p_out and the coefficient beta_out that passes them."""
+    K, beta, p_bar = _compartment_fields(mesh, forest, comp, R, eta)
+    exists = _carries(K, beta, comp.name, R, r_thresh)
+    q_out = comp.outlet_flow
+    spread_out = spread(mesh, forest.position[comp.outlets],
+                        np.stack([q_out, q_out * forest.pressure[comp.outlets]], 1), sigma, allowed=exists)
+    sums = spread_out.per_cell
+    sink_rate = sums[:, 0] / mesh.cell_volumes()
     with np.errstate(invalid="ignore", divide="ignore"):
         p_out = np.where(sums[:, 0] > 0, sums[:, 1] / sums[:, 0], 0.0)
-    p_ref = np.where(np.isfinite(p_d), p_d, drn.micro_pressure)
-    dp = np.abs(p_ref - p_out)
+    dp = np.abs(np.where(np.isfinite(p_bar), p_bar, comp.micro_pressure) - p_out)
     with np.errstate(invalid="ignore", divide="ignore"):
         beta_out = np.where((sink_rate > 0) & (dp > 0), sink_rate / dp, 0.0)
-    inflow = float(np.sum(source_in * vol))
-    outflow = float(np.sum(sink_rate * vol))
+    return {"K_drain": K, "beta_drain": beta, "p_drain_bar": p_bar, "beta_out": beta_out, "p_out": p_out,
+            "sink_rate": sink_rate, "exists": exists,
+            "displaced": _share(spread_out.displaced, q_out)}
+
+
+def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
+               source_sigma: float | None, eta: float, compartments: str = "lumped") -> Coefficients:
+    """All per-cell coefficients of the multi-compartment model for one AV radius;
+    ``compartments`` (homogenization.compartments): lumped (supply, micro, drain) or per_tree."""
+    if not av_radius > 0:
+        raise ValueError(f"homogenization.av_radius must be > 0, got {av_radius}")
+    if compartments not in ("lumped", "per_tree"):
+        raise ValueError(f"homogenization.compartments must be lumped or per_tree, got {compartments!r}")
+    per_tree = compartments == "per_tree"
+    sigma = av_radius / 3.0 if source_sigma is None else float(source_sigma)
+    comps = compartmentalize(forest, r_thresh, per_tree)
+    supplies = [c for c in comps.values() if c.kind == "supply"]
+    drains = [c for c in comps.values() if c.kind == "drain"]
+    if not supplies or not drains:
+        raise ValueError("homogenization needs at least one supplying and one draining tree "
+                         f"(trees.networks has {len(supplies)} / {len(drains)})")
+    vol = mesh.cell_volumes()
+    source_factor = float(forest.attrs.get("source_factor", 1.0))       # resection.vessel_response: source_only
+    sup = [_supply_fields(mesh, forest, c, av_radius, eta, sigma, source_factor, r_thresh) for c in supplies]
+    drn = [_drain_fields(mesh, forest, c, av_radius, eta, sigma, r_thresh) for c in drains]
+
+    def side(fields: list[dict], name: str) -> np.ndarray:
+        return np.stack([f[name] for f in fields]) if per_tree else fields[0][name]
+
+    arrays = {k: side(sup, k) for k in ("K_supply", "beta_supply", "p_supply_bar", "source_in")}
+    arrays.update({k: side(drn, k) for k in ("K_drain", "beta_drain", "p_drain_bar", "beta_out", "p_out",
+                                             "sink_rate")})
+    flow_in = sum(c.flow for c in supplies)
+    flow_out = sum(c.flow for c in drains)
+    inflow = float(sum(np.sum(f["source_in"] * vol) for f in sup))
+    outflow = float(sum(np.sum(f["sink_rate"] * vol) for f in drn))
     attrs = {
         "av_radius": float(av_radius), "r_thresh": float(r_thresh), "sigma": sigma,
         "av_volume": av_volume(av_radius, mesh.dim),
         "av_shape": "ball" if mesh.dim == 3 else
                     "disk of radius av_radius times 1 mm thickness, in-plane components",
-        "eta": float(eta),
-        "p_micro_ref_supply": sup.micro_pressure, "p_micro_ref_drain": drn.micro_pressure,
-        "Q_perf_supply": sup.flow, "Q_perf_drain": drn.flow,
-        "n_outlets_supply": int(len(sup.outlets)), "n_outlets_drain": int(len(drn.outlets)),
-        "n_lower_supply": int(len(sup.lower)), "n_lower_drain": int(len(drn.lower)),
-        "n_upper_supply": int(len(sup.upper)), "n_upper_drain": int(len(drn.upper)),
+        "eta": float(eta), "compartments": compartments,
+        "supply_compartments": " ".join(c.name for c in supplies),
+        "drain_compartments": " ".join(c.name for c in drains),
+    }
+    for c, f in [*zip(supplies, sup), *zip(drains, drn)]:
+        attrs.update({f"p_micro_ref_{c.name}": c.micro_pressure, f"Q_perf_{c.name}": c.flow,
+                      f"n_outlets_{c.name}": int(len(c.outlets)), f"n_lower_{c.name}": int(len(c.lower)),
+                      f"n_upper_{c.name}": int(len(c.upper))})
+        if per_tree:
+            flow = "inflow" if c.kind == "supply" else "outflow"
+            attrs.update({f"cells_without_{c.name}": int(np.sum(~f["exists"])),
+                          f"{flow}_displaced_fraction_{c.name}": f["displaced"]})
+    attrs.update({
         "inflow": inflow, "outflow_distributed": outflow,
-        "cells_without_supply": int(np.sum(~has_supply)), "cells_without_drain": int(np.sum(~has_drain)),
-        "inflow_displaced_fraction": _share(inflow_spread.displaced, sup.outlet_flow),
-        "outflow_displaced_fraction": _share(outflow_spread.displaced, q_out),
+        "cells_without_supply": int(np.sum(~np.any([f["exists"] for f in sup], axis=0))),
+        "cells_without_drain": int(np.sum(~np.any([f["exists"] for f in drn], axis=0))),
+        "inflow_displaced_fraction": _share(np.array([f["displaced"] for f in sup]),
+                                            np.array([c.flow for c in supplies])),
+        "outflow_displaced_fraction": _share(np.array([f["displaced"] for f in drn]),
+                                             np.array([c.flow for c in drains])),
         **_pressure_range(forest),
         "source_factor": source_factor,
-        "mass_balance_in": inflow - source_factor * float(sup.outlet_flow.sum()),
-        "mass_balance_in_relative": (inflow - source_factor * sup.flow) / (source_factor * sup.flow)
-        if sup.flow else 0.0,
-        "mass_balance_out_relative": (outflow - drn.flow) / drn.flow if drn.flow else 0.0,
-    }
-    return Coefficients(K_supply=K_s, K_drain=K_d, beta_supply=beta_s, beta_drain=beta_d,
-                        beta_out=beta_out, p_out=p_out, source_in=source_in, sink_rate=sink_rate,
-                        p_supply_bar=p_s, p_drain_bar=p_d, cell_volume=vol,
-                        centroid=np.pad(mesh.centroids(), ((0, 0), (0, 3 - mesh.dim))), attrs=attrs)
+        "mass_balance_in": inflow - source_factor * float(sum(c.outlet_flow.sum() for c in supplies)),
+        "mass_balance_in_relative": (inflow - source_factor * flow_in) / (source_factor * flow_in)
+        if flow_in else 0.0,
+        "mass_balance_out_relative": (outflow - flow_out) / flow_out if flow_out else 0.0,
+    })
+    return Coefficients(**arrays, cell_volume=vol, centroid=np.pad(mesh.centroids(), ((0, 0), (0, 3 - mesh.dim))),
+                        attrs=attrs, supply_trees=tuple(c.name for c in supplies) if per_tree else None,
+                        drain_trees=tuple(c.name for c in drains) if per_tree else None)

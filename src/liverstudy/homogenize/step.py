@@ -24,7 +24,7 @@ def run(homogenization: dict, mesh: Path, trees: Path, out: Path) -> HomogenizeO
     outs = HomogenizeOutputs.at(out)
     m, forest, eta = mesh_and_forest(mesh, trees)
     t0 = time.perf_counter()
-    c = homogenize(m, forest, h["av_radius"], h["r_thresh"], h["source_sigma"], eta)
+    c = homogenize(m, forest, h["av_radius"], h["r_thresh"], h["source_sigma"], eta, h["compartments"])
     c.attrs["time_s"] = time.perf_counter() - t0
     with atomic_outputs(*outs.paths()) as (nc, xdmf, _h5, png):
         plot_coefficients(m, c, png)

@@ -7,7 +7,8 @@ import meshio
 import numpy as np
 import xarray as xr
 
-from ..homogenize.coefficients import BOOKKEEPING, SCALARS, TENSORS, Coefficients, validate, with_beta_floor
+from ..homogenize.coefficients import (BOOKKEEPING, DRAIN_SIDE, SCALARS, SUPPLY_SIDE, TENSORS, Coefficients,
+                                       validate, with_beta_floor)
 from ..mesh.domain import Mesh
 from .atomic import atomic_outputs
 from .netcdf import read_dataset
@@ -25,16 +26,26 @@ FIELDS = {
 }
 
 
+def _dims(c: Coefficients, name: str, per_cell: tuple[str, ...]) -> tuple[str, ...]:
+    """The variable's dimensions: per cell, behind the compartment axis of its side with per-tree compartments."""
+    if not c.per_tree or name not in (*SUPPLY_SIDE, *DRAIN_SIDE):
+        return per_cell
+    return ("supply_compartment" if name in SUPPLY_SIDE else "drain_compartment", *per_cell)
+
+
 def to_dataset(c: Coefficients, provenance: dict | None = None) -> xr.Dataset:
-    d = c.K_supply.shape[1]
-    data = {name: ("cell", getattr(c, name), {"units": u, "long_name": ln})
+    d = c.K_supply.shape[-1]
+    data = {name: (_dims(c, name, ("cell",)), getattr(c, name), {"units": u, "long_name": ln})
             for name, (u, ln) in FIELDS.items() if getattr(c, name) is not None}
     for name in TENSORS:
-        data[name] = (("cell", "i", "j"), getattr(c, name),
+        data[name] = (_dims(c, name, ("cell", "i", "j")), getattr(c, name),
                       {"units": "mm3 s kg-1", "long_name": f"permeability tensor {name[2:]}"})
     if c.centroid is not None:
         data["centroid"] = (("cell", "xyz"), c.centroid, {"units": "mm", "long_name": "cell centroid"})
-    ds = xr.Dataset(data, coords={"i": np.arange(d), "j": np.arange(d), "xyz": ["x", "y", "z"]})
+    coords = {"i": np.arange(d), "j": np.arange(d), "xyz": ["x", "y", "z"]}
+    if c.per_tree:
+        coords.update(supply_compartment=list(c.supply_names), drain_compartment=list(c.drain_names))
+    ds = xr.Dataset(data, coords=coords)
     ds.attrs = {k: (int(v) if isinstance(v, bool) else v) for k, v in c.attrs.items()}
     ds.attrs.update(provenance or {})
     return ds
@@ -47,7 +58,11 @@ def from_dataset(ds: xr.Dataset, source: str = "coefficients") -> Coefficients:
         raise ValueError(f"{source}: missing variables {', '.join(missing)} (not a homogenize output?)")
     vals = {v: np.asarray(ds[v].values, dtype=float) for v in (*SCALARS, *TENSORS, *BOOKKEEPING)
             if v in ds.variables}
-    return Coefficients(**vals, attrs=dict(ds.attrs))
+    per_tree = {}
+    if "supply_compartment" in ds.coords:
+        per_tree = {"supply_trees": tuple(str(n) for n in ds["supply_compartment"].values),
+                    "drain_trees": tuple(str(n) for n in ds["drain_compartment"].values)}
+    return Coefficients(**vals, attrs=dict(ds.attrs), **per_tree)
 
 
 def write_coefficients(c: Coefficients, mesh: Mesh, nc_path: Path, xdmf_path: Path,
@@ -60,12 +75,18 @@ def write_coefficients(c: Coefficients, mesh: Mesh, nc_path: Path, xdmf_path: Pa
         ds[name] = ("cell", v, {"long_name": f"cell label {name} of the mesh"})
     with atomic_outputs(nc_path, xdmf_path, xdmf_path.with_suffix(".h5")) as (nc, xdmf, _h5):
         ds.to_netcdf(nc, engine="netcdf4")
-        cell_data = {name: [getattr(c, name)] for name in FIELDS if getattr(c, name) is not None}
-        cell_data.update({name: [v] for name, v in labels.items()})
-        for name in TENSORS:       # as 3 x 3 tensors (zero z row/column in 2D)
-            K = np.zeros((len(mesh.cells), 3, 3))
-            K[:, :mesh.dim, :mesh.dim] = getattr(c, name)
-            cell_data[name] = [K.reshape(len(mesh.cells), 9)]
+        cell_data = {name: [v] for name, v in labels.items()}
+        for name in (*FIELDS, *TENSORS):
+            if getattr(c, name) is None:
+                continue
+            names = c.supply_names if name in SUPPLY_SIDE else c.drain_names if name in DRAIN_SIDE else ("",)
+            for what, v in zip(names, c.stacked(name) if names != ("",) else [getattr(c, name)]):
+                key = f"{name}_{what}" if c.per_tree and what else name
+                if name in TENSORS:       # as 3 x 3 tensors (zero z row/column in 2D)
+                    K = np.zeros((len(mesh.cells), 3, 3))
+                    K[:, :mesh.dim, :mesh.dim] = v
+                    v = K.reshape(len(mesh.cells), 9)
+                cell_data[key] = [v]
         meshio.write(xdmf, meshio.Mesh(mesh.points, [(mesh.cell_type, mesh.cells)], cell_data=cell_data))
 
 

@@ -14,9 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 from mpi4py import MPI
 
-COMPARTMENTS = ("supply", "micro", "drain")
-
-
 class PerfusionError(RuntimeError):
     """A perfusion solution outside the physically possible pressures; the message says where and why."""
 
@@ -58,8 +55,10 @@ class PressureBounds:
                    float(attrs.get("tree_inflow_factor", 1.0)), note)
 
 
-def check_pressures(p, bounds: PressureBounds, n_compartments: int = 3) -> None:
-    """Raise PerfusionError if a pressure dof of the blocked Function ``p`` leaves ``bounds`` (all ranks)."""
+def check_pressures(p, bounds: PressureBounds, names: tuple[str, ...] = ("supply", "micro", "drain")) -> None:
+    """Raise PerfusionError if a pressure dof of the blocked Function ``p`` (components ``names``) leaves
+    ``bounds`` (all ranks)."""
+    n_compartments = len(names)
     V = p.function_space
     n_owned = V.dofmap.index_map.size_local
     values = p.x.array[: n_owned * n_compartments].reshape(-1, n_compartments)
@@ -80,7 +79,7 @@ def check_pressures(p, bounds: PressureBounds, n_compartments: int = 3) -> None:
         where = " at x = (" + ", ".join(f"{c:.3g}" for c in x) + ") mm"
     where = next((w for w in comm.allgather(where) if w), "")
     raise PerfusionError(
-        f"p_{COMPARTMENTS[i]} reaches {worst:.4g} kPa{where}, outside the possible pressures "
+        f"p_{names[i]} reaches {worst:.4g} kPa{where}, outside the possible pressures "
         f"[{bounds.low:.4g}, {bounds.high:.4g}] kPa (the trees' pressures {bounds.p_min:.4g} .. "
         f"{bounds.p_max:.4g} kPa widened by perfusion.pressure_tolerance = {bounds.tolerance:g} x inflow factor "
         f"{max(1.0, bounds.inflow_factor):g} of their span): "

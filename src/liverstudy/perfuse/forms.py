@@ -1,12 +1,15 @@
-"""UFL forms of the coupled three-compartment problem (paper, eqs. reduced_multi_compartment1a-c).
+"""UFL forms of the coupled multi-compartment problem (paper, eqs. reduced_multi_compartment1a-c).
 
-With test functions (v_s, v_m, v_d) and zero-flux boundaries (paper, eq. bnd condition):
+Compartments in the order: supplying (s), micro (m), draining (d); the paper's three (supply,
+micro, drain) with ``homogenization.compartments: lumped``, one supplying / draining compartment
+per tree with ``per_tree``. With test functions v_i and zero-flux boundaries (paper, eq. bnd
+condition):
 
-    a(p, v) = sum_i (K_i grad p_i, grad v_i) + (beta_supply (p_s - p_m), v_s - v_m)
-              + (beta_drain (p_m - p_d), v_m - v_d) + (beta_out p_d, v_d)
-    L(v)    = (theta_in, v_s) + (beta_out p_out, v_d)
+    a(p, v) = sum_i (K_i grad p_i, grad v_i) + sum_s (beta_s (p_s - p_m), v_s - v_m)
+              + sum_d (beta_d (p_m - p_d), v_m - v_d) + sum_d (beta_out,d p_d, v_d)
+    L(v)    = sum_s (theta_in,s, v_s) + sum_d (beta_out,d p_out,d, v_d)
 
-which is symmetric, and positive definite as soon as beta_out > 0 somewhere. In the
+which is symmetric, and positive definite as soon as some beta_out > 0 somewhere. In the
 reference configuration of the growth step K_micro is replaced by its pull-back
 J F^-1 K_micro F^-T (paper, eq. pullbackpermeability); supply and drain coefficients
 stay constant there (eqs. updatepermeability, updateperfusioncoeff).
@@ -25,14 +28,42 @@ COMPARTMENTS = ("supply", "micro", "drain")
 
 @dataclass
 class UFLCoefficients:
-    """The coefficients as UFL objects: K = (K_supply, K_micro, K_drain) (d x d), the rest scalars."""
+    """The coefficients as UFL objects, one entry per compartment of a side: K (d x d) for every compartment
+    in the order ``names`` (supplying, micro, draining); beta_supply, source_in per supplying compartment;
+    beta_drain, beta_out, p_out per draining compartment."""
 
     K: tuple
-    beta_supply: object
-    beta_drain: object
-    beta_out: object
-    p_out: object
-    source_in: object
+    beta_supply: tuple
+    beta_drain: tuple
+    beta_out: tuple
+    p_out: tuple
+    source_in: tuple
+    names: tuple = COMPARTMENTS
+
+    def __post_init__(self):
+        n_s, n_d = len(self.beta_supply), len(self.beta_drain)
+        if not (len(self.K) == len(self.names) == n_s + 1 + n_d == len(self.source_in) + 1 + len(self.beta_out)
+                and len(self.p_out) == n_d):
+            raise ValueError(f"compartments {self.names}: {len(self.K)} K, {n_s} beta_supply, {n_d} beta_drain, "
+                             f"{len(self.source_in)} source_in, {len(self.beta_out)} beta_out")
+
+    @property
+    def micro(self) -> int:
+        """Index of the microcirculation."""
+        return len(self.beta_supply)
+
+    @property
+    def supplying(self) -> range:
+        return range(self.micro)
+
+    @property
+    def draining(self) -> range:
+        return range(self.micro + 1, len(self.names))
+
+
+def compartment_names(c: Coefficients) -> tuple[str, ...]:
+    """supply, micro, drain (lumped) or the supplying trees, micro, the draining trees (per_tree)."""
+    return (*c.supply_names, "micro", *c.drain_names)
 
 
 def pulled_back(K, F):
@@ -47,28 +78,41 @@ def coefficient_functions(mesh, c: Coefficients, K_micro: float, F=None) -> UFLC
     V0 = compat.function_space(mesh, "DG", 0)
     T0 = compat.dg0_tensor_space(mesh)
     n = c.n_cells
-    scal = {k: compat.cell_values_to_function(V0, getattr(c, k))
-            for k in ("beta_supply", "beta_drain", "beta_out", "p_out", "source_in")}
-    K_s = compat.cell_values_to_function(T0, c.K_supply.reshape(n, d * d))
-    K_d = compat.cell_values_to_function(T0, c.K_drain.reshape(n, d * d))
+
+    def scalars(name):
+        return tuple(compat.cell_values_to_function(V0, a) for a in c.stacked(name))
+
+    def tensors(name):
+        return tuple(compat.cell_values_to_function(T0, a.reshape(n, d * d)) for a in c.stacked(name))
+
     K_m = K_micro * ufl.Identity(d)
     if F is not None:
         K_m = pulled_back(K_m, F)
-    return UFLCoefficients(K=(K_s, K_m, K_d), **scal)
+    return UFLCoefficients(K=(*tensors("K_supply"), K_m, *tensors("K_drain")),
+                           beta_supply=scalars("beta_supply"), beta_drain=scalars("beta_drain"),
+                           beta_out=scalars("beta_out"), p_out=scalars("p_out"), source_in=scalars("source_in"),
+                           names=compartment_names(c))
 
 
 def bilinear_form(P, c: UFLCoefficients, dx):
     p, v = ufl.TrialFunction(P), ufl.TestFunction(P)
+    m = c.micro
     a = sum(ufl.inner(K * ufl.grad(p[i]), ufl.grad(v[i])) for i, K in enumerate(c.K))
-    a = a + c.beta_supply * (p[0] - p[1]) * (v[0] - v[1]) + c.beta_drain * (p[1] - p[2]) * (v[1] - v[2]) \
-        + c.beta_out * p[2] * v[2]
+    for s, beta in zip(c.supplying, c.beta_supply):
+        a = a + beta * (p[s] - p[m]) * (v[s] - v[m])
+    for d, beta, beta_out in zip(c.draining, c.beta_drain, c.beta_out):
+        a = a + beta * (p[m] - p[d]) * (v[m] - v[d]) + beta_out * p[d] * v[d]
     return a * dx
 
 
-def linear_form(P, c: UFLCoefficients, dx, f=(0, 0, 0), g=(0, 0, 0), ds=None):
+def linear_form(P, c: UFLCoefficients, dx, f=None, g=None, ds=None):
     """L(v); f: extra volume sources and g: boundary fluxes K_i grad p_i . n per compartment (tests)."""
     v = ufl.TestFunction(P)
-    L = (c.source_in + f[0]) * v[0] * dx + f[1] * v[1] * dx + (c.beta_out * c.p_out + f[2]) * v[2] * dx
+    n = len(c.names)
+    L = sum(q * v[s] for s, q in zip(c.supplying, c.source_in)) * dx
+    L = L + sum(b * p * v[d] for d, b, p in zip(c.draining, c.beta_out, c.p_out)) * dx
+    if f is not None:
+        L = L + sum(f[i] * v[i] for i in range(n)) * dx
     if ds is not None:
-        L = L + sum(g[i] * v[i] for i in range(3)) * ds
+        L = L + sum(g[i] * v[i] for i in range(n)) * ds
     return L

@@ -12,12 +12,13 @@ vertices -|e|/20). On affine simplices the ratio in the denominator is the same 
 gives w = diag(M_g) |Omega| / sum_i diag(M_1)_i; for a P2 tetrahedron with constant g that is
 |e|/36 per vertex and 4|e|/27 per edge node (P2 triangle: 1/19 and 16/57; P1: row sums).
 
-The matrix is then the three scalar stiffness blocks interleaved (dof 3 n + i, as in the blocked
-space) plus 7 entries per node, a third of the non-zeros of the consistent system's full 3 x 3
-blocks; it is stored as AIJ with block size 3, so GAMG aggregates the three pressures of a node
-together as before. All zeroth-order terms use the same rule, so the uniform state stays exact and
-the mass balance exact (the stiffness rows sum to zero, the exchange rows cancel); the rule is exact
-for linear functions only, which costs P2 its L2 rate 3 (tests/test_perfuse.py measures what remains).
+The matrix is then the N scalar stiffness blocks interleaved (dof N n + i, as in the blocked
+space) plus 3 N - 2 entries per node (7 for the three lumped compartments), a third of the non-zeros
+of the consistent system's full 3 x 3 blocks; it is stored as AIJ with block size N, so GAMG
+aggregates the pressures of a node together as before. All zeroth-order terms use the same rule,
+so the uniform state stays exact and the mass balance exact (the stiffness rows sum to zero, the
+exchange rows cancel); the rule is exact for linear functions only, which costs P2 its L2 rate 3
+(tests/test_perfuse.py measures what remains).
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ def _csr(A: PETSc.Mat, n_cols: int) -> sp.csr_matrix:
 
 
 def _same_numbering(V, P) -> None:
-    """The scalar space's node numbering is the blocked space's (so that dof 3 n + i is node n, component i)."""
+    """The scalar space's node numbering is the blocked space's (so that dof N n + i is node n, component i)."""
     iv, ip = V.dofmap.index_map, P.dofmap.index_map
     lv, lp = V.dofmap.list, P.dofmap.list
     lv = np.asarray(lv.array if hasattr(lv, "array") else lv)
@@ -52,52 +53,65 @@ def _same_numbering(V, P) -> None:
                            "nodes differently on this DOLFINx version")
 
 
-def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, w_supply, w_drain, w_out,
-                  index_dtype=np.int64) -> sp.csr_matrix:
-    """The interleaved matrix A[3 r + i, 3 c + i] = blocks[i][r, c] plus, per node, the lumped zeroth-order
-    block [[ws, -ws, 0], [-ws, ws + wd, -wd], [0, -wd, wd + wo]].
+def nodal_couplings(c: UFLCoefficients, w: dict) -> dict[tuple[int, int], np.ndarray]:
+    """The lumped zeroth-order block of every node, (i, j) -> per-node values: per supplying compartment s
+    [[ws, -ws], [-ws, ws]] on (s, m), per draining compartment d [[wd, -wd], [-wd, wd + wo]] on (m, d)."""
+    m = c.micro
+    out: dict[tuple[int, int], np.ndarray] = {}
 
-    blocks: the three scalar stiffness matrices' owned rows (first_node = global index of row 0; global
+    def add(i, j, val):
+        out[(i, j)] = out[(i, j)] + val if (i, j) in out else val
+
+    for s, ws in zip(c.supplying, w["supply"]):
+        add(s, s, ws), add(s, m, -ws), add(m, s, -ws), add(m, m, ws)
+    for d, wd, wo in zip(c.draining, w["drain"], w["out"]):
+        add(m, m, wd), add(m, d, -wd), add(d, m, -wd), add(d, d, wd + wo)
+    return out
+
+
+def lumped_matrix(blocks: list[sp.csr_matrix], first_node: int, nodal: dict[tuple[int, int], np.ndarray],
+                  index_dtype=np.int64) -> sp.csr_matrix:
+    """The interleaved matrix A[N r + i, N c + i] = blocks[i][r, c] (N = len(blocks)) plus, per node r,
+    A[N r + i, N r + j] += nodal[i, j][r].
+
+    blocks: the N scalar stiffness matrices' owned rows (first_node = global index of row 0; global
     columns; every row holds its diagonal). Every stored entry is kept, zeros included, so the pattern
-    is the same at every call whatever the values. In row 3 r + i the couplings to 3 r + i -+ 1 sit
-    right beside the diagonal: the nearest other columns of that row are 3 (r -+ 1) + i.
+    is the same at every call whatever the values. In row N r + i the node's own columns N r + j sit
+    together where the diagonal is: every other column of that row belongs to another node.
     """
+    N = len(blocks)
     n, n_cols = blocks[0].shape
-    left, right = np.array([0, 1, 1]), np.array([1, 1, 0])        # couplings to i - 1 and i + 1 per compartment
+    group = [sorted({i} | {j for (k, j) in nodal if k == i}) for i in range(N)]     # the node's columns per row
+    left = [g.index(i) for i, g in enumerate(group)]                                 # of them before the diagonal
+    right = [len(g) - 1 - left[i] for i, g in enumerate(group)]
     lengths = np.stack([np.diff(b.indptr) + left[i] + right[i] for i, b in enumerate(blocks)], axis=1).ravel()
     indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(index_dtype)
     indices = np.empty(indptr[-1], dtype=index_dtype)
     data = np.zeros(indptr[-1])
     node = first_node + np.arange(n)
-    diagonal = (w_supply, w_supply + w_drain, w_drain + w_out)
-    off = {(0, 1): w_supply, (1, 0): w_supply, (1, 2): w_drain, (2, 1): w_drain}
     for i, b in enumerate(blocks):
         rows = np.repeat(np.arange(n), np.diff(b.indptr))
         offset = np.arange(b.nnz) - b.indptr[rows]
         at_diag = np.flatnonzero(b.indices == node[rows])
         if len(at_diag) != n:
             raise RuntimeError(f"stiffness block {i}: {n - len(at_diag)} rows without a diagonal entry")
-        diag_offset = offset[at_diag]
         shift = left[i] * (b.indices >= node[rows]) + right[i] * (b.indices > node[rows])
-        start = indptr[3 * np.arange(n) + i]
+        start = indptr[N * np.arange(n) + i]
         pos = start[rows] + offset + shift
-        indices[pos] = 3 * b.indices + i
+        indices[pos] = N * b.indices + i
         data[pos] = b.data
-        d = start + diag_offset + left[i]
-        data[d] += diagonal[i]
-        if left[i]:
-            indices[d - 1] = 3 * node + i - 1
-            data[d - 1] = -off[(i, i - 1)]
-        if right[i]:
-            indices[d + 1] = 3 * node + i + 1
-            data[d + 1] = -off[(i, i + 1)]
-    return sp.csr_matrix((data, indices, indptr), shape=(3 * n, 3 * n_cols))
+        first = start + offset[at_diag]            # where the node's own columns begin in each row
+        for k, j in enumerate(group[i]):
+            indices[first + k] = N * node + j
+            if (i, j) in nodal:
+                data[first + k] += nodal[(i, j)]
+    return sp.csr_matrix((data, indices, indptr), shape=(N * n, N * n_cols))
 
 
 class LumpedSystem:
     """A and b of the perfusion problem with lumped zeroth-order terms on the blocked space P.
 
-    ``assemble()`` fills A (created once, AIJ with block size 3) and b; when ``variable`` names
+    ``assemble()`` fills A (created once, AIJ with block size N) and b; when ``variable`` names
     compartments whose K depends on the caller's state (the pulled-back K_micro of the growth loop), only
     their stiffness blocks are assembled again at later calls.
     """
@@ -112,19 +126,25 @@ class LumpedSystem:
         self.first = imap.local_range[0]
         self.variable = tuple(variable)
         u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        self.c, self.N = c, len(c.K)
         self._stiffness = [dolfinx.fem.form(ufl.inner(K * ufl.grad(u), ufl.grad(v)) * dx) for K in c.K]
-        self._blocks: list[sp.csr_matrix | None] = [None, None, None]
+        self._blocks: list[sp.csr_matrix | None] = [None] * self.N
         self._K = dolfinx.fem.petsc.create_matrix(self._stiffness[0])
         t0 = time.perf_counter()
         scale = self._hrz_scale(dx)
-        self.w = {k: self.weights(g, dx, scale) for k, g in (("supply", c.beta_supply), ("drain", c.beta_drain),
-                                                               ("out", c.beta_out), ("source", c.source_in),
-                                                               ("out_p", c.beta_out * c.p_out))}
+        coefficients = {"supply": c.beta_supply, "drain": c.beta_drain, "out": c.beta_out,
+                        "source": c.source_in, "out_p": [b * p for b, p in zip(c.beta_out, c.p_out)]}
+        self.w = {k: [self.weights(g, dx, scale) for g in gs] for k, gs in coefficients.items()}
+        self.nodal = nodal_couplings(c, self.w)
         self.weights_seconds = time.perf_counter() - t0
         self.A: PETSc.Mat | None = None
-        self.b = PETSc.Vec().createMPI((3 * self.n_owned, 3 * self.n_global), bsize=3, comm=self.comm)
-        arr = np.zeros((self.n_owned, 3))
-        arr[:, 0], arr[:, 2] = self.w["source"], self.w["out_p"]
+        N = self.N
+        self.b = PETSc.Vec().createMPI((N * self.n_owned, N * self.n_global), bsize=N, comm=self.comm)
+        arr = np.zeros((self.n_owned, N))
+        for s, w in zip(c.supplying, self.w["source"]):
+            arr[:, s] = w
+        for d, w in zip(c.draining, self.w["out_p"]):
+            arr[:, d] = w
         self.b.setArray(arr.ravel())
 
     def _diagonal(self, g, dx) -> np.ndarray:
@@ -164,13 +184,13 @@ class LumpedSystem:
 
     def assemble(self) -> PETSc.Mat:
         """A = interleaved stiffness blocks + nodal couplings, in the same Mat (and pattern) at every call."""
-        full = lumped_matrix([self._block(i) for i in range(3)], self.first, self.w["supply"], self.w["drain"],
-                             self.w["out"], index_dtype=PETSc.IntType)
+        full = lumped_matrix([self._block(i) for i in range(self.N)], self.first, self.nodal,
+                             index_dtype=PETSc.IntType)
         indptr = full.indptr.astype(PETSc.IntType, copy=False)
         indices = full.indices.astype(PETSc.IntType, copy=False)
         if self.A is None:
-            size = (3 * self.n_owned, 3 * self.n_global)
-            self.A = PETSc.Mat().createAIJ(size=(size, size), bsize=3, csr=(indptr, indices, full.data),
+            size = (self.N * self.n_owned, self.N * self.n_global)
+            self.A = PETSc.Mat().createAIJ(size=(size, size), bsize=self.N, csr=(indptr, indices, full.data),
                                            comm=self.comm)
         else:
             self.A.zeroEntries()
@@ -178,10 +198,12 @@ class LumpedSystem:
         self.A.assemble()
         return self.A
 
-    def mass_balance(self, p_drain_owned: np.ndarray) -> dict:
-        """Inflow sum w(theta_in), outflow sum w(beta_out) p_d - w(beta_out p_out) [mm^3/s]."""
-        inflow = self.comm.allreduce(float(self.w["source"].sum()))
-        outflow = self.comm.allreduce(float(self.w["out"] @ p_drain_owned - self.w["out_p"].sum()))
+    def mass_balance(self, p_owned: np.ndarray) -> dict:
+        """Inflow sum w(theta_in), outflow sum over draining compartments w(beta_out) p_d - w(beta_out p_out)
+        [mm^3/s]; p_owned: (owned nodes, N) pressures."""
+        inflow = self.comm.allreduce(float(sum(w.sum() for w in self.w["source"])))
+        outflow = self.comm.allreduce(float(sum(wo @ p_owned[:, d] - wp.sum() for d, wo, wp in
+                                                zip(self.c.draining, self.w["out"], self.w["out_p"]))))
         return {"inflow": inflow, "outflow": outflow,
                 "mass_balance_relative": (inflow - outflow) / inflow if inflow else outflow}
 

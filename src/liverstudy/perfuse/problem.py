@@ -2,7 +2,8 @@
 
     prob = PerfusionProblem(mesh, coefficients, K_micro, degree=2, solver="auto")
     prob = PerfusionProblem.from_config(mesh, coefficients, cfg["perfusion"])   # the same, from the config
-    info = prob.solve()           # pressures in prob.p (blocked space, components supply/micro/drain)
+    info = prob.solve()           # pressures in prob.p (blocked space, components prob.names: supply/micro/drain,
+                                  # or with per-tree coefficients the supplying trees, micro, the draining trees)
     cells = prob.cell_results()   # per-cell means in mesh-file order (rank 0)
 
 For the growth step pass F (a UFL deformation gradient of a displacement Function that
@@ -26,7 +27,7 @@ from . import postprocess
 from .bounds import PressureBounds, check_pressures
 from .forms import bilinear_form, coefficient_functions, linear_form
 from .lumped import LumpedSystem
-from .solver import PRECONDITIONERS, LinearSolver, SolveInfo, choose
+from .solver import LinearSolver, SolveInfo, choose, preconditioner as preconditioner_options
 
 
 class PerfusionProblem:
@@ -38,18 +39,22 @@ class PerfusionProblem:
         if not K_micro > 0:
             raise ValueError(f"perfusion.K_micro must be > 0, got {K_micro}")
         self.mesh, self.degree, self.F, self.K_micro, self.bounds = mesh, degree, F, float(K_micro), bounds
-        self.P = compat.pressure_space(mesh, degree)
-        self.p = dolfinx.fem.Function(self.P, name="pressures")
         self.coefficients = coefficient_functions(mesh, coefficients, K_micro, F)
+        self.names = self.coefficients.names
+        self.micro = self.coefficients.micro
+        self.P = compat.pressure_space(mesh, degree, len(self.names))
+        self.p = dolfinx.fem.Function(self.P, name="pressures")
         qd = quadrature_degree or (2 * degree + (2 if F is not None else 0))
         dx = compat.ufl_mesh_measure(mesh, qd)
         self.n_dofs = self.P.dofmap.index_map.size_global * self.P.dofmap.index_map_bs
         method = choose(solver, self.n_dofs, direct_max_dofs if mesh.geometry.dim == 2 else direct_max_dofs_3d)
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
-                                   base=None if method == "direct" else PRECONDITIONERS[preconditioner],
+                                   block_size=len(self.names), names=self.names,
+                                   base=None if method == "direct" else preconditioner_options(preconditioner,
+                                                                                               len(self.names)),
                                    reuse_factor=reuse_preconditioner, warm_start=warm_start)
-        self.lumped = LumpedSystem(self.P, self.coefficients, degree, dx, variable=(1,) if F is not None else ()) \
-            if mass_lumping else None
+        self.lumped = LumpedSystem(self.P, self.coefficients, degree, dx,
+                                   variable=(self.micro,) if F is not None else ()) if mass_lumping else None
         if self.lumped is None:
             self.a = dolfinx.fem.form(bilinear_form(self.P, self.coefficients, dx))
             self.L = dolfinx.fem.form(linear_form(self.P, self.coefficients, dx))
@@ -99,15 +104,15 @@ class PerfusionProblem:
         info = self.solver.solve(self.A, self.b, x)
         self.p.x.scatter_forward()
         if self.bounds is not None:
-            check_pressures(self.p, self.bounds)
+            check_pressures(self.p, self.bounds, self.names)
         return info
 
     def split(self) -> list:
-        """The three pressures as separate collapsed Functions (for output)."""
+        """The pressures as separate collapsed Functions p_<compartment> (for output)."""
         out = []
-        for i, name in enumerate(("p_supply", "p_micro", "p_drain")):
+        for i, name in enumerate(self.names):
             sub = self.p.sub(i).collapse()
-            sub.name = name
+            sub.name = f"p_{name}"
             out.append(sub)
         return out
 
@@ -117,7 +122,7 @@ class PerfusionProblem:
     def mass_balance(self) -> dict:
         """Inflow, outflow and their relative difference [mm^3/s], integrated as the solved system does."""
         if self.lumped is not None:
-            return self.lumped.mass_balance(self.p.x.array.reshape(-1, 3)[:self.lumped.n_owned, 2])
+            return self.lumped.mass_balance(self.p.x.array.reshape(-1, len(self.names))[:self.lumped.n_owned])
         return postprocess.mass_balance(self.mesh, self.p, self.coefficients, self.degree)
 
     def destroy(self) -> None:

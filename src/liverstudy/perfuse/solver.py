@@ -31,11 +31,25 @@ DIRECT = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "
 GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 0,
         "pc_gamg_threshold": 0.01, "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor",
         "mg_levels_ksp_max_it": 1}
-FIELDSPLIT = {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "symmetric_multiplicative",
-              "pc_fieldsplit_block_size": 3,
-              **{f"fieldsplit_{i}_{k}": v for i in range(3) for k, v in GAMG.items() if k != "ksp_type"},
-              **{f"fieldsplit_{i}_ksp_type": "preonly" for i in range(3)}}
+
+
+def fieldsplit(n: int) -> dict:
+    """CG with symmetric block Gauss-Seidel over n compartments, one GAMG each."""
+    return {"ksp_type": "cg", "pc_type": "fieldsplit", "pc_fieldsplit_type": "symmetric_multiplicative",
+            "pc_fieldsplit_block_size": n,
+            **{f"fieldsplit_{i}_{k}": v for i in range(n) for k, v in GAMG.items() if k != "ksp_type"},
+            **{f"fieldsplit_{i}_ksp_type": "preonly" for i in range(n)}}
+
+
+FIELDSPLIT = fieldsplit(3)
 PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT}
+
+
+def preconditioner(name: str, n_compartments: int) -> dict:
+    """The options of ``perfusion.preconditioner`` for a system of n_compartments pressures per node."""
+    if name not in PRECONDITIONERS:
+        raise ValueError(f"perfusion.preconditioner must be one of {', '.join(PRECONDITIONERS)}, got {name!r}")
+    return fieldsplit(n_compartments) if name == "fieldsplit" else PRECONDITIONERS[name]
 
 
 class SolverError(RuntimeError):
@@ -69,12 +83,13 @@ class LinearSolver:
 
     def __init__(self, comm, method: str, rtol: float = 1e-10, max_it: int = 1000,
                  petsc_options: dict | None = None, block_size: int = 3, base: dict | None = None,
-                 reuse_factor: float = 0.0, warm_start: bool = False):
+                 reuse_factor: float = 0.0, warm_start: bool = False, names: tuple[str, ...] | None = None):
         if reuse_factor < 0:
             raise ValueError(f"perfusion.reuse_preconditioner must be >= 0, got {reuse_factor}")
         LinearSolver._count += 1
         self.prefix = f"liverstudy_{LinearSolver._count}_"
         self.method, self.rtol, self.max_it, self.block_size = method, rtol, max_it, block_size
+        self.names = names or (("supply", "micro", "drain") if block_size == 3 else None)
         self.reuse_factor = reuse_factor if method == "iterative" else 0.0
         self.warm_start = warm_start and method == "iterative"     # x on entry is the initial guess
         self._setup_iterations = None     # iterations of the solve right after the last setup; None: set up next
@@ -109,7 +124,7 @@ class LinearSolver:
     def solve(self, A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec) -> SolveInfo:
         """x = A^-1 b (x on entry is the initial guess of an iterative solver with ``warm_start``)."""
         t0 = time.perf_counter()
-        check_diagonal(A, self.block_size)
+        check_diagonal(A, self.block_size, self.names)
         if A.getBlockSize() != self.block_size:
             A.setBlockSize(self.block_size)
         reuse = self._setup_iterations is not None
@@ -173,16 +188,16 @@ def true_residual(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec) -> float:
     return res
 
 
-def check_diagonal(A: PETSc.Mat, block_size: int = 3) -> None:
-    """A zero diagonal entry means a dof where a compartment has no permeability and no coupling."""
+def check_diagonal(A: PETSc.Mat, block_size: int = 3, names: tuple[str, ...] | None = None) -> None:
+    """A zero diagonal entry means a dof where a compartment (``names``, one per block component) has no
+    permeability and no coupling."""
     diag = A.getDiagonal()
     arr = np.abs(diag.getArray())
     diag.destroy()
     zero = np.flatnonzero(arr == 0.0)
     n = A.getComm().tompi4py().allreduce(len(zero)) if A.getComm().getSize() > 1 else len(zero)
     if n:
-        names = ("supply", "micro", "drain")
-        comps = sorted({names[i % block_size] for i in zero}) if block_size == 3 and len(zero) else []
+        comps = sorted({names[i % block_size] for i in zero}) if names and len(zero) else []
         raise SolverError(f"perfusion matrix has {n} zero diagonal entries"
                           f"{' (compartment ' + ', '.join(comps) + ')' if comps else ''}: cells where "
                           "K and beta of a compartment vanish (no lower-hierarchy vessels in the AV); "

@@ -13,7 +13,7 @@ from ..io.coefficients_files import load_coefficients, read_coefficients
 from ..io.dolfinx_mesh import read_dolfinx_mesh
 from ..io.layout import PerfuseOutputs
 from ..io.mesh_files import read_mesh
-from ..io.perfusion_files import COMPARTMENTS, to_dataset
+from ..io.perfusion_files import to_dataset
 from ..io.provenance import attributes
 from ..logs import get_logger, quiet_other_ranks
 from .postprocess import boundary_cells
@@ -23,7 +23,7 @@ log = get_logger("perfuse")
 
 
 def log_floor(floored: dict, n_cells: int) -> None:
-    if floored["beta_supply_floored_cells"] or floored["beta_drain_floored_cells"]:
+    if floored["beta_supply_floored_cells"] or floored["beta_drain_floored_cells"]:     # summed over compartments
         log.warning("no lower-hierarchy vessels in the AV of %d (supply) / %d (drain) of %d cells: beta "
                     "floored to %.3g / %.3g mm s/kg (perfusion.beta_floor)", floored["beta_supply_floored_cells"],
                     floored["beta_drain_floored_cells"], n_cells, floored["beta_supply_floor"],
@@ -42,8 +42,9 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
     dmesh = read_dolfinx_mesh(mesh, comm)
     t0 = time.perf_counter()
     prob = PerfusionProblem.from_config(dmesh, coeff, pc)
-    log.info("perfusion: P%d, %d dofs on %d rank(s), %s solver%s", pc["degree"], prob.n_dofs, comm.size,
-             prob.solver.method, ", lumped zeroth-order terms" if pc["mass_lumping"] else "")
+    log.info("perfusion: P%d, %d compartments (%s), %d dofs on %d rank(s), %s solver%s", pc["degree"],
+             len(prob.names), ", ".join(prob.names), prob.n_dofs, comm.size, prob.solver.method,
+             ", lumped zeroth-order terms" if pc["mass_lumping"] else "")
     if pc["mass_lumping"] and pc["degree"] > 1:
         log.warning("perfusion.mass_lumping with perfusion.degree %d: the lumped rule is exact for linear "
                     "functions only, so the pressures converge at P1's orders (L2 h^2, H1 h)", pc["degree"])
@@ -55,6 +56,7 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
              "solver_relative_residual": info.residual, "solve_time_s": info.seconds,
              "assembly_time_s": prob.assembly_seconds, "total_time_s": time.perf_counter() - t0,
              "n_dofs": prob.n_dofs, "degree": pc["degree"], "mpi_ranks": comm.size,
+             "compartments": " ".join(prob.names),
              "K_micro": prob.K_micro, "av_radius": float(homog.get("av_radius", float("nan"))),
              "r_thresh": float(homog.get("r_thresh", float("nan"))),
              "total_inflow": balance["inflow"], "total_outflow": balance["outflow"],
@@ -67,12 +69,15 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
             writer.write(prob.split())
         if comm.rank == 0:
             ds = to_dataset(cells, mesh_np.cell_volumes(), boundary_cells(mesh_np.cells), attrs,
-                            attributes("perfuse", {"perfusion": pc}))
+                            attributes("perfuse", {"perfusion": pc}), names=prob.names)
             ds.to_netcdf(nc, engine="netcdf4")
-            panels = [(f"$p_{{{c}}}$ [kPa]", cells[f"p_{c}"]) for c in COMPARTMENTS]
-            panels += [(f"$|w_{{{c}}}|$ [mm/s]", cells[f"w_{c}_magnitude"]) for c in COMPARTMENTS]
-            panels += [(f"$q_{{{c}}}$ [1/s]", cells[f"q_{c}"]) for c in COMPARTMENTS]
-            plot_cell_fields(mesh_np, panels, png, title="perfusion", log=tuple(p[0] for p in panels[3:6]))
+            n = len(prob.names)
+            label = {c: r"\mathrm{" + c.replace("_", r"\ ") + "}" for c in prob.names}
+            panels = [(f"$p_{{{label[c]}}}$ [kPa]", cells[f"p_{c}"]) for c in prob.names]
+            panels += [(f"$|w_{{{label[c]}}}|$ [mm/s]", cells[f"w_{c}_magnitude"]) for c in prob.names]
+            panels += [(f"$q_{{{label[c]}}}$ [1/s]", cells[f"q_{c}"]) for c in prob.names]
+            plot_cell_fields(mesh_np, panels, png, title="perfusion", log=tuple(p[0] for p in panels[n:2 * n]),
+                             ncols=n)
     prob.destroy()
     log.info("wrote %s", ", ".join(str(p) for p in outs.paths()))
     return outs

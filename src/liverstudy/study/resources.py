@@ -26,9 +26,15 @@ MODEL_FILE = "resources.json"
 MODEL_ENV = "LIVERSTUDY_RESOURCES_MODEL"
 
 #: P1 / P2 scalar dofs per cell of gmsh meshes (triangles: V/T = 0.5, E/T = 1.5; tetrahedra of the liver
-#: at 40k cells: V/T = 0.21, (V + E)/T = 1.52; 1.58 at 14k, 1.43 at 216k); perfusion has three compartments
+#: at 40k cells: V/T = 0.21, (V + E)/T = 1.52; 1.58 at 14k, 1.43 at 216k)
 DOFS_PER_CELL = {(2, 1): 0.5, (2, 2): 2.0, (3, 1): 0.21, (3, 2): 1.5}
-COMPARTMENTS = 3
+
+
+def n_compartments(cfg: dict) -> int:
+    """Perfusion compartments: three when lumped, else one per tree plus the microcirculation."""
+    if cfg["homogenization"]["compartments"] == "lumped":
+        return 3
+    return len(cfg["trees"]["networks"]) + 1
 
 #: which size measures each step's memory and time are fitted on
 FEATURES = {
@@ -78,7 +84,7 @@ def size_of(cfg: dict, n_runs: int = 1) -> Size:
     surface_volume = _surface_volume(domain["surface"]) if domain["kind"] == "surface" else None
     cells = float(estimated_cells(domain, surface_volume))
     terminals = float(sum(n["terminals"] for n in cfg["trees"]["networks"].values()))
-    dofs = cells * DOFS_PER_CELL[dim, cfg["perfusion"]["degree"]] * COMPARTMENTS
+    dofs = cells * DOFS_PER_CELL[dim, cfg["perfusion"]["degree"]] * n_compartments(cfg)
     steps = float(math.ceil(cfg["growth"]["t_end_h"] / cfg["growth"]["dt_h"] - 1e-9))
     return Size(dim, cells, terminals, dofs, steps, float(n_runs))
 
