@@ -116,6 +116,17 @@ def _drain_fields(mesh: Mesh, forest: Forest, comp: Compartment, R: float, eta: 
             "displaced": _share(spread_out.displaced, q_out)}
 
 
+def _check_tree_names(forest: Forest) -> None:
+    """Per-tree compartments are named after their trees: not micro, and supply / drain only for the one tree
+    of that kind (q_supply and q_drain are the totals of each side)."""
+    kinds = [t.kind for t in forest.trees]
+    for t in forest.trees:
+        if t.name == "micro" or (t.name in ("supply", "drain") and (t.name != t.kind or kinds.count(t.kind) > 1)):
+            raise ValueError(f"trees.networks.{t.name}: with homogenization.compartments: per_tree a tree "
+                             "names its compartment; 'micro' is the microcirculation's and 'supply' / 'drain' "
+                             "the totals' of each side: rename the tree")
+
+
 def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
                source_sigma: float | None, eta: float, compartments: str = "lumped") -> Coefficients:
     """All per-cell coefficients of the multi-compartment model for one AV radius;
@@ -125,6 +136,8 @@ def homogenize(mesh: Mesh, forest: Forest, av_radius: float, r_thresh: float,
     if compartments not in ("lumped", "per_tree"):
         raise ValueError(f"homogenization.compartments must be lumped or per_tree, got {compartments!r}")
     per_tree = compartments == "per_tree"
+    if per_tree:
+        _check_tree_names(forest)
     sigma = av_radius / 3.0 if source_sigma is None else float(source_sigma)
     comps = compartmentalize(forest, r_thresh, per_tree)
     supplies = [c for c in comps.values() if c.kind == "supply"]
