@@ -30,8 +30,9 @@ def run(homogenization: dict, mesh: Path, trees: Path, out: Path) -> HomogenizeO
         plot_coefficients(m, c, png)
         write_coefficients(c, m, nc, xdmf, attributes("homogenize", {"homogenization": h}), read_cell_labels(mesh))
     a = c.attrs
-    log.info("homogenized %d cells, AV %g mm, r_thresh %g mm in %.1f s: inflow %.6g (error %.2e), "
-             "%d/%d outlets", len(m.cells), h["av_radius"], h["r_thresh"], a["time_s"], a["inflow"],
-             a["mass_balance_in_relative"], a["n_outlets_supply"], a["n_outlets_drain"])
+    outlets = ", ".join(f"{a[f'n_outlets_{n}']} {n}" for n in (*c.supply_names, *c.drain_names))
+    log.info("homogenized %d cells, AV %g mm, r_thresh %g mm, %s compartments in %.1f s: inflow %.6g "
+             "(error %.2e), outlets %s", len(m.cells), h["av_radius"], h["r_thresh"], h["compartments"],
+             a["time_s"], a["inflow"], a["mass_balance_in_relative"], outlets)
     log.info("wrote %s", ", ".join(str(p) for p in outs.paths()))
     return outs
