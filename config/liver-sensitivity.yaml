@@ -1,11 +1,12 @@
-# The sensitivity study the paper proposes (outlook: "size of representative averaging volume ...,
-# separation criterion for macroscopic and microscopic vasculature") on config/liver.yaml's organ, cut and
-# growth law, with the spread over tree realisations: homogenization.av_radius x homogenization.r_thresh x
-# trees.seed, 27 runs. r_thresh is the paper's 0.1 / 0.2 / 0.4 mm scaled to these trees like
-# config/liver.yaml's 0.606 mm: x (890782 / 32000)^(1/3) = 3.03. Trees are built once per seed, the healthy
-# branch and the cut once per seed, homogenization once per (seed, AV, r_thresh). Growth in steps of 30 h (20
-# steps of 15 h in config/liver.yaml) to keep the 27 growth jobs inside the time budget. Runs whose
-# coefficients cannot carry the flow (too few vessels in an AV) stop with a clear error; run with
+# The sensitivity study the paper proposes (outlook: "size of representative averaging volume ..., number of
+# compartments, separation criterion for macroscopic and microscopic vasculature") on config/liver.yaml's organ,
+# cut and growth law, with the spread over tree realisations: homogenization.av_radius x homogenization.r_thresh
+# x homogenization.compartments x trees.seed, 54 runs. r_thresh is the paper's 0.1 / 0.2 / 0.4 mm scaled to
+# these trees like config/liver.yaml's 0.606 mm: x (890782 / 32000)^(1/3) = 3.03. lumped = the paper's supply /
+# micro / drain, per_tree = hepatic artery, portal vein, micro, hepatic vein. Trees are built once per seed, the
+# healthy branch and the cut once per seed, homogenization once per (seed, AV, r_thresh, compartments). Growth
+# in steps of 30 h (20 steps of 15 h in config/liver.yaml) to keep the 54 growth jobs inside the time budget.
+# Runs whose coefficients cannot carry the flow (too few vessels in an AV) stop with a clear error; run with
 # --keep-going and report the finished runs with the missing ones named:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml --keep-going
 #   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml
@@ -14,6 +15,7 @@ study:
   sweep:
     homogenization.av_radius: [2.5, 5.0, 10.0]      # mm
     homogenization.r_thresh: [0.303, 0.606, 1.212]   # mm
+    homogenization.compartments: [lumped, per_tree]
     trees.seed: [1, 2, 3]
 
 domain:

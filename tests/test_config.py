@@ -58,7 +58,7 @@ def test_unknown_key_lists_allowed_keys():
         lsconfig.resolve({"homogenization": {"av_radius": 1.0, "avradius": 2.0}})
     msg = str(err.value)
     assert "unknown key 'homogenization.avradius'" in msg
-    assert "av_radius, r_thresh" in msg
+    assert "allowed keys under 'homogenization': av_radius, compartments, r_thresh, source_sigma" in msg
 
 
 def test_unknown_section():
