@@ -30,7 +30,6 @@ from liverstudy.io.coefficients_files import from_dataset, to_dataset, write_coe
 from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh import generate as meshgen
 from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
-from liverstudy.perfuse.lumped import LumpedSystem
 from liverstudy.perfuse.problem import PerfusionProblem
 from liverstudy.perfuse.solver import LinearSolver
 from liverstudy.trees.forest import Forest
@@ -53,7 +52,8 @@ def _exact(x, d, n_supply, n_drain):
     for i in range(n):
         a = 0.2 + 0.3 * i
         if d == 2:
-            K.append(ufl.as_matrix([[1 + a + ufl.sin(x[0]), 0.1 * (i - 1.5)], [0.1 * (i - 1.5), 1 + a * x[1] ** 2]]))
+            off = 0.1 * (i - 1.5)
+            K.append(ufl.as_matrix([[1 + a + ufl.sin(x[0]), off], [off, 1 + a * x[1] ** 2]]))
         else:
             K.append(ufl.as_matrix([[1 + a + x[0], 0.1 * i, 0.05], [0.1 * i, 1.2 + a * x[1], 0.02 * i],
                                     [0.05, 0.02 * i, 0.8 + x[2]]]))
@@ -202,8 +202,8 @@ def test_lumped_matrix_of_four_compartments_is_the_stiffness_plus_the_hand_built
     consistent = PerfusionProblem(mesh, c, K_MICRO, degree=2, solver="direct")
     lumped.assemble()
     uc = consistent.coefficients
-    stiff = dolfinx.fem.form(bilinear_form(consistent.P, replace(uc, beta_supply=(0.0, 0.0), beta_drain=(0.0,),
-                                                                 beta_out=(0.0,)), compat.ufl_mesh_measure(mesh, 4)))
+    no_zeroth_order = replace(uc, beta_supply=(0.0, 0.0), beta_drain=(0.0,), beta_out=(0.0,))
+    stiff = dolfinx.fem.form(bilinear_form(consistent.P, no_zeroth_order, compat.ufl_mesh_measure(mesh, 4)))
     S = dolfinx.fem.petsc.assemble_matrix(stiff)
     S.assemble()
     to_scipy = lambda M: scipy.sparse.csr_matrix(M.getValuesCSR()[::-1], shape=M.getSize())

@@ -303,6 +303,19 @@ def test_root_outside_the_domain_is_refused():
         build_forest(meshgen.disk(10.0, 1.0), cfg["domain"], cfg["trees"])
 
 
+def test_two_trees_of_one_kind_on_a_2d_domain_are_refused_naming_them():
+    """On the disk the supplying trees are lifted above the plane and the draining ones below: a second
+    supplying tree would cross the first with no way around it."""
+    nets = {"artery": {"kind": "supply", "flow": 20.0, "root_pressure": 0.8, "pressure_drop": 0.6},
+            "portal": {"kind": "supply", "flow": 60.0, "root_pressure": 0.4, "pressure_drop": 0.2},
+            "vein": {"kind": "drain", "flow": 80.0}}
+    for net in nets.values():
+        net["terminals"] = 40
+    cfg = _cfg({"kind": "disk", "radius": 10.0, "mesh_size": 1.0}, n=40, networks=nets)
+    with pytest.raises(TreeError, match="^trees.networks: artery, portal are all supply trees, but on a 2D "):
+        build_forest(meshgen.disk(10.0, 1.0), cfg["domain"], cfg["trees"])
+
+
 def test_roots_closer_than_their_vessels_are_refused_at_once_naming_both_keys():
     """Two supply roots 0.8 mm apart whose root vessels need r_a + r_b + eps > 0.8 mm: no repair can part
     them (both ends are fixed), so the build stops in its first repair round with the radii it found."""

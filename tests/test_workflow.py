@@ -560,3 +560,40 @@ def test_a_sweep_over_cut_plans_builds_the_healthy_branch_once_and_a_new_plan_re
             assert vi[ri <= p99].sum() >= 0.99 * vi.sum() > vi[ri < p99].sum()
             full = g.attrs["full_volume"]
             assert float(r["resected_volume"]) == pytest.approx(full - float(g["volume"][0]), rel=1e-9)
+
+
+def test_a_sweep_over_the_number_of_compartments_shares_the_trees_and_reports_both(tmp_path):
+    """An artery, a portal vein and a hepatic vein in an ellipsoid cut at x > 4 mm, homogenization.compartments
+    swept: one mesh, one forest, two homogenize/perfuse/grow branches; per_tree perfuses four compartments
+    whose supply inflows add up to the q_supply that drives growth; the report compares both values."""
+    import csv
+    nets = {"artery": {"kind": "supply", "flow": 40.0, "root_pressure": 1.0, "pressure_drop": 0.9},
+            "portal": {"kind": "supply", "flow": 160.0, "root_pressure": 0.3, "pressure_drop": 0.2},
+            "vein": {"kind": "drain", "flow": 200.0, "root_pressure": 0.0, "pressure_drop": 0.05}}
+    for net in nets.values():
+        net["terminals"] = 150
+    cfg = dict(BASE, domain={"kind": "ellipsoid", "semi_axes": [10.0, 8.0, 6.0], "mesh_size": 2.0},
+               trees={"annealing": {"rounds": 1}, "networks": nets},
+               resection={"plane": {"point": [4.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]}},
+               homogenization={"av_radius": 4.0, "r_thresh": 0.25},
+               study={"sweep": {"homogenization.compartments": ["lumped", "per_tree"]}})
+    wd = _workdir(tmp_path, cfg)
+    counts = _job_counts(_snakemake(wd, "-n").stdout)
+    assert {k: counts[k] for k in ("mesh", "trees", "homogenize", "perfuse", "grow")} == {
+        "mesh": 1, "trees": 1, "homogenize": 4, "perfuse": 4, "grow": 2}
+    _snakemake(wd)
+    run = wd / "results/default/mesh-base/trees-base/resect-base"
+    with xr.open_dataset(run / "homogenize-compartments~per_tree/perfuse-base/perfusion.nc") as p, \
+            xr.open_dataset(run / "homogenize-compartments~lumped/perfuse-base/perfusion.nc") as q:
+        assert p["compartment"].values.tolist() == ["artery", "portal", "micro", "vein"]
+        assert q["compartment"].values.tolist() == ["supply", "micro", "drain"]
+        scale = float(np.abs(p["q_supply"]).max())
+        assert float(np.abs(p["q_artery"] + p["q_portal"] - p["q_supply"]).max()) < 1e-12 * scale
+        assert abs(p.attrs["mass_balance_relative"]) < 1e-8
+        # the artery's compartment sits at its own, higher pressure level than the portal vein's
+        vol = p["cell_volume"].values
+        assert np.average(p["p_artery"], weights=vol) > np.average(p["p_portal"], weights=vol) + 0.1
+    with xr.open_dataset(run / "homogenize-compartments~per_tree/perfuse-base/grow-base/growth.nc") as g:
+        assert g["volume"].values[-1] > g["volume"].values[0]
+    rows = list(csv.DictReader(open(wd / "results/default/study/report.csv")))
+    assert sorted(r["homogenization.compartments"] for r in rows) == ["lumped", "per_tree"]

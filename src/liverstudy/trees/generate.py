@@ -322,6 +322,13 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Fores
     locator = MeshLocator(mesh)
     eta, m_b, eps = cfg["eta"], cfg["m_b"], cfg["clearance"]
     names = list(cfg["networks"])
+    kinds = [cfg["networks"][n]["kind"] for n in names]
+    if mesh.dim == 2 and max(kinds.count("supply"), kinds.count("drain")) > 1:
+        twice = next(k for k in ("supply", "drain") if kinds.count(k) > 1)
+        raise TreeError(f"trees.networks: {', '.join(n for n, k in zip(names, kinds) if k == twice)} are all "
+                        f"{twice} trees, but on a 2D domain the supplying trees lie above and the draining ones "
+                        "below the plane (separate_planar), so there is room for one tree of each kind; use a 3D "
+                        "domain for several")
     infos, roots, per_kind = [], [], {"supply": 0, "drain": 0}
     for name in names:
         net = cfg["networks"][name]
