@@ -505,7 +505,7 @@ properties:
     type: object
     additionalProperties: false
     default: {}
-    description: Three-compartment Darcy finite elements.
+    description: Multi-compartment Darcy finite elements (three compartments, or one per tree and micro).
     properties:
       K_micro:
         type: number
