@@ -125,15 +125,24 @@ def _voxel_states(g):
 
 
 @njit(cache=True, nogil=True)
-def cell_of(g, px, py, pz):
-    """A cell of the grid ``g`` (CellGrid.arrays) containing (px, py, pz), or -1."""
-    lo, h, shape, start, cells, origin, inv = g[:7]
+def _voxel(g, px, py, pz):
+    """Index of the voxel of grid ``g`` holding (px, py, pz), or -1 outside the grid."""
+    lo, h, shape = g[0], g[1], g[2]
     i = int(np.floor((px - lo[0]) / h))
     j = int(np.floor((py - lo[1]) / h))
     k = int(np.floor((pz - lo[2]) / h))
     if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
         return -1
-    v = (i * shape[1] + j) * shape[2] + k
+    return (i * shape[1] + j) * shape[2] + k
+
+
+@njit(cache=True, nogil=True)
+def cell_of(g, px, py, pz):
+    """A cell of the grid ``g`` (CellGrid.arrays) containing (px, py, pz), or -1."""
+    start, cells, origin, inv = g[3], g[4], g[5], g[6]
+    v = _voxel(g, px, py, pz)
+    if v < 0:
+        return -1
     for q in range(start[v], start[v + 1]):
         c = cells[q]
         dx = px - origin[c, 0]
@@ -149,13 +158,11 @@ def cell_of(g, px, py, pz):
 
 @njit(cache=True, nogil=True)
 def point_inside(g, px, py, pz):
-    lo, h, shape, state = g[0], g[1], g[2], g[10]
-    i = int(np.floor((px - lo[0]) / h))
-    j = int(np.floor((py - lo[1]) / h))
-    k = int(np.floor((pz - lo[2]) / h))
-    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+    """Whether (px, py, pz) lies in a cell: from its voxel's state where that is decided, else by cell_of."""
+    v = _voxel(g, px, py, pz)
+    if v < 0:
         return False
-    s = state[(i * shape[1] + j) * shape[2] + k]
+    s = g[10][v]
     if s != MIXED:
         return s == INSIDE
     return cell_of(g, px, py, pz) >= 0
