@@ -398,6 +398,7 @@ def test_per_tree_coefficients_round_trip_validate_and_floor_per_compartment(dis
     assert np.allclose(floored.beta_supply[0, :5], 0.01 * np.median(low[0][low[0] > 0]), rtol=1e-14)
     assert np.array_equal(floored.beta_supply[1], low[1])
     assert counts["beta_supply_floored_cells"] == 5
+    assert (counts["floored_cells_hepatic_artery"], counts["floored_cells_portal_vein"]) == (5, 0)
 
 
 def test_cli_perfuse_writes_every_compartment_and_mpi_matches_serial(disk, cli, tmp_path):

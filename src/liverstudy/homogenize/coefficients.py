@@ -152,7 +152,8 @@ def _check_values(a: np.ndarray, name: str, source: str, tensor: bool, signed: b
 
 def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dict]:
     """beta_supply, beta_drain raised to ``relative`` x their median positive value where smaller
-    (per compartment; the counts are summed over the compartments, the floor is the lowest).
+    (per compartment; the counts are summed over the compartments, the floor is the lowest; with per-tree
+    compartments also ``floored_cells_<name>`` per compartment).
 
     Where an averaging volume holds no lower-hierarchy vessel a compartment has K = 0 and
     beta = 0, and its pressure is undefined (a zero row). The floor couples it weakly to the
@@ -162,15 +163,17 @@ def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dic
     """
     counts = {}
     vals = {}
-    for name in ("beta_supply", "beta_drain"):
+    for name, names in (("beta_supply", c.supply_names), ("beta_drain", c.drain_names)):
         rows = []
         floors = []
-        for b in c.stacked(name):
+        for what, b in zip(names, c.stacked(name)):
             pos = b[b > 0]
             floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
             rows.append(np.where(b < floor, floor, b))
             floors.append(floor)
             counts[f"{name}_floored_cells"] = counts.get(f"{name}_floored_cells", 0) + int((b < floor).sum())
+            if c.per_tree:
+                counts[f"floored_cells_{what}"] = int((b < floor).sum())
         counts[f"{name}_floor"] = min(floors)
         vals[name] = np.stack(rows) if c.per_tree else rows[0]
     return replace(c, **vals), counts

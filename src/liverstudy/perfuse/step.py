@@ -23,7 +23,13 @@ log = get_logger("perfuse")
 
 
 def log_floor(floored: dict, n_cells: int) -> None:
-    if floored["beta_supply_floored_cells"] or floored["beta_drain_floored_cells"]:     # summed over compartments
+    per_tree = {k.removeprefix("floored_cells_"): v for k, v in floored.items() if k.startswith("floored_cells_")}
+    if per_tree and any(per_tree.values()):
+        log.warning("no lower-hierarchy vessels in the AV of %s of %d cells: beta floored to %.3g (supplying) / "
+                    "%.3g (draining) mm s/kg or above (perfusion.beta_floor)",
+                    ", ".join(f"{v} ({k})" for k, v in per_tree.items()), n_cells, floored["beta_supply_floor"],
+                    floored["beta_drain_floor"])
+    elif floored["beta_supply_floored_cells"] or floored["beta_drain_floored_cells"]:
         log.warning("no lower-hierarchy vessels in the AV of %d (supply) / %d (drain) of %d cells: beta "
                     "floored to %.3g / %.3g mm s/kg (perfusion.beta_floor)", floored["beta_supply_floored_cells"],
                     floored["beta_drain_floored_cells"], n_cells, floored["beta_supply_floor"],
