@@ -60,9 +60,10 @@ def single_compartment_solves(prob, rtol):
     V = compat.function_space(mesh, "Lagrange", prob.degree)
     p, v = ufl.TrialFunction(V), ufl.TestFunction(V)
     dx = compat.ufl_mesh_measure(mesh, 2 * prob.degree)
-    mass = (c.beta_supply, c.beta_supply + c.beta_drain, c.beta_drain + c.beta_out)
+    drains = [b + o for b, o in zip(c.beta_drain, c.beta_out)]
+    mass = [*c.beta_supply, sum(c.beta_supply) + sum(c.beta_drain), *drains]
     out = []
-    for i in range(3):
+    for i in range(len(c.names)):
         a = dolfinx.fem.form((ufl.inner(c.K[i] * ufl.grad(p), ufl.grad(v)) + mass[i] * p * v) * dx)
         L = dolfinx.fem.form(v * dx)
         A = dolfinx.fem.petsc.assemble_matrix(a)
@@ -72,7 +73,7 @@ def single_compartment_solves(prob, rtol):
         x = b.duplicate()
         s = LinearSolver(mesh.comm, "iterative", rtol, 2000, block_size=1, base=GAMG)
         info = s.solve(A, b, x)
-        out.append({"compartment": ("supply", "micro", "drain")[i], "iterations": info.iterations,
+        out.append({"compartment": c.names[i], "iterations": info.iterations,
                     "seconds": round(info.seconds, 3), "dofs": info.n_dofs})
         s.destroy()
         A.destroy()
