@@ -86,12 +86,12 @@ def test_the_0d_baseline_with_a_decaying_rate_matches_small_euler_steps():
     assert np.allclose(v, f * np.array(out), rtol=1e-4)
 
 
-def _growth(av, r_thresh, seed, k_plus=0.012):
+def _growth(av, r_thresh, seed, k_plus=0.012, dt_h=15.0, output_times_h=(0.0, 150.0, 300.0)):
     """A growth file's study variables for a run whose q_supply mean at t = 0 is 0.010 + 0.001 av - 0.002
     r_thresh + a seed offset, and whose histogram is a Gaussian around it."""
     offset = {1: 0.0002, 2: -0.0001, 3: 0.0, 4: 0.0003, 5: -0.0004}[seed]
     q0 = 0.010 + 0.001 * av - 0.002 * r_thresh + offset
-    t, steps = np.array([0.0, 150.0, 300.0]), np.arange(21) * 15.0
+    t, steps = np.array(output_times_h), np.arange(0.0, 300.0 + dt_h / 2, dt_h)
     centres = np.linspace(0.0, 0.05, 150)
     hist = np.stack([np.exp(-((centres - q0 * s) / 0.002) ** 2) for s in (1.0, 0.8, 0.7)])
     hist /= hist.sum(axis=1, keepdims=True)
@@ -105,7 +105,7 @@ def _growth(av, r_thresh, seed, k_plus=0.012):
         "theta": (("time_h", "cell"), np.ones((3, 10))),
         "step_time_h": ("step", steps), "step_volume": ("step", volume_steps),
         **{f"step_theta_{s}": ("step", 1 + 0.3 * steps / 300) for s in ("min", "mean", "max", "std")},
-        "step_seconds": ("step", np.ones(21))},
+        "step_seconds": ("step", np.ones(len(steps)))},
         coords={"time_h": t}, attrs={"full_volume": 1000.0, "volume_initial": 700.0, "total_time_s": 30.0})
 
 
@@ -146,6 +146,42 @@ def test_the_report_of_30_runs_has_the_sensitivity_tables_and_the_0d_baseline(tm
     for r in rows:
         assert float(r["volume_0d_end"]) == pytest.approx(expected_0d, rel=1e-9)
         assert float(r["volume_minus_0d_end"]) == pytest.approx(float(r["volume_percent_end"]) - expected_0d)
+
+
+def test_runs_with_other_time_steps_are_collected_each_with_its_own_steps_and_end(tmp_path):
+    """A sweep over growth.dt_h: 21 steps of 15 h and 6 of 60 h (output at 180 h instead of 150 h). The study pads
+    the shorter run with NaN (not broadcast along step), and the report reads each run at its own end: volume,
+    theta max (1.3 at 300 h) and the 0D baseline at its own step times."""
+    from liverstudy import config as lsconfig
+    from liverstudy.analysis import report
+    from liverstudy.analysis.sensitivity import outcomes
+    from liverstudy.analysis.study import collect
+    keys = ["growth.dt_h", "trees.seed"]
+    runs = [({keys[0]: dt, keys[1]: s}, _growth(5.0, 0.2, s, dt_h=dt, output_times_h=out))
+            for dt, out in ((15.0, (0.0, 150.0, 300.0)), (60.0, (0.0, 180.0, 300.0))) for s in (1, 2)]
+    study = collect(runs, keys)
+    assert study.sizes["step"] == 21 and list(study.time_h.values) == [0.0, 150.0, 180.0, 300.0]
+    assert "step" not in study.volume.dims
+    coarse = study.sel({"growth.dt_h": 60.0, "trees.seed": 1})
+    assert int(coarse.step_time_h.notnull().sum()) == 6 and float(coarse.volume.sel(time_h=150.0)) != \
+        float(coarse.volume.sel(time_h=150.0))
+    assert np.allclose(outcomes(study)["theta_max_end"].values, 1.3)
+    study.to_netcdf(tmp_path / "study.nc")
+    cfg = lsconfig.load(None, ["study.sweep={growth.dt_h: [15.0, 60.0], trees.seed: [1, 2]}"])
+    outs = report.run(cfg["study"], cfg["resection"], cfg["report"], cfg["growth"], tmp_path / "study.nc",
+                      tmp_path / "out" / "report.md")
+    import csv
+    rows = list(csv.DictReader(outs.csv.open()))
+    assert len(rows) == 4
+    g = cfg["growth"]
+    for r in rows:
+        dt = float(r["growth.dt_h"])
+        steps = np.arange(0.0, 300.0 + dt / 2, dt)
+        volume_end = 714.0 * (1 + 0.3 * (1 - np.exp(-3.0)))
+        assert float(r["volume_percent_end"]) == pytest.approx(100 * volume_end / 1000.0)
+        assert float(r["theta_max_end"]) == pytest.approx(1.3)
+        assert float(r["volume_0d_end"]) == pytest.approx(
+            100 * zero_d_volume(steps, 0.7, g["k_plus"], g["m_plus"], g["theta_plus"])[-1], rel=1e-9)
 
 
 def test_a_weighted_quantile_is_the_value_where_the_cumulative_weight_reaches_it():

@@ -13,7 +13,7 @@ from ..io.netcdf import read_dataset
 from ..logs import get_logger
 from .sensitivity import SEED, histogram_effects, main_effects, outcomes, variance_shares, zero_d_volume
 from .study import (PLAN_TIMES_H, RECOVERED_PERCENT, by_run, comparison_rows, legend_text, markdown, plan_rows,
-                    plot_comparison, to_csv)
+                    plot_comparison, unpadded, to_csv)
 
 log = get_logger("report")
 
@@ -86,7 +86,7 @@ def zero_d_rows(ds, keys: list[str], rows: list[dict], growth: dict, resection: 
     flat = by_run(ds, keys)
     curves = []
     for i, row in enumerate(rows):
-        r = flat.isel(run=i)
+        r = unpadded(flat.isel(run=i))
         g = {k: (row[f"growth.{k}"] if f"growth.{k}" in row else growth[k]) for k in ("k_plus", "m_plus",
                                                                                        "theta_plus")}
         inflow = row.get("resection.inflow_factor", resection["inflow_factor"])

@@ -14,6 +14,7 @@ import xarray as xr
 from scipy.integrate import solve_ivp
 
 from ..grow.law import k_theta
+from .study import at_end
 
 SEED = "trees.seed"
 
@@ -96,14 +97,14 @@ def outcomes(study: xr.Dataset) -> dict[str, xr.DataArray]:
     std at t = 0 and at the last output time [1/s], the volume at the end [% of the healthy organ where the runs
     are cuts, else / volume at t = 0], theta max at the end and the orphaned volume at t = 0 [mm^3]."""
     out = {"q_supply_mean_0": study.q_supply_mean.isel(time_h=0),
-           "q_supply_mean_end": study.q_supply_mean.isel(time_h=-1),
+           "q_supply_mean_end": at_end(study, "q_supply_mean", "time_h"),
            "q_supply_std_0": study.q_supply_std.isel(time_h=0),
-           "q_supply_std_end": study.q_supply_std.isel(time_h=-1)}
+           "q_supply_std_end": at_end(study, "q_supply_std", "time_h")}
     if "volume_percent_of_full" in study:
-        out["volume_percent_end"] = study.volume_percent_of_full.isel(time_h=-1)
+        out["volume_percent_end"] = at_end(study, "volume_percent_of_full", "time_h")
     else:
-        out["volume_ratio_end"] = study.volume_ratio.isel(time_h=-1)
-    out["theta_max_end"] = study.step_theta_max.isel(step=-1)
+        out["volume_ratio_end"] = at_end(study, "volume_ratio", "time_h")
+    out["theta_max_end"] = at_end(study, "step_theta_max", "step")
     if "orphaned_volume" in study:
         out["orphaned_volume_0"] = study.orphaned_volume.isel(time_h=0)
     return {k: v.drop_vars([c for c in v.coords if c not in v.dims]) for k, v in out.items()}

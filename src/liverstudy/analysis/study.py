@@ -57,7 +57,25 @@ def run_summary(ds: xr.Dataset) -> xr.Dataset:
         keep["hyperperfusion_max"].attrs = {"units": "1", "long_name": "max q_supply / q_equi, interior cells"}
     keep["total_time_s"] = xr.DataArray(float(ds.attrs.get("total_time_s", np.nan)),
                                         attrs={"units": "s", "long_name": "wall time of the grow step"})
-    return xr.Dataset(keep)
+    out = xr.Dataset(keep)
+    if "step" in out.dims:      # numbered, so that runs with fewer time steps (a larger dt_h) align, NaN after
+        out = out.assign_coords(step=np.arange(out.sizes["step"]))
+    return out
+
+
+def unpadded(run: xr.Dataset) -> xr.Dataset:
+    """One run's own time steps and output times, without the NaN padding that runs with other ones (another
+    dt_h or output_times_h) give it in the study."""
+    if "step_time_h" in run:
+        run = run.dropna("step", subset=["step_time_h"])
+    return run.dropna("time_h", subset=["volume"]) if "volume" in run else run
+
+
+def at_end(study: xr.Dataset, name: str, dim: str) -> xr.DataArray:
+    """``name`` at each run's own last entry along ``dim`` (step or time_h) that is not padding."""
+    valid = study[name].notnull()
+    last = (valid * xr.DataArray(np.arange(study.sizes[dim]), dims=dim)).max(dim)
+    return study[name].isel({dim: last}).drop_vars(dim, errors="ignore")
 
 
 def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
@@ -69,6 +87,9 @@ def collect(runs: list[tuple[dict, xr.Dataset]], keys: list[str]) -> xr.Dataset:
     if len(set(combos)) != len(combos):
         raise ValueError("two growth files have the same swept values")
     full = int(np.prod([len({c[i] for c in combos}) for i in range(len(keys))])) == len(combos)
+    # runs with other time steps or output times padded with NaN (left to combine_by_coords, it would
+    # concatenate along step and broadcast the rest)
+    parts = list(xr.align(*parts, join="outer", exclude=keys))
     if full:
         return xr.combine_by_coords(parts, join="outer", compat="no_conflicts", combine_attrs="drop_conflicts")
     flat = [p.stack(run=keys).reset_index("run") for p in parts]
@@ -113,7 +134,7 @@ def comparison_rows(study: xr.Dataset, keys: list[str]) -> list[dict]:
     flat = by_run(study, keys)
     rows = []
     for i in range(flat.sizes["run"]):
-        r = flat.isel(run=i)
+        r = unpadded(flat.isel(run=i))
         row = {k: (r[k].item() if k in r.coords else None) for k in keys}
         t = r.time_h.values
         row.update({"t_end_h": float(t[-1]), "volume_0": float(r.volume[0]), "volume_end": float(r.volume[-1]),
@@ -196,7 +217,7 @@ def plot_comparison(study: xr.Dataset, keys: list[str], volume_png, hist_png, ba
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     fig2, (ax0, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for n, (label, members) in enumerate(groups.items()):
-        runs = [flat.isel(run=i) for i in members]
+        runs = [unpadded(flat.isel(run=i)) for i in members]
         t = runs[0].step_time_h.values
         curves = np.array([r.step_volume.values * (float(r.volume_percent_of_full[0] / r.volume[0]) if of_full
                                                    else 1.0 / r.step_volume.values[0]) for r in runs])
