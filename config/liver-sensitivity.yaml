@@ -10,6 +10,8 @@
 # --keep-going and report the finished runs with the missing ones named:
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml --keep-going
 #   .venv/bin/snakemake report_partial --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml
+#   .venv/bin/snakemake report_partial_html --profile workflow/profiles/default --configfile config/liver-sensitivity.yaml \
+#       --report results/liver-sensitivity/report-partial.html
 study:
   name: liver-sensitivity
   sweep:

@@ -273,6 +273,13 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
     assert "1 runs; swept: growth.k_plus." in partial
     assert "## Missing runs\n\nA partial study: 1 of the 2 runs" in partial
     assert f"| growth.k_plus |\n|---:|\n| {missing} |" in partial
+    # its HTML report: the partial tables and figures and the finished run's pictures, nothing of the other
+    _snakemake(wd, "report_partial_html", "--report", "partial.html")
+    html = (wd / "partial.html").read_text()
+    for name in ("study/partial/report.md", "study/partial/report-volume.png", "perfusion.png",
+                 "growth-volume.png"):
+        assert name in html, name
+    assert f"grow-k_plus~{done}" in html and f"grow-k_plus~{missing}" not in html
     assert _job_counts(_snakemake(wd, "-n", "--rerun-incomplete").stdout) == dry     # it changed nothing
     # it reports the files there and schedules nothing upstream, even where a parameter has changed since
     config = wd / "config" / "config.yaml"

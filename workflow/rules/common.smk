@@ -20,10 +20,13 @@ REPORTED = {
 }
 
 
-def outputs(step, **kw):
-    """Every file the step writes, by name; folders (remodelled forests) as directory(), pictures and tables
-    of REPORTED as report() entries with their captions."""
+def outputs(step, move=None, **kw):
+    """Every file the step writes, by name (each path passed through ``move`` where given); folders
+    (remodelled forests) as directory(), pictures and tables of REPORTED as report() entries with their
+    captions."""
     files = STUDY.outputs(step, **kw)
+    if move is not None:
+        files = {k: move(v) for k, v in files.items()}
     out = {}
     for k, v in files.items():
         if k in STUDY.directories(step):

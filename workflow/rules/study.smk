@@ -40,16 +40,16 @@ def finished_runs(wildcards):
     return [p for p in STUDY.targets("grow") if Path(p).exists()]
 
 
-def partial(files):
+def partial(path):
     folder = STUDY.study_file("")
-    return {k: str(v).replace(folder, str(Path(folder) / "partial"), 1) for k, v in files.items()}
+    return str(path).replace(folder, str(Path(folder) / "partial"), 1)
 
 
 # The finished growth files are a parameter, not an input: Snakemake must not bring them up to date (after a
 # code change that would rerun the whole study); the rule reruns when the set of finished runs changes.
 rule collect_partial:
     output:
-        **partial(outputs("collect")),
+        **outputs("collect", move=partial),
     log:
         STUDY.study_file("logs/collect_partial.log"),
     params:
@@ -66,7 +66,7 @@ rule report_partial:
     input:
         study=STUDY.study_file("partial/study.nc"),
     output:
-        **partial(outputs("report")),
+        **outputs("report", move=partial),
     log:
         STUDY.study_file("logs/report_partial.log"),
     params:
@@ -76,3 +76,13 @@ rule report_partial:
         **STUDY.resources("report"),
     shell:
         "{LS} report --config {STUDY.base_config} --study {input.study} --out {output.report} --log {log}"
+
+
+# `snakemake report_partial_html --report results/<study>/report-partial.html` (after report_partial): the HTML
+# report of a partly done study, its partial tables and figures and the pictures of the runs that finished.
+# Only a target for --report: the finished growth files are inputs here, so that their jobs' pictures are in the
+# DAG, and the runs that failed are not.
+rule report_partial_html:
+    input:
+        rules.report_partial.output,
+        finished_runs,
