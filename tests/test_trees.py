@@ -778,7 +778,8 @@ def test_level_order_and_children_table_of_a_random_forest_follow_the_parent_arr
 
 def test_tree_steps_share_the_workers_in_turn_so_that_no_tree_runs_alone_at_the_end():
     """3 trees x 6 steps on 2 slots: never more than 2 at once, and while all trees have steps left, a tree
-    that finishes a step waits behind the others (no tree gets two in a row), the waits accounted per tree."""
+    that finishes a step waits behind the others (no tree gets two in a row). Each tree's accounted wait is its
+    lifetime less the time it held a slot; while all three run one always waits (>= 7 rounds of 20 ms)."""
     import threading
     import time
     from concurrent.futures import ThreadPoolExecutor
@@ -788,9 +789,13 @@ def test_tree_steps_share_the_workers_in_turn_so_that_no_tree_runs_alone_at_the_
     grants, running, peak = [], [0], [0]
     accounts = [{} for _ in range(3)]
 
+    lifetime, held = [0.0] * 3, [0.0] * 3
+
     def tree(i):
+        t0 = time.perf_counter()
         for _ in range(6):
             with slots(accounts[i]):
+                t_grant = time.perf_counter()
                 with lock:
                     grants.append(i)
                     running[0] += 1
@@ -798,6 +803,8 @@ def test_tree_steps_share_the_workers_in_turn_so_that_no_tree_runs_alone_at_the_
                 time.sleep(0.02)
                 with lock:
                     running[0] -= 1
+                held[i] += time.perf_counter() - t_grant
+        lifetime[i] = time.perf_counter() - t0
 
     with ThreadPoolExecutor(3) as pool:
         list(pool.map(tree, range(3)))
@@ -806,7 +813,9 @@ def test_tree_steps_share_the_workers_in_turn_so_that_no_tree_runs_alone_at_the_
     first_done = min(len(grants) - 1 - grants[::-1].index(i) for i in range(3))
     while_all_run = grants[started:first_done + 1]
     assert len(while_all_run) >= 10 and all(a != b for a, b in zip(while_all_run, while_all_run[1:]))
-    assert all(a["time_waiting_s"] > 0.02 for a in accounts)
+    for i, a in enumerate(accounts):
+        assert a["time_waiting_s"] == pytest.approx(lifetime[i] - held[i], abs=0.01)
+    assert sum(a["time_waiting_s"] for a in accounts) > 0.1
 
 
 def test_annealing_candidates_are_each_node_s_nearest_other_nodes_by_brute_force():
