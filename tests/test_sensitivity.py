@@ -163,8 +163,7 @@ def test_runs_with_other_time_steps_are_collected_each_with_its_own_steps_and_en
     assert study.sizes["step"] == 21 and list(study.time_h.values) == [0.0, 150.0, 180.0, 300.0]
     assert "step" not in study.volume.dims
     coarse = study.sel({"growth.dt_h": 60.0, "trees.seed": 1})
-    assert int(coarse.step_time_h.notnull().sum()) == 6 and float(coarse.volume.sel(time_h=150.0)) != \
-        float(coarse.volume.sel(time_h=150.0))
+    assert int(coarse.step_time_h.notnull().sum()) == 6 and np.isnan(float(coarse.volume.sel(time_h=150.0)))
     assert np.allclose(outcomes(study)["theta_max_end"].values, 1.3)
     study.to_netcdf(tmp_path / "study.nc")
     cfg = lsconfig.load(None, ["study.sweep={growth.dt_h: [15.0, 60.0], trees.seed: [1, 2]}"])
