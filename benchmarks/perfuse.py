@@ -3,7 +3,8 @@
 - 3D liver-like organ at three mesh sizes (P2, up to > 1.5 M dofs): assembly, solve time and CG
   iterations of the coupled solve (CG + GAMG), side by side with three independent single-compartment
   solves (each compartment's diagonal block, scalar P2, same AMG and tolerance), and the coupled solve
-  with lumped zeroth-order terms (perfusion.mass_lumping: diagonal coupling blocks);
+  with lumped zeroth-order terms (perfusion.mass_lumping: diagonal coupling blocks); the lumped coupled
+  solve and the three singles again with BoomerAMG (perfusion.preconditioner: hypre);
 - the paper's disk (about 46,000 P2 triangles, full-size trees, AV 1 mm, r_thresh 0.1 mm):
   assembly + solve, direct and iterative, and the paper's two observations as numbers.
 
@@ -30,7 +31,7 @@ from liverstudy.io.mesh_files import write_mesh
 from liverstudy.mesh.build import build_mesh
 from liverstudy.homogenize.coefficients import with_beta_floor
 from liverstudy.perfuse.problem import PerfusionProblem
-from liverstudy.perfuse.solver import GAMG, LinearSolver
+from liverstudy.perfuse.solver import GAMG, HYPRE, LinearSolver
 from liverstudy.trees.generate import build_forest
 
 
@@ -54,8 +55,8 @@ def aij_kib_per_dof(A) -> float:
     return round((12 * A.getInfo()["nz_used"] + 4 * rows) / 1024 / rows, 3)
 
 
-def single_compartment_solves(prob, rtol):
-    """Each compartment's diagonal block as a scalar problem, solved with the same CG + GAMG."""
+def single_compartment_solves(prob, rtol, base=GAMG):
+    """Each compartment's diagonal block as a scalar problem, solved with the same CG + AMG (``base``)."""
     mesh, c = prob.mesh, prob.coefficients
     V = compat.function_space(mesh, "Lagrange", prob.degree)
     p, v = ufl.TrialFunction(V), ufl.TestFunction(V)
@@ -71,7 +72,7 @@ def single_compartment_solves(prob, rtol):
         b = dolfinx.fem.petsc.assemble_vector(L)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         x = b.duplicate()
-        s = LinearSolver(mesh.comm, "iterative", rtol, 2000, block_size=1, base=GAMG)
+        s = LinearSolver(mesh.comm, "iterative", rtol, 2000, block_size=1, base=base)
         info = s.solve(A, b, x)
         out.append({"compartment": c.names[i], "iterations": info.iterations,
                     "seconds": round(info.seconds, 3), "dofs": info.n_dofs})
@@ -140,7 +141,22 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
                        lumped_p_max=float(lumped.p.x.array.max()), consistent_p_max=float(p_consistent.max()),
                        lumped_minus_consistent_max_relative=float(np.abs(lumped.p.x.array - p_consistent).max()
                                                                  / np.abs(p_consistent).max()))
+            p_lumped = lumped.p.x.array.copy()
             lumped.destroy()
+            single = single_compartment_solves(prob, rtol, HYPRE)
+            hyp = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
+                                                                      rtol=rtol, mass_lumping=True,
+                                                                      preconditioner="hypre"))
+            hi = hyp.solve()
+            rec.update(hypre_single_compartment=single,
+                       hypre_three_single_s=round(sum(s["seconds"] for s in single), 3),
+                       hypre_lumped_solve_s=round(hi.seconds, 3), hypre_lumped_setup_s=round(hi.setup_seconds, 3),
+                       hypre_lumped_iterations=hi.iterations,
+                       hypre_lumped_over_gamg_three_single=round(hi.seconds / rec["three_single_s"], 3),
+                       hypre_lumped_minus_gamg_lumped_max_relative=float(
+                           np.abs(hyp.p.x.array - p_lumped).max() / np.abs(p_lumped).max()))
+            rec["hypre_lumped_over_hypre_three_single"] = round(hi.seconds / rec["hypre_three_single_s"], 3)
+            hyp.destroy()
         rec["peak_rss_mib"] = round(peak_rss_mib(), 1)
         print(rec, flush=True)
         rows.append(rec)

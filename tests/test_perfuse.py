@@ -24,6 +24,7 @@ from liverstudy.perfuse.forms import UFLCoefficients, bilinear_form, linear_form
 from liverstudy.perfuse.lumped import LumpedSystem
 from liverstudy.perfuse.postprocess import boundary_cells, darcy_velocities
 from liverstudy.perfuse.problem import PerfusionProblem
+from liverstudy.perfuse import solver as solver_module
 from liverstudy.perfuse.solver import LinearSolver, SolverError
 
 
@@ -243,7 +244,8 @@ def test_iterative_and_direct_solutions_agree(disk):
     mesh = compat.read_mesh(xdmf)
     c = _random(mesh_np, seed=3)
     res = {}
-    for solver, pre in (("direct", "gamg"), ("iterative", "gamg"), ("iterative", "fieldsplit")):
+    for solver, pre in (("direct", "gamg"), ("iterative", "gamg"), ("iterative", "fieldsplit"),
+                        ("iterative", "hypre")):
         prob = PerfusionProblem(mesh, c, K_MICRO, degree=1, solver=solver, preconditioner=pre, rtol=1e-12,
                                 max_it=5000)
         prob.solve()
@@ -259,6 +261,13 @@ def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk)
     prob = PerfusionProblem(mesh, _random(mesh_np), K_MICRO, degree=1, solver="iterative", max_it=2)
     with pytest.raises(SolverError, match=r"cg/gamg.*after 2 iterations: relative residual"):
         prob.solve()
+
+
+def test_hypre_on_a_petsc_without_it_is_refused_naming_the_key(monkeypatch):
+    monkeypatch.setattr(solver_module, "has_hypre", lambda: False)
+    with pytest.raises(ValueError, match="perfusion.preconditioner: hypre, but this PETSc was built without"):
+        solver_module.preconditioner("hypre", 3)
+    assert solver_module.preconditioner("gamg", 3)["pc_type"] == "gamg"
 
 
 def _toy_matrix(scale: float, n: int = 400):
@@ -320,7 +329,8 @@ def _random_exchange(mesh, K: float, seed: int) -> Coefficients:
                    beta_supply=rng.uniform(1, 5, m), beta_drain=rng.uniform(1, 5, m))
 
 
-def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_changes():
+@pytest.mark.parametrize("pre", ["gamg", "hypre"])
+def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_changes(pre):
     """The growth loop's use: F changes a little between solves; each solution equals a direct solve with the
     same F, the hierarchy set up at the first solve serves the next ones, and solving again for the same F
     from its own solution takes no iteration."""
@@ -328,7 +338,7 @@ def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_
     c = _random_exchange(mesh, K=0.2, seed=5)
     F = dolfinx.fem.Constant(mesh, np.eye(3))
     kept = PerfusionProblem(mesh, c, 0.3, degree=1, solver="iterative", F=F, reuse_preconditioner=1.5,
-                            warm_start=True)
+                            warm_start=True, preconditioner=pre)
     direct = PerfusionProblem(mesh, c, 0.3, degree=1, solver="direct", F=F)
     infos = []
     for shear in (0.0, 0.04, 0.08, 0.08):

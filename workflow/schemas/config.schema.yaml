@@ -561,12 +561,15 @@ properties:
           [p_min, p_max] widened by this fraction of p_max - p_min on both sides; a solution outside
           is an error (the coefficients cannot carry the flow somewhere), never an output.
       preconditioner:
-        enum: [gamg, fieldsplit]
+        enum: [gamg, fieldsplit, hypre]
         default: gamg
         description: >-
           Preconditioner of the iterative solver (CG): gamg = aggregation AMG on the
           whole blocked system (near-null space one constant per compartment); fieldsplit =
-          symmetric block Gauss-Seidel over the compartments, one GAMG per compartment.
+          symmetric block Gauss-Seidel over the compartments, one GAMG per compartment;
+          hypre = BoomerAMG (classical AMG, HMIS, ext+i) on the whole blocked system, with
+          nearly flat iterations under refinement at about twice GAMG's cost per iteration
+          (README, "Perfusion").
       rtol:
         type: number
         exclusiveMinimum: 0

@@ -8,8 +8,12 @@ P2 matrix, for one more iteration. One SSOR sweep per level: Chebyshev's eigenva
 made the preconditioner indefinite on liver coefficients, and two sweeps cost 16-25 % more
 time for a quarter fewer iterations (liver at 0.17, 0.41 and 1.72 M dofs). ``fieldsplit``
 is CG with a symmetric block Gauss-Seidel preconditioner, one GAMG per compartment (cheaper
-per iteration, about twice the iterations). Every solve checks the true residual; failure
-raises :class:`SolverError` naming the solver, residual and iterations.
+per iteration, about twice the iterations). ``hypre`` is BoomerAMG on the whole blocked system
+(unknown-based: PETSc passes the block size as hypre's number of functions), HMIS coarsening with
+ext+i interpolation, strength threshold 0.7 as for 3D problems, one aggressive level: its CG
+iterations stay nearly flat under refinement (liver P2, lumped, 0.41-1.72 M dofs: 20, 20, 21
+against GAMG's 20, 23, 36) at about twice GAMG's cost per iteration. Every solve checks the
+true residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
 
 Repeated solves with a changing operator (the growth loop: K_micro pulled back by F) may
 keep the AMG hierarchy of an earlier operator (``reuse_factor`` > 0): it stays a symmetric
@@ -41,14 +45,28 @@ def fieldsplit(n: int) -> dict:
             **{f"fieldsplit_{i}_ksp_type": "preonly" for i in range(n)}}
 
 
+HYPRE = {"ksp_type": "cg", "pc_type": "hypre", "pc_hypre_type": "boomeramg",
+         "pc_hypre_boomeramg_coarsen_type": "HMIS", "pc_hypre_boomeramg_interp_type": "ext+i",
+         "pc_hypre_boomeramg_strong_threshold": 0.7, "pc_hypre_boomeramg_P_max": 4,
+         "pc_hypre_boomeramg_agg_nl": 1, "pc_hypre_boomeramg_relax_type_all": "symmetric-SOR/Jacobi"}
+
+
 FIELDSPLIT = fieldsplit(3)
-PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT}
+PRECONDITIONERS = {"gamg": GAMG, "fieldsplit": FIELDSPLIT, "hypre": HYPRE}
+
+
+def has_hypre() -> bool:
+    """Whether this PETSc was built with hypre (Debian's is, on Debian 12 and 13)."""
+    return bool(PETSc.Sys.hasExternalPackage("hypre"))
 
 
 def preconditioner(name: str, n_compartments: int) -> dict:
     """The options of ``perfusion.preconditioner`` for a system of n_compartments pressures per node."""
     if name not in PRECONDITIONERS:
         raise ValueError(f"perfusion.preconditioner must be one of {', '.join(PRECONDITIONERS)}, got {name!r}")
+    if name == "hypre" and not has_hypre():
+        raise ValueError("perfusion.preconditioner: hypre, but this PETSc was built without hypre; "
+                         "use gamg or fieldsplit")
     return fieldsplit(n_compartments) if name == "fieldsplit" else PRECONDITIONERS[name]
 
 
@@ -158,7 +176,7 @@ class LinearSolver:
 
     def _run(self, A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, reuse: bool) -> tuple[int, int, float]:
         """One KSP solve: iterations, converged reason, seconds of preconditioner setup."""
-        if self.method == "iterative" and not reuse:
+        if self.method == "iterative" and not reuse and self.options.get("pc_type") != "hypre":
             self.set_near_nullspace(A)
         self.ksp.setOperators(A)
         self.ksp.setFromOptions()
