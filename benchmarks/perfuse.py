@@ -8,8 +8,11 @@
 - the paper's disk (about 46,000 P2 triangles, full-size trees, AV 1 mm, r_thresh 0.1 mm):
   assembly + solve, direct and iterative, and the paper's two observations as numbers.
 
-    .venv/bin/python benchmarks/perfuse.py [--liver-mesh-size 5 4 3.2] [--skip-disk]
+    .venv/bin/python benchmarks/perfuse.py [--liver-mesh-size 5 4 3.2] [--skip-disk] [--lumped-only]
         -> results/benchmarks/perfuse.json, results/benchmarks/perfuse-disk.png
+
+--lumped-only (meshes whose consistent matrix does not fit, e.g. mesh_size 2.5 mm, 5.3 M dofs): every
+coupled solve lumped, no consistent or fieldsplit solve.
 """
 import argparse
 import tempfile
@@ -35,7 +38,8 @@ from liverstudy.perfuse.solver import GAMG, HYPRE, LinearSolver
 from liverstudy.trees.generate import build_forest
 
 
-PERFUSION = lsconfig.load(None)["perfusion"]     # schema defaults: K_micro, beta_floor, solver options
+# schema defaults (K_micro, beta_floor, solver options), GAMG unless a case names hypre
+PERFUSION = dict(lsconfig.load(None)["perfusion"], preconditioner="gamg")
 
 
 def fields_of(c):
@@ -81,7 +85,7 @@ def single_compartment_solves(prob, rtol, base=GAMG):
     return out
 
 
-def liver(mesh_sizes, terminals, rtol, av_radius):
+def liver(mesh_sizes, terminals, rtol, av_radius, lumped_only=False):
     cfg = lsconfig.load(None, ["domain.kind=liver", f"domain.mesh_size={min(mesh_sizes)}",
                                f"trees.networks.supply.terminals={terminals}", "trees.networks.supply.flow=1000",
                                f"trees.networks.drain.terminals={terminals}", "trees.networks.drain.flow=1000"])
@@ -103,7 +107,7 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
         with tempfile.TemporaryDirectory() as tmp:
             dm = dolfinx_mesh(mesh, tmp)
             prob = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
-                                                                       rtol=rtol))
+                                                                       rtol=rtol, mass_lumping=lumped_only))
             info = prob.solve()
             mb = prob.mass_balance()
             rec.update(dofs=prob.n_dofs, assembly_s=round(prob.assembly_seconds, 3),
@@ -116,17 +120,18 @@ def liver(mesh_sizes, terminals, rtol, av_radius):
             rec["single_compartment"] = single
             rec["three_single_s"] = round(sum(s["seconds"] for s in single), 3)
             rec["coupled_over_three_single"] = round(info.seconds / rec["three_single_s"], 3)
-            split = dict(PERFUSION, degree=2, solver="iterative", rtol=rtol, preconditioner="fieldsplit",
-                         max_it=5000)
-            fs = PerfusionProblem.from_config(dm, fields_of(c), split)
-            try:
-                fi = fs.solve()
-                rec.update(fieldsplit_iterations=fi.iterations, fieldsplit_solve_s=round(fi.seconds, 3))
-            except RuntimeError as exc:
-                rec["fieldsplit"] = str(exc)
             p_consistent = prob.p.x.array.copy()
             prob.destroy()
-            fs.destroy()
+            if not lumped_only:
+                split = dict(PERFUSION, degree=2, solver="iterative", rtol=rtol, preconditioner="fieldsplit",
+                             max_it=5000)
+                fs = PerfusionProblem.from_config(dm, fields_of(c), split)
+                try:
+                    fi = fs.solve()
+                    rec.update(fieldsplit_iterations=fi.iterations, fieldsplit_solve_s=round(fi.seconds, 3))
+                except RuntimeError as exc:
+                    rec["fieldsplit"] = str(exc)
+                fs.destroy()
             lumped = PerfusionProblem.from_config(dm, fields_of(c), dict(PERFUSION, degree=2, solver="iterative",
                                                                          rtol=rtol, mass_lumping=True))
             li = lumped.solve()
@@ -212,12 +217,16 @@ def main():
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--skip-disk", action="store_true")
     ap.add_argument("--skip-liver", action="store_true")
+    ap.add_argument("--lumped-only", action="store_true",
+                    help="large meshes: the 'coupled' solve lumped too, no consistent or fieldsplit solve")
     ap.add_argument("--name", default="perfuse")
     args = ap.parse_args()
     results = {"targets": {"coupled_over_three_single": 1.5, "iterations": "flat in refinement"},
                "rtol": args.rtol}
     if not args.skip_liver:
-        results["liver"] = liver(args.liver_mesh_size, args.liver_terminals, args.rtol, args.liver_av_radius)
+        results["liver"] = liver(args.liver_mesh_size, args.liver_terminals, args.rtol, args.liver_av_radius,
+                                 args.lumped_only)
+        results["liver"]["lumped_only"] = args.lumped_only
     if not args.skip_disk:
         results["disk"] = disk(args.rtol)
     write(args.name, results)

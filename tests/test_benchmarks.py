@@ -63,6 +63,9 @@ def test_benchmark_runs_at_a_tiny_size(script, tmp_path):
             assert abs(s["lumped_mass_balance_relative"]) < 1e-6 and 0.3 < s["lumped_nnz"] / s["coupled_nnz"] < 0.4
             assert s["lumped_over_three_single"] > 0
             assert s["lumped_matrix_kib_per_dof"] < 0.5 * s["coupled_matrix_kib_per_dof"]
+            # BoomerAMG solves the same lumped system: the pressures agree to the solver tolerance
+            assert s["hypre_lumped_iterations"] > 0 and len(s["hypre_single_compartment"]) == 3
+            assert s["hypre_lumped_minus_gamg_lumped_max_relative"] < 1e-5
 
 
 def test_disk_benchmark_runs_a_tiny_study_to_300_h(tmp_path):

@@ -263,11 +263,19 @@ def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk)
         prob.solve()
 
 
-def test_hypre_on_a_petsc_without_it_is_refused_naming_the_key(monkeypatch):
+def test_auto_takes_hypre_from_hypre_min_dofs_on():
+    def pc(dofs):
+        return solver_module.preconditioner("auto", 3, dofs, hypre_min_dofs=1_500_000)["pc_type"]
+    assert [pc(1_499_999), pc(1_500_000), pc(4_000_000)] == ["gamg", "hypre", "hypre"]
+
+
+def test_hypre_on_a_petsc_without_it_is_refused_naming_the_key_and_auto_keeps_gamg(monkeypatch):
     monkeypatch.setattr(solver_module, "has_hypre", lambda: False)
     with pytest.raises(ValueError, match="perfusion.preconditioner: hypre, but this PETSc was built without"):
         solver_module.preconditioner("hypre", 3)
-    assert solver_module.preconditioner("gamg", 3)["pc_type"] == "gamg"
+    assert solver_module.preconditioner("auto", 3, 10**8, 1000)["pc_type"] == "gamg"
+    with pytest.raises(ValueError, match="must be one of auto, gamg, fieldsplit, hypre, got 'ml'"):
+        solver_module.preconditioner("ml", 3)
 
 
 def _toy_matrix(scale: float, n: int = 400):

@@ -561,15 +561,26 @@ properties:
           [p_min, p_max] widened by this fraction of p_max - p_min on both sides; a solution outside
           is an error (the coefficients cannot carry the flow somewhere), never an output.
       preconditioner:
-        enum: [gamg, fieldsplit, hypre]
-        default: gamg
+        enum: [auto, gamg, fieldsplit, hypre]
+        default: auto
+        x-changes-results: false
         description: >-
           Preconditioner of the iterative solver (CG): gamg = aggregation AMG on the
           whole blocked system (near-null space one constant per compartment); fieldsplit =
           symmetric block Gauss-Seidel over the compartments, one GAMG per compartment;
           hypre = BoomerAMG (classical AMG, HMIS, ext+i) on the whole blocked system, with
           nearly flat iterations under refinement at about twice GAMG's cost per iteration
-          (README, "Perfusion").
+          (README, "Perfusion"); auto = gamg up to hypre_min_dofs, hypre above (gamg where
+          PETSc has no hypre). The pressures agree to perfusion.rtol with any of them, so
+          changing it reruns no job.
+      hypre_min_dofs:
+        type: integer
+        minimum: 1
+        default: 2000000
+        x-changes-results: false
+        description: >-
+          preconditioner auto uses hypre from this many degrees of freedom on (liver, P2,
+          lumped: GAMG 1.6x faster at 0.93 M dofs, as fast at 1.72 M, hypre 1.6x faster at 5.3 M).
       rtol:
         type: number
         exclusiveMinimum: 0

@@ -34,6 +34,7 @@ class PerfusionProblem:
     def __init__(self, mesh, coefficients: Coefficients, K_micro: float, degree: int = 2, solver: str = "auto",
                  direct_max_dofs: int = 300_000, direct_max_dofs_3d: int = 10_000, rtol: float = 1e-10,
                  max_it: int = 1000, preconditioner: str = "gamg", petsc_options: dict | None = None, F=None,
+                 hypre_min_dofs: int = 2_000_000,
                  quadrature_degree: int | None = None, bounds: PressureBounds | None = None,
                  reuse_preconditioner: float = 0.0, warm_start: bool = False, mass_lumping: bool = False):
         if not K_micro > 0:
@@ -50,8 +51,8 @@ class PerfusionProblem:
         method = choose(solver, self.n_dofs, direct_max_dofs if mesh.geometry.dim == 2 else direct_max_dofs_3d)
         self.solver = LinearSolver(mesh.comm, method, rtol, max_it, petsc_options,
                                    block_size=len(self.names), names=self.names,
-                                   base=None if method == "direct" else preconditioner_options(preconditioner,
-                                                                                               len(self.names)),
+                                   base=None if method == "direct" else preconditioner_options(
+                                       preconditioner, len(self.names), self.n_dofs, hypre_min_dofs),
                                    reuse_factor=reuse_preconditioner, warm_start=warm_start)
         self.lumped = LumpedSystem(self.P, self.coefficients, degree, dx,
                                    variable=(self.micro,) if F is not None else ()) if mass_lumping else None
@@ -75,7 +76,8 @@ class PerfusionProblem:
         return cls(mesh, coefficients, p["K_micro"], degree=p["degree"], solver=p["solver"],
                    direct_max_dofs=p["direct_max_dofs"], direct_max_dofs_3d=p["direct_max_dofs_3d"],
                    rtol=p["rtol"], max_it=p["max_it"],
-                   preconditioner=p["preconditioner"], petsc_options=p["petsc_options"], F=F,
+                   preconditioner=p["preconditioner"], hypre_min_dofs=p["hypre_min_dofs"],
+                   petsc_options=p["petsc_options"], F=F,
                    quadrature_degree=quadrature_degree,
                    bounds=PressureBounds.of(coefficients.attrs, p["pressure_tolerance"]),
                    reuse_preconditioner=p["reuse_preconditioner"] if repeated else 0.0, warm_start=repeated,

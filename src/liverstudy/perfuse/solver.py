@@ -60,10 +60,14 @@ def has_hypre() -> bool:
     return bool(PETSc.Sys.hasExternalPackage("hypre"))
 
 
-def preconditioner(name: str, n_compartments: int) -> dict:
-    """The options of ``perfusion.preconditioner`` for a system of n_compartments pressures per node."""
+def preconditioner(name: str, n_compartments: int, n_dofs: int = 0, hypre_min_dofs: int = 2_000_000) -> dict:
+    """The options of ``perfusion.preconditioner`` for a system of n_compartments pressures per node
+    (``auto``: hypre from ``hypre_min_dofs`` dofs on, where PETSc has it, else gamg)."""
+    if name == "auto":
+        name = "hypre" if n_dofs >= hypre_min_dofs and has_hypre() else "gamg"
     if name not in PRECONDITIONERS:
-        raise ValueError(f"perfusion.preconditioner must be one of {', '.join(PRECONDITIONERS)}, got {name!r}")
+        raise ValueError(f"perfusion.preconditioner must be one of auto, {', '.join(PRECONDITIONERS)}, "
+                         f"got {name!r}")
     if name == "hypre" and not has_hypre():
         raise ValueError("perfusion.preconditioner: hypre, but this PETSc was built without hypre; "
                          "use gamg or fieldsplit")
