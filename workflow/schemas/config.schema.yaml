@@ -580,7 +580,7 @@ properties:
         x-changes-results: false
         description: >-
           preconditioner auto uses hypre from this many degrees of freedom on (liver, P2,
-          lumped: GAMG 1.6x faster at 0.93 M dofs, as fast at 1.72 M, hypre 1.6x faster at 5.3 M).
+          lumped: GAMG 1.4x faster at 0.93 M dofs, as fast at 1.72 M, hypre 1.5x faster at 5.31 M).
       rtol:
         type: number
         exclusiveMinimum: 0
