@@ -253,8 +253,9 @@ def test_an_interrupted_study_resumes_and_redoes_only_what_is_missing(tmp_path):
                             stderr=subprocess.DEVNULL, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
-    # with one core the second growth job starts (writes its log) once the first is done and booked: interrupt it
-    while time.time() < deadline and proc.poll() is None and len(_files(wd / "results", "grow.log")) < 2:
+    # with one core the second growth job starts once the first is done and booked: interrupt it inside its growth
+    # loop (its log says "growth: "), past the start-up (MPI and PETSc initialisation), where Ctrl-C stops it
+    while time.time() < deadline and proc.poll() is None and _growing(wd / "results") < 2:
         time.sleep(0.05)
     assert proc.poll() is None, "Snakemake ended before the second growth job could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)
@@ -298,6 +299,17 @@ def _files(root: Path, name: str) -> list[str]:
     """The files called ``name`` below ``root`` while a running study creates and removes folders there."""
     import os
     return [os.path.join(folder, name) for folder, _, files in os.walk(root) if name in files]
+
+
+def _growing(root: Path) -> int:
+    """How many growth jobs below ``root`` have begun their growth loop (their log has its first line)."""
+    n = 0
+    for log in _files(root, "grow.log"):
+        try:
+            n += "growth: " in Path(log).read_text()
+        except FileNotFoundError:       # a folder removed while we look
+            pass
+    return n
 
 
 def _new_log(root: Path, rule: str, since: float) -> bool:
