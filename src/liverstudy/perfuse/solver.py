@@ -13,8 +13,8 @@ per iteration, about twice the iterations). ``hypre`` is BoomerAMG on the whole 
 ext+i interpolation, strength threshold 0.7 as for 3D problems, one aggressive level: its CG
 iterations stay nearly flat under refinement (liver P2, lumped, 0.41-5.31 M dofs: 19, 20, 21, 22
 against GAMG's 19, 23, 36, 78) at about twice GAMG's cost per iteration; ``auto`` takes it from
-``hypre_min_dofs`` on. Every solve checks the
-true residual; failure raises :class:`SolverError` naming the solver, residual and iterations.
+``hypre_min_dofs`` on. Every solve checks the true residual; failure raises :class:`SolverError`
+naming the solver, residual and iterations.
 
 Repeated solves with a changing operator (the growth loop: K_micro pulled back by F) may
 keep the AMG hierarchy of an earlier operator (``reuse_factor`` > 0): it stays a symmetric
