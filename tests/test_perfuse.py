@@ -248,7 +248,8 @@ def test_iterative_and_direct_solutions_agree(disk):
                         ("iterative", "hypre")):
         prob = PerfusionProblem(mesh, c, K_MICRO, degree=1, solver=solver, preconditioner=pre, rtol=1e-12,
                                 max_it=5000)
-        prob.solve()
+        info = prob.solve()
+        assert info.description == ("preonly/lu(mumps)" if solver == "direct" else f"cg/{pre}")
         res[(solver, pre)] = prob.p.x.array.copy()
     ref = res[("direct", "gamg")]
     for k, v in res.items():
@@ -263,10 +264,21 @@ def test_non_convergence_is_an_error_naming_solver_residual_and_iterations(disk)
         prob.solve()
 
 
-def test_auto_takes_hypre_from_hypre_min_dofs_on():
+def test_auto_takes_hypre_from_hypre_min_dofs_on(disk):
     def pc(dofs):
         return solver_module.preconditioner("auto", 3, dofs, hypre_min_dofs=1_500_000)["pc_type"]
     assert [pc(1_499_999), pc(1_500_000), pc(4_000_000)] == ["gamg", "hypre", "hypre"]
+    # the problem counts its own dofs for the choice
+    mesh_np, xdmf, _ = disk
+    mesh = compat.read_mesh(xdmf)
+    c = _random(mesh_np, seed=4)
+    used = []
+    for offset in (1, 0):
+        n = PerfusionProblem(mesh, c, K_MICRO, degree=1, solver="iterative").n_dofs
+        prob = PerfusionProblem(mesh, c, K_MICRO, degree=1, solver="iterative", preconditioner="auto",
+                                hypre_min_dofs=n + offset)
+        used.append(prob.solve().description)
+    assert used == ["cg/gamg", "cg/hypre"]
 
 
 def test_hypre_on_a_petsc_without_it_is_refused_naming_the_key_and_auto_keeps_gamg(monkeypatch):
@@ -352,6 +364,7 @@ def test_repeated_solves_start_from_the_last_pressures_and_keep_the_amg_while_F_
     for shear in (0.0, 0.04, 0.08, 0.08):
         F.value[:] = np.array([[1.0 + shear, shear, 0.0], [0.0, 1.0, 0.5 * shear], [0.0, 0.0, 1.0 - shear]])
         infos.append(kept.solve())
+        assert infos[-1].description == f"cg/{pre}"
         direct.solve()
         ref = direct.p.x.array
         assert np.abs(kept.p.x.array - ref).max() < 1e-7 * np.abs(ref).max()
