@@ -401,10 +401,13 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Fores
         x = separate_planar(x, parent, fixed, tree, radius, infos, eps)
     t_repair = time.perf_counter()
     repair_rng = seeded_rng(cfg["seed"], "repair")
+    repair_costs: dict[str, float] = {}
     for attempt in range(FINAL_CHECKS):
         rep = repair_intersections(x, parent, tree, fixed, infos, eta, eps, planar, locator, cfg["repair_rounds"],
                                    repair_rng, grid=grid)
         x, parent, tree, fixed = rep.x, rep.parent, rep.tree, rep.fixed
+        for key, value in rep.timing.items():
+            repair_costs[key] = repair_costs.get(key, 0) + value
         if grid is None:
             break
         seg = np.flatnonzero(parent >= 0)
@@ -440,6 +443,7 @@ def build_forest(mesh: Mesh, domain: dict, cfg: dict, workers: int = 1) -> Fores
                         clearance=eps, planar=int(planar),
                         time_sampling_s=t_sampling, time_optimise_s=t_optimise,
                         optimise_workers=workers, time_repair_s=time.perf_counter() - t_repair,
+                        **{f"repair_{key}": value for key, value in repair_costs.items()},
                         time_total_s=time.perf_counter() - t_start)
     return Forest(position=x, parent=parent, tree=tree, radius=radius, flow=flow,
                   pressure=pressure, active=np.ones(len(parent), bool), trees=tuple(new_infos),

@@ -17,6 +17,7 @@ segment outside the domain (:class:`Room`).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
@@ -35,6 +36,7 @@ log = get_logger(__name__)
 NEAR_SLACK = 0.05          # radius padding of the incremental check: radii change with every repair
 THICK_RATIO = 3.0          # a vessel this much thicker than its partner: relocate the terminal at once (3D)
 STUCK_ROUNDS = 4           # rounds in a violation before the thin vessel's node is relocated (3D)
+STEPS_PER_ROUND = 4        # improving steps of a stuck node within one round, until it is clear
 PUSHES_BEFORE_RELOCATION = 2   # a pair seen more often than this gets its terminal relocated
 MAX_RELOCATIONS = 3        # per terminal, so that a terminal cannot wander off
 ESCALATE_EVERY = 3         # the push margin grows by one step every this many repeats of a pair
@@ -62,6 +64,7 @@ class RepairResult:
     n_repaired: int
     n_terminals_moved: int
     history: list[int]          # violations found in each round
+    timing: dict[str, float]    # seconds spent in hydraulics, pair search and moves; counts of each kind of move
 
 
 class Room:
@@ -115,7 +118,7 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
 
 def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
                   index: Callable[[int], IndexView], reach: float = RELOCATION_REACH,
-                  improve_only: bool = False) -> bool:
+                  improve_only: bool = False) -> float | None:
     """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
 
     The node's segments are its own (from its parent) and those to its children ``kids[node]``;
@@ -123,7 +126,8 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     vessel walls, ``index(tree)``) minus its own radius and epsilon, for the N_SCORED candidate
     spots that are clearest themselves. Candidates lie within ``reach`` x ``required`` of the
     node. Without ``improve_only`` the move needs a positive margin; with it, any gain over the
-    current spot is taken (a node that can only get out step by step).
+    current spot is taken (a node that can only get out step by step). Returns the margin at the new
+    spot (mm; > 0: clear of the other trees as they were indexed), or None if the node stays.
     """
     rho = required * rng.uniform(0.5 if improve_only else 1.0, reach, N_CANDIDATES)
     if planar:
@@ -135,7 +139,7 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     cand = x[node] + rho[:, None] * step
     cand = np.vstack([x[node], cand[room.spots(x, parent, kids, node, cand)]])
     if len(cand) == 1:
-        return False
+        return None
     far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
     along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
     others = index(tree[node])
@@ -152,9 +156,9 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     margin = (clear.min(axis=2) - np.array([r for _, r in far])[:, None] - epsilon).min(axis=0)
     best = 1 + int(np.argmax(margin[1:]))
     if margin[best] <= (margin[0] if improve_only else 0.0):
-        return False
+        return None
     x[node] = cand[best]
-    return True
+    return float(margin[best])
 
 
 def separate_planar(x, parent, fixed, tree, radius, infos: tuple[TreeInfo, ...], epsilon):
@@ -211,8 +215,19 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
     dirty = pad = near = None               # nodes whose segment moved in the last round; padded radii
     margin = MARGIN_PLANAR if planar else MARGIN_3D
     others, pairs = OtherTrees(NEAR_SLACK), ChangedPairs()
+    timing = dict.fromkeys(("hydraulics_s", "search_s", "moves_s"), 0.0)
+    counts = dict.fromkeys(("pushes", "splits", "relocations", "stuck_steps"), 0)
+    clock = time.perf_counter()
+
+    def lap(key):
+        nonlocal clock
+        now = time.perf_counter()
+        timing[key] += now - clock
+        clock = now
+
     for rnd in range(max_rounds):
         flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
+        lap("hydraulics_s")
         # Pairs are found with radii padded by NEAR_SLACK. A pair farther apart than
         # pad_a + pad_b + eps when last checked stays clear while neither segment moves or
         # outgrows its pad; every other pair is checked again (radii follow every repair,
@@ -229,12 +244,13 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
         viol = near.violated()
         history.append(len(viol))
+        lap("search_s")
         _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon)
         if len(viol) == 0:
             log.info("intersections: %d repairs (%d terminals moved) in %d rounds, none left",
                      n_repaired, n_terminals_moved, rnd)
             return RepairResult(x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved,
-                                history)
+                                history, {**timing, **counts})
         views: dict[int, IndexView] = {}
         kids = children_table(parent)          # the topology is fixed within a round
         dirty = np.zeros(len(parent), bool)
@@ -273,8 +289,17 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 ends = [e for e in ends if parent[e] >= 0]         # the end nearer the contact; a terminal too
                 at_terminal = bool(ends) and bool(fixed[ends[0]])
                 reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
-                if ends and relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
-                                          planar, room, rng, other_trees, reach=reach, improve_only=True):
+                steps = 0
+                while ends and steps < STEPS_PER_ROUND:
+                    gain = relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
+                                         planar, room, rng, other_trees, reach=reach, improve_only=True)
+                    if gain is None:
+                        break
+                    steps += 1
+                    if gain > 0:
+                        break
+                if steps:
+                    counts["stuck_steps"] += steps
                     touch(ends[0])
                     n_repaired += 1
                     n_terminals_moved += int(at_terminal)
@@ -284,8 +309,9 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 # beside a much thicker vessel a terminal may always move: it sits in that vessel's wall
                 if terms and (thick or relocated.get(terms[0].node, 0) < MAX_RELOCATIONS) and relocate_node(
                         x, parent, kids, tree, radius, terms[0].node, viol.required[i], epsilon,
-                        planar, room, rng, other_trees):
+                        planar, room, rng, other_trees) is not None:
                     relocated[terms[0].node] = relocated.get(terms[0].node, 0) + 1
+                    counts["relocations"] += 1
                     touch(terms[0].node)
                     n_repaired += 1
                     n_terminals_moved += 1
@@ -302,6 +328,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     target = x[at_node] + push * lateral
                     if room.spots(x, parent, kids, at_node, target[None])[0]:
                         x[at_node] = target
+                        counts["pushes"] += 1
                         touch(at_node)
                         n_repaired += 1
                         n_terminals_moved += 1
@@ -329,6 +356,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     if not planar and not room.spots(x, parent, kids, at_node, (base + amount)[None])[0]:
                         continue
                     x[at_node] = base + amount
+                    counts["pushes"] += 1
                     touch(at_node)
                 else:
                     if not planar and not room.between(x[parent[m]], x[m], base + amount)[0]:
@@ -337,6 +365,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     split_s.append(sm)
                     split_off.append(amount)
                     dirty[m] = True
+                    counts["splits"] += 1
                 n_repaired += 1
                 break
         if split_seg and not planar:
@@ -346,9 +375,11 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             pos = p_ + s_[:, None] * (x[seg_] - p_) + off_
             fits = room.between(p_, x[seg_], pos)
             split_seg, split_s, split_off = seg_[fits].tolist(), s_[fits].tolist(), off_[fits]
+            counts["splits"] -= int(np.sum(~fits))
         x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s,
                                                 np.reshape(split_off, (-1, 3)))
         dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
+        lap("moves_s")
         if rnd % 5 == 0 or len(viol) < 20:
             log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
     flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
