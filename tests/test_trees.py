@@ -247,6 +247,74 @@ def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
     assert np.allclose(r.flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
 
 
+def test_segment_margin_is_the_least_wall_clearance_along_the_moved_vessels():
+    """segment_margin against dense sampling: vessels from fixed ends to candidate spots, clearance of the other
+    trees' walls minus the vessel's radius and epsilon, +inf where no wall is within reach."""
+    from liverstudy.trees.intersect import OtherTrees
+    from liverstudy.trees.repair import segment_margin
+
+    rng = np.random.default_rng(8)
+    x, parent, tree = _chains(rng, 24, 20, 8.0, 0.25)
+    radius = rng.uniform(0.02, 0.2, len(parent))
+    view = OtherTrees().view(0, x, parent, radius, tree)
+    ends, radii, eps, reach = rng.uniform(0, 8, (3, 3)), np.array([0.05, 0.12, 0.08]), 0.01, 0.5
+    spots = rng.uniform(0, 8, (60, 3))
+    got = segment_margin(ends, radii, spots, eps, view, reach, n_along=5)
+    segs = np.flatnonzero((parent >= 0) & (tree != 0))
+    u = np.linspace(0.0, 1.0, 801)
+    axis = (x[parent[segs]][:, None] + u[None, :, None] * (x[segs] - x[parent[segs]])[:, None]).reshape(-1, 3)
+    wall_r = np.repeat(radius[segs], len(u))
+    want = np.full(len(spots), np.inf)
+    for k, spot in enumerate(spots):
+        for end, r in zip(ends, radii):
+            for t in (0.2, 0.4, 0.6, 0.8, 1.0):
+                p = end + t * (spot - end)
+                clear = np.min(np.linalg.norm(axis - p, axis=1) - wall_r)
+                if clear < reach:
+                    want[k] = min(want[k], clear - r - eps)
+    finite = np.isfinite(want)
+    assert 10 < finite.sum() < len(spots)
+    assert np.array_equal(np.isfinite(got), finite)
+    assert np.allclose(got[finite], want[finite], atol=2e-3)
+
+
+def test_compiled_pushes_repair_exactly_as_the_python_loop(monkeypatch):
+    """The repair of a liver forest (three trees, voxel grid) with the pushes compiled and in Python: the same
+    rounds, moves and forest (to rounding)."""
+    import copy
+    from liverstudy.trees import generate
+
+    runs = []
+
+    def both(x, parent, tree, fixed, *args, **kwargs):
+        for compiled in (False, True):
+            rng_args = list(args)
+            rng_args[-1] = copy.deepcopy(args[-1])              # the same random stream for both
+            runs.append(original(x.copy(), parent.copy(), tree.copy(), fixed.copy(), *rng_args, **kwargs,
+                                 compiled=compiled))
+        return runs[-1]
+
+    original = generate.repair_intersections
+    monkeypatch.setattr(generate, "repair_intersections", both)
+    cfg = _cfg({"kind": "liver", "liver_scale": 0.5, "mesh_size": 6.0}, n=4000,
+               networks={"hepatic_artery": {"kind": "supply", "terminals": 1, "flow": 40.0, "root_pressure": 1.2,
+                                            "pressure_drop": 0.9},
+                         "portal_vein": {"kind": "supply", "terminals": 1, "flow": 160.0, "root_pressure": 0.5,
+                                         "pressure_drop": 0.2},
+                         "hepatic_vein": {"kind": "drain", "terminals": 1, "flow": 200.0, "root_pressure": 0.0,
+                                          "pressure_drop": 0.3}})
+    build_forest(meshgen.liver(0.5, 6.0), cfg["domain"], cfg["trees"])
+    python, compiled = runs[:2]
+    assert python.history[0] > 1000 and len(python.history) > 5 and python.timing["stuck_steps"] > 0
+    assert compiled.history == python.history
+    assert compiled.timing["pushes"] > 100 and compiled.timing["splits"] > 100
+    for key in ("pushes", "splits", "relocations", "stuck_steps"):
+        assert compiled.timing[key] == python.timing[key], key
+    assert (compiled.n_repaired, compiled.n_terminals_moved) == (python.n_repaired, python.n_terminals_moved)
+    assert np.array_equal(compiled.parent, python.parent) and np.array_equal(compiled.tree, python.tree)
+    assert np.allclose(compiled.x, python.x, rtol=0, atol=1e-12)
+
+
 def test_annealing_and_geometry_improve_the_power(disk_case):
     _, _, forest = disk_case
     for t in forest.trees:
@@ -679,10 +747,15 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
 
     def check(i):
         segs = np.flatnonzero((parent >= 0) & (tree != i))
-        fresh = SegmentIndex(x[parent[segs]], x[segs], radius[segs]).clearance(pts, 0.6)
-        kept = others.view(i, x, parent, radius, tree).clearance(pts, 0.6)
+        index, view = SegmentIndex(x[parent[segs]], x[segs], radius[segs]), others.view(i, x, parent, radius, tree)
+        fresh = index.clearance(pts, 0.6)
         assert np.isfinite(fresh).sum() > 100
-        assert np.array_equal(kept, fresh)
+        assert np.array_equal(view.clearance(pts, 0.6), fresh)
+        # vessels from three ends to 40 spots: the least clearance of their points at t = 0.3, 0.7, 1
+        along = np.array([0.3, 0.7, 1.0])
+        vessels = view.vessel_clearance(pts[:3], pts[3:43], along, 0.6)
+        points = pts[:3, None, None] + along[None, None, :, None] * (pts[None, 3:43] - pts[:3, None])[:, :, None]
+        assert np.array_equal(vessels, index.clearance(points.reshape(-1, 3), 0.6).reshape(3, 40, 3).min(axis=2))
 
     for i in range(3):
         check(i)

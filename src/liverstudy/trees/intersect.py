@@ -301,13 +301,27 @@ class SegmentIndex:
         out = np.full(len(points), np.inf)
         if len(points) == 0 or self.n_groups == 0:
             return out
-        radius = self.piece_radius if piece_radius is None else piece_radius
-        has_skip = piece_skip is not None
-        _grid_clearance(as_xyz(points, "query points"), float(reach), self.piece_x0, self.piece_x1, radius,
-                        piece_skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell,
-                        self.dims, self.r_max, self.h, self.cell_off, self.start, out)
+        _grid_clearance(as_xyz(points, "query points"), float(reach), *self._arrays(piece_radius, piece_skip), out)
         out[out >= reach] = np.inf
         return out
+
+    def vessel_clearance(self, ends: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float,
+                         piece_radius: np.ndarray | None = None, piece_skip: np.ndarray | None = None,
+                         out: np.ndarray | None = None) -> np.ndarray:
+        """(e, k): the least :meth:`clearance` at the points ends[e] + t (spots[k] - ends[e]), t in ``along``
+        (not yet cut at ``reach``); min with ``out`` if given."""
+        out = np.full((len(ends), len(spots)), np.inf) if out is None else out
+        if self.n_groups:
+            _vessel_clearance(as_xyz(ends, "vessel ends"), as_xyz(spots, "spots"), np.asarray(along, float),
+                              float(reach), *self._arrays(piece_radius, piece_skip), out)
+        return out
+
+    def _arrays(self, piece_radius, piece_skip) -> tuple:
+        """The kernels' arguments after the query points and reach."""
+        has_skip = piece_skip is not None
+        return (self.piece_x0, self.piece_x1, self.piece_radius if piece_radius is None else piece_radius,
+                piece_skip if has_skip else np.zeros(1, np.bool_), has_skip, self.lo, self.cell, self.dims,
+                self.r_max, self.h, self.cell_off, self.start)
 
 
 @njit(cache=True, nogil=True)
@@ -322,6 +336,29 @@ def _wall_distance(p0, p1, p2, x0, x1, radius, j):
 
 
 @njit(cache=True, nogil=True)
+def _point_clearance(p, best, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
+                     lower, upper):
+    """min(best, wall distance of point p (3,) from every piece's segment in the cells near it)."""
+    for g in range(len(cell)):
+        big = (reach + r_max[g] + 0.5 * h) * (1 + 1e-9)    # a piece's midpoint: within h / 2 of its points
+        for a in range(3):
+            lower[a] = max(0, int(np.floor((p[a] - big - lo[g, a]) / cell[g])))
+            upper[a] = min(dims[g, a] - 1, int(np.floor((p[a] + big - lo[g, a]) / cell[g])))
+        if lower[0] > upper[0]:        # beside the grid: start[row + lower[0]] would be past its cells
+            continue
+        for kz in range(lower[2], upper[2] + 1):
+            for ky in range(lower[1], upper[1] + 1):
+                row = cell_off[g] + dims[g, 0] * (ky + dims[g, 1] * kz)
+                for k in range(start[row + lower[0]], start[row + upper[0] + 1]):
+                    if has_skip and skip[k]:
+                        continue
+                    d = _wall_distance(p[0], p[1], p[2], x0, x1, radius, k)
+                    if d < best:
+                        best = d
+    return best
+
+
+@njit(cache=True, nogil=True)
 def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
                     out):
     """out[i] = min(out[i], wall distance of points[i] from every piece's segment in the cells near it);
@@ -329,24 +366,26 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
     lower = np.empty(3, np.int64)
     upper = np.empty(3, np.int64)
     for i in range(len(points)):
-        best = out[i]
-        for g in range(len(cell)):
-            big = (reach + r_max[g] + 0.5 * h) * (1 + 1e-9)    # a piece's midpoint: within h / 2 of its points
-            for a in range(3):
-                lower[a] = max(0, int(np.floor((points[i, a] - big - lo[g, a]) / cell[g])))
-                upper[a] = min(dims[g, a] - 1, int(np.floor((points[i, a] + big - lo[g, a]) / cell[g])))
-            if lower[0] > upper[0]:        # beside the grid: start[row + lower[0]] would be past its cells
-                continue
-            for kz in range(lower[2], upper[2] + 1):
-                for ky in range(lower[1], upper[1] + 1):
-                    row = cell_off[g] + dims[g, 0] * (ky + dims[g, 1] * kz)
-                    for k in range(start[row + lower[0]], start[row + upper[0] + 1]):
-                        if has_skip and skip[k]:
-                            continue
-                        d = _wall_distance(points[i, 0], points[i, 1], points[i, 2], x0, x1, radius, k)
-                        if d < best:
-                            best = d
-        out[i] = best
+        out[i] = _point_clearance(points[i], out[i], reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max,
+                                  h, cell_off, start, lower, upper)
+
+
+@njit(cache=True, nogil=True)
+def _vessel_clearance(ends, spots, along, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
+                      cell_off, start, out):
+    """out[e, k] = min(out[e, k], clearance of the points ends[e] + t (spots[k] - ends[e]), t in along)."""
+    lower = np.empty(3, np.int64)
+    upper = np.empty(3, np.int64)
+    p = np.empty(3)
+    for e in range(len(ends)):
+        for k in range(len(spots)):
+            best = out[e, k]
+            for t in along:
+                for a in range(3):
+                    p[a] = ends[e, a] + t * (spots[k, a] - ends[e, a])
+                best = _point_clearance(p, best, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
+                                        cell_off, start, lower, upper)
+            out[e, k] = best
 
 
 class OtherTrees:
@@ -400,4 +439,12 @@ class IndexView:
         out = self.base.clearance(points, reach, self.piece_radius, self.piece_skip)
         if self.delta is not None:
             out = np.minimum(out, self.delta.clearance(points, reach))
+        return out
+
+    def vessel_clearance(self, ends: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float) -> np.ndarray:
+        """As :meth:`SegmentIndex.vessel_clearance` over the current segments, +inf at or beyond ``reach``."""
+        out = self.base.vessel_clearance(ends, spots, along, reach, self.piece_radius, self.piece_skip)
+        if self.delta is not None:
+            self.delta.vessel_clearance(ends, spots, along, reach, out=out)
+        out[out >= reach] = np.inf
         return out

@@ -30,16 +30,14 @@ from .annealing import children_table
 from .forest import Forest, TreeError, TreeInfo
 from .hydraulics import forest_hydraulics
 from .intersect import ChangedPairs, IndexView, OtherTrees, find_violations
+from .pushes import (AT_END, ESCALATE_EVERY, PUSHES, PUSHES_BEFORE_RELOCATION, REPAIRS, SPLITS, STUCK_ROUNDS,
+                     TERMINALS, THICK_RATIO, push_pass)
 
 log = get_logger(__name__)
 
 NEAR_SLACK = 0.05          # radius padding of the incremental check: radii change with every repair
-THICK_RATIO = 3.0          # a vessel this much thicker than its partner: relocate the terminal at once (3D)
-STUCK_ROUNDS = 4           # rounds in a violation before the thin vessel's node is relocated (3D)
 STEPS_PER_ROUND = 4        # improving steps of a stuck node within one round, until it is clear
-PUSHES_BEFORE_RELOCATION = 2   # a pair seen more often than this gets its terminal relocated
 MAX_RELOCATIONS = 3        # per terminal, so that a terminal cannot wander off
-ESCALATE_EVERY = 3         # the push margin grows by one step every this many repeats of a pair
 MARGIN_PLANAR = 0.25       # extra clearance of a push, as a fraction of r_a + r_b + eps (crowded 2D plane)
 MARGIN_3D = 0.5
 RELOCATION_REACH = 4.0     # candidate spots within this many r_a + r_b + eps of the node ...
@@ -47,7 +45,6 @@ REACH_GROWS_EVERY = 10     # ... growing by that much for every this many rounds
 N_CANDIDATES = 48          # random candidate spots per relocation
 N_SCORED = 8               # the clearest spots whose segments are scored in full
 N_ALONG = 8                # samples along each segment of a scored spot
-AT_END = 1e-6              # a closest point within this segment parameter of an end is at the node
 
 
 @dataclass
@@ -77,11 +74,10 @@ class Room:
         """Which candidate positions (k, 3) of ``node`` keep it and its segments inside."""
         if self.grid is None:
             return self.locator.contains(cand)
-        ends = [x[parent[node]]] + [x[c] for c in kids[node] if c >= 0]
-        ok = np.ones(len(cand), bool)
-        for end in ends:
-            ok &= self.grid.segments_inside(np.broadcast_to(end, cand.shape), cand)
-        return ok
+        row = kids[node]
+        ends = x[np.concatenate([[parent[node]], row[row >= 0]])]
+        inside = self.grid.segments_inside(np.repeat(ends, len(cand), axis=0), np.tile(cand, (len(ends), 1)))
+        return inside.reshape(len(ends), len(cand)).all(axis=0)
 
     def between(self, a: np.ndarray, b: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Whether new nodes at ``pos`` (k, 3) on the way from a to b (rows) are inside with both segments."""
@@ -116,6 +112,17 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
+def segment_margin(ends: np.ndarray, radii: np.ndarray, spots: np.ndarray, epsilon: float, others: IndexView,
+                   reach: float, n_along: int = N_ALONG) -> np.ndarray:
+    """Per spot (k, 3): the least margin of the vessels from ``ends`` (e, 3), radii (e,), to the spot.
+
+    Each vessel is sampled at ``n_along`` points up to the spot; its margin is the other trees' clearance
+    there (``others``) minus its radius and epsilon (mm, > 0: clear), +inf where no wall is within ``reach``.
+    """
+    clear = others.vessel_clearance(ends, spots, np.linspace(1.0 / n_along, 1.0, n_along), reach)
+    return (clear - radii[:, None] - epsilon).min(axis=0)
+
+
 def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
                   index: Callable[[int], IndexView], reach: float = RELOCATION_REACH,
                   improve_only: bool = False) -> float | None:
@@ -141,7 +148,6 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     if len(cand) == 1:
         return None
     far = [(x[parent[node]], radius[node])] + [(x[c], radius[c]) for c in kids[node] if c >= 0]
-    along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
     others = index(tree[node])
     r_own = max(r for _, r in far)
     # spots are ranked by their margin up to three of the moved vessel's own r + r + eps: beyond that any
@@ -150,10 +156,8 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     # the spot's own clearance bounds its segments' margin: score the segments of the clearest spots
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
-    ends = np.array([end for end, _ in far])                                   # (e, 3)
-    samples = ends[:, None, None] + along[None, None, :, None] * (cand[None] - ends[:, None])[:, :, None]
-    clear = others.clearance(samples.reshape(-1, 3), wall_reach).reshape(len(far), len(cand), len(along))
-    margin = (clear.min(axis=2) - np.array([r for _, r in far])[:, None] - epsilon).min(axis=0)
+    margin = segment_margin(np.array([end for end, _ in far]), np.array([r for _, r in far]), cand, epsilon,
+                            others, wall_reach)
     best = 1 + int(np.argmax(margin[1:]))
     if margin[best] <= (margin[0] if improve_only else 0.0):
         return None
@@ -201,10 +205,12 @@ def _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon):
 
 def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], eta: float, epsilon: float,
                          planar: bool, locator: MeshLocator, max_rounds: int,
-                         rng: np.random.Generator, grid: CellGrid | None = None) -> RepairResult:
+                         rng: np.random.Generator, grid: CellGrid | None = None,
+                         compiled: bool = True) -> RepairResult:
     """Check-and-repair until no two segments of different trees are closer than r_a + r_b + eps.
 
-    With a ``grid`` (3D) no repair takes a segment outside the domain.
+    With a ``grid`` (3D) no repair takes a segment outside the domain, and the pushes run compiled
+    (:mod:`.pushes`; ``compiled=False``: the same moves in Python).
     """
     room = Room(locator, grid)
     n_repaired = n_terminals_moved = 0
@@ -251,6 +257,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                      n_repaired, n_terminals_moved, rnd)
             return RepairResult(x, parent, tree, fixed, flow, radius, pressure, n_repaired, n_terminals_moved,
                                 history, {**timing, **counts})
+        repaired_before = n_repaired
         views: dict[int, IndexView] = {}
         kids = children_table(parent)          # the topology is fixed within a round
         dirty = np.zeros(len(parent), bool)
@@ -272,12 +279,17 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
         pa, pb = x[parent[viol.a]], x[parent[viol.b]]
         ca = pa + viol.s[:, None] * (x[viol.a] - pa)
         cb = pb + viol.t[:, None] * (x[viol.b] - pb)
-        split_seg, split_s, split_off = [], [], []
         # one repair per segment and round: the pair with the worse deficit first
-        for i in np.argsort(-deficit):
+        n_split = np.zeros(1, np.int64)
+        split_seg, split_s = np.zeros(len(viol), np.int64), np.zeros(len(viol))
+        split_off = np.zeros((len(viol), 3))
+
+        def handle(i):
+            """Repair violation i (or leave it to the next round); Python's part of the round."""
+            nonlocal n_repaired, n_terminals_moved
             a, b = int(viol.a[i]), int(viol.b[i])
             if dirty[a] or dirty[b]:
-                continue
+                return
             movers = _movers(viol, i, x, parent, fixed, radius, ca, cb)
             key = (min(a, b), max(a, b))
             seen[key] = seen.get(key, 0) + 1
@@ -303,7 +315,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     touch(ends[0])
                     n_repaired += 1
                     n_terminals_moved += int(at_terminal)
-                    continue
+                    return
             if seen[key] > PUSHES_BEFORE_RELOCATION or thick:
                 terms = [c for c in movers if c.pinned and c.node >= 0 and parent[c.node] >= 0]
                 # beside a much thicker vessel a terminal may always move: it sits in that vessel's wall
@@ -315,7 +327,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                     touch(terms[0].node)
                     n_repaired += 1
                     n_terminals_moved += 1
-                    continue
+                    return
             extra = margin * (1 + seen[key] // ESCALATE_EVERY)
             for c in movers:
                 if thick and c.radius > THICK_RATIO * min(radius[a], radius[b]):
@@ -361,27 +373,53 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 else:
                     if not planar and not room.between(x[parent[m]], x[m], base + amount)[0]:
                         continue
-                    split_seg.append(m)
-                    split_s.append(sm)
-                    split_off.append(amount)
+                    n = n_split[0]
+                    split_seg[n], split_s[n], split_off[n] = m, sm, amount
+                    n_split[0] = n + 1
                     dirty[m] = True
                     counts["splits"] += 1
                 n_repaired += 1
                 break
-        if split_seg and not planar:
+
+        order = np.argsort(-deficit)
+        if compiled and grid is not None:
+            keys = [(min(a, b), max(a, b)) for a, b in zip(viol.a.tolist(), viol.b.tolist())]
+            seen_next = np.array([seen.get(key, 0) + 1 for key in keys], np.int64)
+            stuck_max = np.array([max(stuck[a], stuck[b]) for a, b in zip(viol.a.tolist(), viol.b.tolist())],
+                                 np.int64)
+            attempted = np.zeros(len(viol), bool)
+            tally = np.zeros(4, np.int64)
+            k = 0
+            while k < len(order):
+                k = push_pass(k, order, viol.a, viol.b, viol.s, viol.t, viol.required, deficit, ca, cb, seen_next,
+                              stuck_max, x, parent, fixed, radius, kids, dirty, margin, *grid.arrays, split_seg,
+                              split_s, split_off, n_split, attempted, tally)
+                if k < len(order):
+                    handle(order[k])
+                    k += 1
+            for i in np.flatnonzero(attempted).tolist():
+                seen[keys[i]] = seen_next[i]
+            counts["pushes"] += int(tally[PUSHES])
+            counts["splits"] += int(tally[SPLITS])
+            n_repaired += int(tally[REPAIRS])
+            n_terminals_moved += int(tally[TERMINALS])
+        else:
+            for i in order.tolist():
+                handle(i)
+        split_seg, split_s, split_off = split_seg[:n_split[0]], split_s[:n_split[0]], split_off[:n_split[0]]
+        if len(split_seg) and not planar:
             # an end of a split segment may have moved later in the round: check where the node lands
-            seg_, s_, off_ = np.array(split_seg), np.array(split_s), np.reshape(split_off, (-1, 3))
-            p_ = x[parent[seg_]]
-            pos = p_ + s_[:, None] * (x[seg_] - p_) + off_
-            fits = room.between(p_, x[seg_], pos)
-            split_seg, split_s, split_off = seg_[fits].tolist(), s_[fits].tolist(), off_[fits]
+            p_ = x[parent[split_seg]]
+            pos = p_ + split_s[:, None] * (x[split_seg] - p_) + split_off
+            fits = room.between(p_, x[split_seg], pos)
+            split_seg, split_s, split_off = split_seg[fits], split_s[fits], split_off[fits]
             counts["splits"] -= int(np.sum(~fits))
-        x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s,
-                                                np.reshape(split_off, (-1, 3)))
+        x, parent, tree, fixed = split_segments(x, parent, tree, fixed, split_seg, split_s, split_off)
         dirty = np.concatenate([dirty, np.ones(len(split_seg), bool)])     # the new segments
         lap("moves_s")
         if rnd % 5 == 0 or len(viol) < 20:
-            log.info("intersection repair round %d: %d violations", rnd + 1, len(viol))
+            log.info("intersection repair round %d: %d violations, %d repairs", rnd + 1, len(viol),
+                     n_repaired - repaired_before)
     flow, radius, pressure = forest_hydraulics(x, parent, tree, infos, eta)
     raise TreeError(f"intersections remain after trees.repair_rounds = {max_rounds} rounds "
                     f"({history[-1]} left; history {history[-10:]})",
