@@ -315,6 +315,34 @@ def test_compiled_pushes_repair_exactly_as_the_python_loop(monkeypatch):
     assert np.allclose(compiled.x, python.x, rtol=0, atol=1e-12)
 
 
+def test_best_spot_is_the_first_largest_margin_above_the_floor():
+    """IndexView.best_spot (which leaves a spot once it cannot win) against all margins from segment_margin,
+    on a kept index with moved segments (base and delta) and on a fresh one."""
+    from liverstudy.trees.intersect import OtherTrees
+    from liverstudy.trees.repair import segment_margin
+
+    rng = np.random.default_rng(13)
+    x, parent, tree = _chains(rng, 24, 20, 8.0, 0.25)
+    radius = rng.uniform(0.02, 0.2, len(parent))
+    others = OtherTrees()
+    fresh = others.view(1, x, parent, radius, tree)
+    x[rng.choice(len(x), 8, replace=False)] += rng.normal(scale=0.4, size=(8, 3))
+    kept = others.view(1, x, parent, radius, tree)
+    assert kept.delta is not None and fresh.delta is None
+    along = np.linspace(0.125, 1.0, 8)
+    for view in (fresh, kept):
+        for trial in range(20):
+            ends, radii = rng.uniform(0, 8, (3, 3)), rng.uniform(0.02, 0.15, 3)
+            spots = ends[0] + rng.normal(scale=0.8, size=(12, 3))
+            margins = segment_margin(ends, radii, spots, 0.01, view, 0.6)
+            finite = margins[np.isfinite(margins)]
+            for floor in (-1.0, float(np.median(finite)) if len(finite) else 0.0, 10.0):
+                want = int(np.argmax(margins)) if margins.max() > floor else -1
+                k, gain = view.best_spot(ends, radii, spots, along, 0.6, 0.01, floor)
+                assert k == want
+                assert gain == (margins[want] if want >= 0 else floor)
+
+
 def test_annealing_and_geometry_improve_the_power(disk_case):
     _, _, forest = disk_case
     for t in forest.trees:

@@ -388,6 +388,38 @@ def _vessel_clearance(ends, spots, along, reach, x0, x1, radius, skip, has_skip,
             out[e, k] = best
 
 
+@njit(cache=True, nogil=True)
+def _best_spot(ends, radii, spots, along, reach, epsilon, floor,
+               x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
+               dx0, dx1, dradius, dskip, has_delta, dlo, dcell, ddims, dr_max, dh, dcell_off, dstart):
+    """The first spot with the largest margin above ``floor`` (index, margin), or (-1, floor); see
+    :meth:`IndexView.best_spot`. The arguments after ``floor`` are those of the base index and of the delta."""
+    lower = np.empty(3, np.int64)
+    upper = np.empty(3, np.int64)
+    p = np.empty(3)
+    best, best_margin = -1, floor
+    for k in range(len(spots)):
+        margin = np.inf
+        for e in range(len(ends)):
+            for t in along:
+                for a in range(3):
+                    p[a] = ends[e, a] + t * (spots[k, a] - ends[e, a])
+                c = _point_clearance(p, np.inf, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
+                                     cell_off, start, lower, upper)
+                if has_delta:
+                    c = _point_clearance(p, c, reach, dx0, dx1, dradius, dskip, False, dlo, dcell, ddims, dr_max,
+                                         dh, dcell_off, dstart, lower, upper)
+                if c < reach:
+                    margin = min(margin, c - radii[e] - epsilon)
+                if margin <= best_margin:
+                    break            # this spot can no longer be the first best
+            if margin <= best_margin:
+                break
+        if margin > best_margin:
+            best, best_margin = k, margin
+    return best, best_margin
+
+
 class OtherTrees:
     """Clearance of the vessels of all trees but one, kept up to date from one repair round to the next.
 
@@ -440,6 +472,21 @@ class IndexView:
         if self.delta is not None:
             out = np.minimum(out, self.delta.clearance(points, reach))
         return out
+
+    def best_spot(self, ends: np.ndarray, radii: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float,
+                  epsilon: float, floor: float) -> tuple[int, float]:
+        """The first of ``spots`` (k, 3) with the largest margin above ``floor``: (index, margin), or (-1, floor).
+
+        A spot's margin is the least over the vessels from ``ends`` (e, 3) of the clearance at
+        ends[e] + t (spot - ends[e]), t in ``along``, minus radii[e] and epsilon (clearance beyond ``reach``:
+        +inf). A spot is left as soon as it falls below the best so far.
+        """
+        base = self.base._arrays(self.piece_radius, self.piece_skip)
+        delta = self.delta._arrays(None, None) if self.delta is not None else base
+        k, margin = _best_spot(as_xyz(ends, "vessel ends"), np.asarray(radii, float), as_xyz(spots, "spots"),
+                               np.asarray(along, float), float(reach), float(epsilon), float(floor), *base,
+                               *delta[:4], self.delta is not None, *delta[5:])
+        return int(k), float(margin)
 
     def vessel_clearance(self, ends: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float) -> np.ndarray:
         """As :meth:`SegmentIndex.vessel_clearance` over the current segments, +inf at or beyond ``reach``."""

@@ -156,13 +156,14 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     # the spot's own clearance bounds its segments' margin: score the segments of the clearest spots
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
-    margin = segment_margin(np.array([end for end, _ in far]), np.array([r for _, r in far]), cand, epsilon,
-                            others, wall_reach)
-    best = 1 + int(np.argmax(margin[1:]))
-    if margin[best] <= (margin[0] if improve_only else 0.0):
+    ends, radii = np.array([end for end, _ in far]), np.array([r for _, r in far])
+    floor = segment_margin(ends, radii, cand[:1], epsilon, others, wall_reach)[0] if improve_only else 0.0
+    best, gain = others.best_spot(ends, radii, cand[1:], np.linspace(1.0 / N_ALONG, 1.0, N_ALONG), wall_reach,
+                                  epsilon, floor)
+    if best < 0:
         return None
-    x[node] = cand[best]
-    return float(margin[best])
+    x[node] = cand[1 + best]
+    return gain
 
 
 def separate_planar(x, parent, fixed, tree, radius, infos: tuple[TreeInfo, ...], epsilon):
