@@ -247,11 +247,10 @@ def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
     assert np.allclose(r.flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
 
 
-def test_segment_margin_is_the_least_wall_clearance_along_the_moved_vessels():
-    """segment_margin against dense sampling: vessels from fixed ends to candidate spots, clearance of the other
+def test_margin_of_a_spot_is_the_least_wall_clearance_along_the_moved_vessels():
+    """IndexView.margin against dense sampling: vessels from fixed ends to candidate spots, clearance of the other
     trees' walls minus the vessel's radius and epsilon, +inf where no wall is within reach."""
     from liverstudy.trees.intersect import OtherTrees
-    from liverstudy.trees.repair import segment_margin
 
     rng = np.random.default_rng(8)
     x, parent, tree = _chains(rng, 24, 20, 8.0, 0.25)
@@ -259,7 +258,7 @@ def test_segment_margin_is_the_least_wall_clearance_along_the_moved_vessels():
     view = OtherTrees().view(0, x, parent, radius, tree)
     ends, radii, eps, reach = rng.uniform(0, 8, (3, 3)), np.array([0.05, 0.12, 0.08]), 0.01, 0.5
     spots = rng.uniform(0, 8, (60, 3))
-    got = segment_margin(ends, radii, spots, eps, view, reach, n_along=5)
+    got = np.array([view.margin(ends, radii, spot, np.linspace(0.2, 1.0, 5), reach, eps) for spot in spots])
     segs = np.flatnonzero((parent >= 0) & (tree != 0))
     u = np.linspace(0.0, 1.0, 801)
     axis = (x[parent[segs]][:, None] + u[None, :, None] * (x[segs] - x[parent[segs]])[:, None]).reshape(-1, 3)
@@ -316,10 +315,9 @@ def test_compiled_pushes_repair_exactly_as_the_python_loop(monkeypatch):
 
 
 def test_best_spot_is_the_first_largest_margin_above_the_floor():
-    """IndexView.best_spot (which leaves a spot once it cannot win) against all margins from segment_margin,
+    """IndexView.best_spot (which leaves a spot once it cannot win) against the margins of all spots one by one,
     on a kept index with moved segments (base and delta) and on a fresh one."""
     from liverstudy.trees.intersect import OtherTrees
-    from liverstudy.trees.repair import segment_margin
 
     rng = np.random.default_rng(13)
     x, parent, tree = _chains(rng, 24, 20, 8.0, 0.25)
@@ -334,7 +332,7 @@ def test_best_spot_is_the_first_largest_margin_above_the_floor():
         for trial in range(20):
             ends, radii = rng.uniform(0, 8, (3, 3)), rng.uniform(0.02, 0.15, 3)
             spots = ends[0] + rng.normal(scale=0.8, size=(12, 3))
-            margins = segment_margin(ends, radii, spots, 0.01, view, 0.6)
+            margins = np.array([view.margin(ends, radii, spot, along, 0.6, 0.01) for spot in spots])
             finite = margins[np.isfinite(margins)]
             for floor in (-1.0, float(np.median(finite)) if len(finite) else 0.0, 10.0):
                 want = int(np.argmax(margins)) if margins.max() > floor else -1
@@ -780,10 +778,12 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
         assert np.isfinite(fresh).sum() > 100
         assert np.array_equal(view.clearance(pts, 0.6), fresh)
         # vessels from three ends to 40 spots: the least clearance of their points at t = 0.3, 0.7, 1
-        along = np.array([0.3, 0.7, 1.0])
-        vessels = view.vessel_clearance(pts[:3], pts[3:43], along, 0.6)
+        along, radii = np.array([0.3, 0.7, 1.0]), np.array([0.05, 0.1, 0.02])
+        margins = np.array([view.margin(pts[:3], radii, spot, along, 0.6, 0.01) for spot in pts[3:43]])
         points = pts[:3, None, None] + along[None, None, :, None] * (pts[None, 3:43] - pts[:3, None])[:, :, None]
-        assert np.array_equal(vessels, index.clearance(points.reshape(-1, 3), 0.6).reshape(3, 40, 3).min(axis=2))
+        clear = index.clearance(points.reshape(-1, 3), 0.6).reshape(3, 40, 3).min(axis=2)
+        assert np.isfinite(margins).sum() > 10
+        assert np.array_equal(margins, (clear - radii[:, None] - 0.01).min(axis=0))
 
     for i in range(3):
         check(i)

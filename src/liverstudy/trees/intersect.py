@@ -305,17 +305,6 @@ class SegmentIndex:
         out[out >= reach] = np.inf
         return out
 
-    def vessel_clearance(self, ends: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float,
-                         piece_radius: np.ndarray | None = None, piece_skip: np.ndarray | None = None,
-                         out: np.ndarray | None = None) -> np.ndarray:
-        """(e, k): the least :meth:`clearance` at the points ends[e] + t (spots[k] - ends[e]), t in ``along``
-        (not yet cut at ``reach``); min with ``out`` if given."""
-        out = np.full((len(ends), len(spots)), np.inf) if out is None else out
-        if self.n_groups:
-            _vessel_clearance(as_xyz(ends, "vessel ends"), as_xyz(spots, "spots"), np.asarray(along, float),
-                              float(reach), *self._arrays(piece_radius, piece_skip), out)
-        return out
-
     def _arrays(self, piece_radius, piece_skip) -> tuple:
         """The kernels' arguments after the query points and reach."""
         has_skip = piece_skip is not None
@@ -368,24 +357,6 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
     for i in range(len(points)):
         out[i] = _point_clearance(points[i], out[i], reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max,
                                   h, cell_off, start, lower, upper)
-
-
-@njit(cache=True, nogil=True)
-def _vessel_clearance(ends, spots, along, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
-                      cell_off, start, out):
-    """out[e, k] = min(out[e, k], clearance of the points ends[e] + t (spots[k] - ends[e]), t in along)."""
-    lower = np.empty(3, np.int64)
-    upper = np.empty(3, np.int64)
-    p = np.empty(3)
-    for e in range(len(ends)):
-        for k in range(len(spots)):
-            best = out[e, k]
-            for t in along:
-                for a in range(3):
-                    p[a] = ends[e, a] + t * (spots[k, a] - ends[e, a])
-                best = _point_clearance(p, best, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
-                                        cell_off, start, lower, upper)
-            out[e, k] = best
 
 
 @njit(cache=True, nogil=True)
@@ -488,10 +459,7 @@ class IndexView:
                                *delta[:4], self.delta is not None, *delta[5:])
         return int(k), float(margin)
 
-    def vessel_clearance(self, ends: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float) -> np.ndarray:
-        """As :meth:`SegmentIndex.vessel_clearance` over the current segments, +inf at or beyond ``reach``."""
-        out = self.base.vessel_clearance(ends, spots, along, reach, self.piece_radius, self.piece_skip)
-        if self.delta is not None:
-            self.delta.vessel_clearance(ends, spots, along, reach, out=out)
-        out[out >= reach] = np.inf
-        return out
+    def margin(self, ends: np.ndarray, radii: np.ndarray, spot: np.ndarray, along: np.ndarray, reach: float,
+               epsilon: float) -> float:
+        """The margin of one spot (3,) as :meth:`best_spot` defines it (mm; +inf: no wall within reach)."""
+        return self.best_spot(ends, radii, np.asarray(spot, float)[None], along, reach, epsilon, -np.inf)[1]

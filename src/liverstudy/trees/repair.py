@@ -112,17 +112,6 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
             np.concatenate([fixed, np.zeros(len(segs), bool)]))
 
 
-def segment_margin(ends: np.ndarray, radii: np.ndarray, spots: np.ndarray, epsilon: float, others: IndexView,
-                   reach: float, n_along: int = N_ALONG) -> np.ndarray:
-    """Per spot (k, 3): the least margin of the vessels from ``ends`` (e, 3), radii (e,), to the spot.
-
-    Each vessel is sampled at ``n_along`` points up to the spot; its margin is the other trees' clearance
-    there (``others``) minus its radius and epsilon (mm, > 0: clear), +inf where no wall is within ``reach``.
-    """
-    clear = others.vessel_clearance(ends, spots, np.linspace(1.0 / n_along, 1.0, n_along), reach)
-    return (clear - radii[:, None] - epsilon).min(axis=0)
-
-
 def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
                   index: Callable[[int], IndexView], reach: float = RELOCATION_REACH,
                   improve_only: bool = False) -> float | None:
@@ -157,9 +146,9 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
     ends, radii = np.array([end for end, _ in far]), np.array([r for _, r in far])
-    floor = segment_margin(ends, radii, cand[:1], epsilon, others, wall_reach)[0] if improve_only else 0.0
-    best, gain = others.best_spot(ends, radii, cand[1:], np.linspace(1.0 / N_ALONG, 1.0, N_ALONG), wall_reach,
-                                  epsilon, floor)
+    along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
+    floor = others.margin(ends, radii, cand[0], along, wall_reach, epsilon) if improve_only else 0.0
+    best, gain = others.best_spot(ends, radii, cand[1:], along, wall_reach, epsilon, floor)
     if best < 0:
         return None
     x[node] = cand[1 + best]
