@@ -115,6 +115,28 @@ def test_liver_is_non_convex_with_a_concave_visceral_side():
     assert np.median(mid[outside, 2]) < np.median(inside[:, 2])   # the dents sit on the visceral side
 
 
+@pytest.mark.parametrize("chunk", [100_000, 37])
+def test_points_and_segments_in_a_box_are_located_by_its_planes_also_in_blocks(chunk, monkeypatch):
+    """A box of six tetrahedra: a point is inside iff within the box's planes, a segment iff both its ends
+    are (convex), whether the locator takes the 5,000 points and their samples at once or 37 at a time."""
+    from liverstudy.mesh.domain import Mesh
+    from liverstudy.mesh.locate import MeshLocator
+    monkeypatch.setattr(MeshLocator, "CHUNK", chunk)
+    size = np.array([2.0, 1.3, 0.7])
+    corners = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], float) * size
+    cells = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+    loc = MeshLocator(Mesh(corners, cells, np.zeros((0, 3), np.int64)))
+    rng = np.random.default_rng(11)
+    a, b = rng.uniform(-0.3, 2.3, (2, 5000, 3))
+    a_in, b_in = (np.all((p > 1e-6) & (p < size - 1e-6), axis=1) for p in (a, b))
+    a_out = np.any((a < -1e-6) | (a > size + 1e-6), axis=1)
+    found = loc.contains(a)
+    assert np.all(found[a_in]) and not np.any(found[a_out]) and a_in.sum() > 50
+    inside = loc.segments_inside(a, b, 0.05)
+    assert np.array_equal(inside[a_in & b_in], np.ones((a_in & b_in).sum(), bool)) and (a_in & b_in).sum() > 3
+    assert not np.any(inside[a_out])
+
+
 def test_liver_landmarks_lie_just_inside_where_the_vessels_enter(liver_mesh):
     from liverstudy.mesh.locate import MeshLocator
     loc = MeshLocator(liver_mesh)

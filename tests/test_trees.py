@@ -455,9 +455,13 @@ def test_min_length_is_enforced():
     assert np.linalg.norm(x[seg] - x[parent[seg]], axis=1).min() >= 0.05 - 1e-12
 
 
-def test_no_intersections_by_brute_force_over_all_pairs(disk_case):
+@pytest.mark.parametrize("chunk", [None, 7])
+def test_no_intersections_by_brute_force_over_all_pairs(disk_case, chunk, monkeypatch):
     """Every pair of segments of different trees (~1,600 x 1,600), exact distances: the forest has no violation,
-    and a perturbed copy's violations are exactly the pairs find_violations reports."""
+    and a perturbed copy's violations are exactly the pairs find_violations reports (also when it measures the
+    candidate pairs' distances in blocks of 7)."""
+    if chunk:
+        monkeypatch.setattr("liverstudy.trees.intersect.DISTANCE_CHUNK", chunk)
     _, cfg, f = disk_case
     eps = cfg["trees"]["clearance"]
 

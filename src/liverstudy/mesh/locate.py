@@ -16,6 +16,8 @@ class MeshLocator:
     |z| <= ``plane_tol``.
     """
 
+    CHUNK = 100_000      # points located at once (about 60 MB of temporaries at k = 4)
+
     def __init__(self, mesh: Mesh, k: int = 4):
         self.mesh = mesh
         self.dim = mesh.dim
@@ -40,7 +42,13 @@ class MeshLocator:
             off_plane = np.abs(points[:, 2]) > plane_tol
         else:
             off_plane = np.zeros(len(p), bool)
-        todo = np.flatnonzero(~off_plane)
+        for lo in range(0, len(p), self.CHUNK):            # in blocks: bounded memory
+            todo = lo + np.flatnonzero(~off_plane[lo:lo + self.CHUNK])
+            self._locate(p, todo, tol, out)
+        return out
+
+    def _locate(self, p: np.ndarray, todo: np.ndarray, tol: float, out: np.ndarray) -> None:
+        """out[todo] = a containing cell of each point p[todo], where there is one."""
         k = self.k
         while len(todo):
             dist, cand = self.tree.query(p[todo], k=k)
@@ -56,7 +64,6 @@ class MeshLocator:
             if k >= len(self.mesh.cells):
                 break
             k = min(4 * k, len(self.mesh.cells))
-        return out
 
     def contains(self, points: np.ndarray, **kw) -> np.ndarray:
         return self.locate(points, **kw) >= 0
@@ -75,9 +82,16 @@ class MeshLocator:
         """Whether every sample (at most ``spacing`` apart) along each segment a-b is inside."""
         ell = np.linalg.norm(b - a, axis=1)
         n_s = np.maximum(2, np.ceil(ell / spacing).astype(int) + 1)
-        seg = np.repeat(np.arange(len(a)), n_s)
-        start = np.repeat(np.cumsum(n_s) - n_s, n_s)
-        t = (np.arange(len(seg)) - start) / (n_s[seg] - 1)
-        pts = a[seg] + t[:, None] * (b - a)[seg]
-        ok = self.contains(pts, tol=1e-9)
-        return np.bincount(seg, weights=~ok, minlength=len(a)) == 0
+        out = np.ones(len(a), bool)
+        ends = np.cumsum(n_s)
+        lo = 0
+        while lo < len(a):                  # in blocks of about CHUNK samples
+            hi = max(lo + 1, int(np.searchsorted(ends, ends[lo] - n_s[lo] + self.CHUNK, side="right")))
+            n = n_s[lo:hi]
+            seg = np.repeat(np.arange(hi - lo), n)
+            t = (np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n)) / (n[seg] - 1)
+            pts = a[lo:hi][seg] + t[:, None] * (b[lo:hi] - a[lo:hi])[seg]
+            ok = self.contains(pts, tol=1e-9)
+            out[lo:hi] = np.bincount(seg, weights=~ok, minlength=hi - lo) == 0
+            lo = hi
+        return out

@@ -64,6 +64,9 @@ class Violations:
         return Violations(self.a[k], self.b[k], self.distance[k], self.required[k], self.s[k], self.t[k])
 
 
+DISTANCE_CHUNK = 250_000     # segment pairs per block of exact distances (about 100 MB of temporaries)
+
+
 def _pieces(x0, x1, h):
     """Split each segment into pieces no longer than h: (segment index, piece midpoints)."""
     ell = np.linalg.norm(x1 - x0, axis=1)
@@ -95,9 +98,9 @@ def _grouped(piece_seg, mid, piece_r, piece_tree, h, mask=None) -> dict:
     return groups
 
 
-def _group_pairs(left: dict, right: dict, reach: float, wanted) -> tuple[list, list]:
-    """Piece index pairs (left, right) of wanted group pairs with midpoints within reach + their radii."""
-    out_i, out_j = [], []
+def _group_pairs(left: dict, right: dict, reach: float, wanted):
+    """Piece index pairs (left, right) of wanted group pairs with midpoints within reach + their radii,
+    one (i, j) per group pair."""
     for ka in sorted(left):
         for kb in sorted(right):
             if not wanted(ka, kb):
@@ -106,9 +109,7 @@ def _group_pairs(left: dict, right: dict, reach: float, wanted) -> tuple[list, l
             ib, gb, rb = right[kb]
             i, j = pairs_within(ga.points, gb, reach + ra + rb)
             if len(i):
-                out_i.append(ia[i])
-                out_j.append(ib[j])
-    return out_i, out_j
+                yield ia[i], ib[j]
 
 
 def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.ndarray, np.ndarray]:
@@ -129,10 +130,12 @@ def candidate_pairs(x0, x1, radius, tree, epsilon, changed=None) -> tuple[np.nda
         left, wanted = everything, lambda ka, kb: kb[0] > ka[0]
     else:
         left, wanted = _grouped(*args, h, changed[piece_seg]), lambda ka, kb: kb[0] != ka[0]
-    out_i, out_j = _group_pairs(left, everything, h + epsilon, wanted)
-    if not out_i:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return _unique_pairs(piece_seg[np.concatenate(out_i)], piece_seg[np.concatenate(out_j)], len(x0))
+    # each group pair's piece pairs become distinct segment pairs at once: bounded memory
+    n = len(x0)
+    keys = [_pair_keys(piece_seg[i], piece_seg[j], n)
+            for i, j in _group_pairs(left, everything, h + epsilon, wanted)]
+    key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    return key // n, key % n
 
 
 def _kept(nodes, x0, x1, then_nodes, then_x0, then_x1) -> tuple[np.ndarray, np.ndarray]:
@@ -201,23 +204,26 @@ class ChangedPairs:
         args = (piece_seg, mid, radius[piece_seg], tree[piece_seg])
         left = _grouped(*args, h, changed[piece_seg])
         other_tree = lambda ka, kb: kb[0] != ka[0]      # noqa: E731
-        li, lj = _group_pairs(left, _grouped(*args, h), h + epsilon, other_tree)
-        bi, bj = _group_pairs(left, b["groups"], h + epsilon, other_tree)
-        i = [piece_seg[k] for k in li]
-        j = [piece_seg[k] for k in lj]
-        for ki, kj in zip(bi, bj):      # base pieces of segments that have changed since stand for nothing
+        n = len(nodes)
+        keys = [_pair_keys(piece_seg[ki], piece_seg[kj], n)
+                for ki, kj in _group_pairs(left, _grouped(*args, h), h + epsilon, other_tree)]
+        for ki, kj in _group_pairs(left, b["groups"], h + epsilon, other_tree):
+            # base pieces of segments that have changed since stand for nothing
             base_seg = b["piece_seg"][kj]
             keep = same[base_seg]
-            i.append(piece_seg[ki[keep]])
-            j.append(where[base_seg[keep]])
-        if not i:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        return _unique_pairs(np.concatenate(i), np.concatenate(j), len(nodes))
+            keys.append(_pair_keys(piece_seg[ki[keep]], where[base_seg[keep]], n))
+        key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+        return key // n, key % n
+
+
+def _pair_keys(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
+    """The distinct unordered pairs among (i, j), indices < n, as sorted keys lo * n + hi."""
+    return np.unique(np.minimum(i, j) * n + np.maximum(i, j))
 
 
 def _unique_pairs(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The distinct unordered pairs among (i, j), indices < n, as (lo, hi) sorted by lo * n + hi."""
-    key = np.unique(np.minimum(i, j) * n + np.maximum(i, j))
+    key = _pair_keys(i, j, n)
     return key // n, key % n
 
 
@@ -252,10 +258,14 @@ def find_violations(x: np.ndarray, parent: np.ndarray, radius: np.ndarray, tree:
         sa, sb = _unique_pairs(np.concatenate([sa, ea[keep]]), np.concatenate([sb, eb[keep]]), len(seg))
     if len(sa) == 0:
         return empty
-    d, s, t = segment_distance(x0[sa], x1[sa], x0[sb], x1[sb])
-    req = radius[seg[sa]] + radius[seg[sb]] + epsilon
-    bad = d <= reach[seg[sa]] + reach[seg[sb]] + epsilon
-    return Violations(seg[sa][bad], seg[sb][bad], d[bad], req[bad], s[bad], t[bad])
+    found = []
+    for lo in range(0, len(sa), DISTANCE_CHUNK):        # exact distances in blocks: bounded memory
+        ia, ib = sa[lo:lo + DISTANCE_CHUNK], sb[lo:lo + DISTANCE_CHUNK]
+        d, s, t = segment_distance(x0[ia], x1[ia], x0[ib], x1[ib])
+        bad = d <= reach[seg[ia]] + reach[seg[ib]] + epsilon
+        found.append((seg[ia[bad]], seg[ib[bad]], d[bad], s[bad], t[bad]))
+    a, b, d, s, t = (np.concatenate(parts) for parts in zip(*found))
+    return Violations(a, b, d, radius[a] + radius[b] + epsilon, s, t)
 
 
 class SegmentIndex:
