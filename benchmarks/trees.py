@@ -1,7 +1,7 @@
 """Tree generation: the paper's 2D disk benchmark and scaling in the 3D built-in liver.
 
     .venv/bin/python benchmarks/trees.py [--sizes 16000 64000 256000] [--trees 3] [--skip-disk] [--threads 2]
-        -> results/benchmarks/trees.json
+        [--set KEY=VALUE ...] [--name trees] -> results/benchmarks/<name>.json
 
 --threads N: up to N trees optimised at once (the forest does not depend on it).
 
@@ -72,10 +72,11 @@ def liver_networks(n_trees: int, n: int) -> dict:
 
 def run_case(label, sets, threads=1):
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", CASE, json.dumps(sets), str(threads)], capture_output=True,
+    # the case's log goes to our stderr as it runs: a paper-size case takes half an hour
+    proc = subprocess.run([sys.executable, "-c", CASE, json.dumps(sets), str(threads)], stdout=subprocess.PIPE,
                           text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"{label} failed:\n{proc.stderr[-3000:]}")
+        raise RuntimeError(f"{label} failed (exit code {proc.returncode}); its log is above")
     res = json.loads(proc.stdout.split("RESULT", 1)[1])
     res.update(case=label, sets=sets, process_wall_s=time.perf_counter() - t0)
     for t in res["trees"]:
@@ -95,6 +96,8 @@ def main():
     ap.add_argument("--liver-mesh-size", type=float, default=5.0)
     ap.add_argument("--name", default="trees", help="results/benchmarks/<name>.json")
     ap.add_argument("--threads", type=int, default=2, help="trees optimised at once (liver cases)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a further config override for the liver cases, e.g. trees.repair_rounds=400")
     args = ap.parse_args()
     results = {"threads": args.threads,
                "targets": {"disk_paper_wall_s": 180, "liver_time_exponent": 1.3, "liver_segments_outside": 0}}
@@ -108,7 +111,8 @@ def main():
     for n in args.sizes:
         scaling.append(run_case(f"liver, {args.trees} trees of {n} terminals",
                                 ["domain.kind=liver", f"domain.mesh_size={args.liver_mesh_size}",
-                                 f"trees.networks={json.dumps(liver_networks(args.trees, n))}"], args.threads))
+                                 f"trees.networks={json.dumps(liver_networks(args.trees, n))}", *args.set],
+                                args.threads))
         results["liver_scaling"] = scaling
         if len(scaling) >= 2:
             N = np.array(args.sizes[:len(scaling)], float)
