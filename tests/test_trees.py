@@ -687,6 +687,24 @@ def test_paper_trees_in_the_full_size_organ_stay_inside_and_reach_every_segment(
         assert np.all(np.bincount(label[mine], minlength=9)[2:] > 0)      # II..VIII (I, the caudate, is 1 %)
 
 
+@pytest.mark.slow
+def test_the_liver_study_s_own_forest_builds_intersection_free():
+    """config/liver.yaml as shipped (three trees of 32,000 terminals, seed 1): the repair clears every
+    intersection well within trees.repair_rounds, and a full check of all pairs finds none. A relocation
+    reach that stayed fixed for vessels stuck long left this forest with 5 violations after 150 rounds."""
+    from pathlib import Path
+    from liverstudy.mesh.build import build_mesh
+
+    cfg = lsconfig.load(Path(__file__).resolve().parents[1] / "config" / "liver.yaml")
+    assert [net["terminals"] for net in cfg["trees"]["networks"].values()] == [32000] * 3
+    mesh = build_mesh(cfg["domain"])
+    f = build_forest(mesh, cfg["domain"], cfg["trees"], workers=2)
+    assert f.attrs["violation_history"][-1] == 0
+    assert f.attrs["repair_rounds"] <= cfg["trees"]["repair_rounds"] // 2
+    assert len(find_violations(f.position, f.parent, f.radius, f.tree, cfg["trees"]["clearance"])) == 0
+    assert f.attrs["intersections_repaired"] > 10_000
+
+
 def test_the_initial_topology_halves_every_group_across_its_widest_direction():
     """Every branch node sits at the centroid of its terminals, and its two subtrees hold halves (sizes differing
     by at most one) that lie on either side of a plane normal to the group's first principal axis (by SVD)."""

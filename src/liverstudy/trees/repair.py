@@ -40,9 +40,8 @@ STEPS_PER_ROUND = 4        # improving steps of a stuck node within one round, u
 MAX_RELOCATIONS = 3        # per terminal, so that a terminal cannot wander off
 MARGIN_PLANAR = 0.25       # extra clearance of a push, as a fraction of r_a + r_b + eps (crowded 2D plane)
 MARGIN_3D = 0.5
-# candidate spots within this many r_a + r_b + eps of the node. It does not grow for a vessel stuck long:
-# farther moves swept into other vessels (3 x 256k: 96 rounds with it growing every 10 rounds stuck, 58 without)
-RELOCATION_REACH = 4.0
+RELOCATION_REACH = 4.0     # candidate spots within this many r_a + r_b + eps of the node ...
+REACH_GROWS_EVERY = 10     # ... growing by that much for every this many rounds a segment is stuck
 N_CANDIDATES = 48          # random candidate spots per relocation
 N_SCORED = 8               # the clearest spots whose segments are scored in full
 N_ALONG = 8                # samples along each segment of a scored spot
@@ -114,18 +113,19 @@ def split_segments(x, parent, tree, fixed, segs, s, offsets):
 
 
 def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar, room: Room, rng,
-                  index: Callable[[int], IndexView], improve_only: bool = False) -> float | None:
+                  index: Callable[[int], IndexView], reach: float = RELOCATION_REACH,
+                  improve_only: bool = False) -> float | None:
     """Move ``node`` (in place) to the nearby spot where all its segments are clearest of other trees.
 
     The node's segments are its own (from its parent) and those to its children ``kids[node]``;
     each is sampled at N_ALONG points and scored by the clearance (distance to the other trees'
     vessel walls, ``index(tree)``) minus its own radius and epsilon, for the N_SCORED candidate
-    spots that are clearest themselves. Candidates lie within RELOCATION_REACH x ``required`` of the
+    spots that are clearest themselves. Candidates lie within ``reach`` x ``required`` of the
     node. Without ``improve_only`` the move needs a positive margin; with it, any gain over the
     current spot is taken (a node that can only get out step by step). Returns the margin at the new
     spot (mm; > 0: clear of the other trees as they were indexed), or None if the node stays.
     """
-    rho = required * rng.uniform(0.5 if improve_only else 1.0, RELOCATION_REACH, N_CANDIDATES)
+    rho = required * rng.uniform(0.5 if improve_only else 1.0, reach, N_CANDIDATES)
     if planar:
         ang = rng.uniform(0, 2 * np.pi, N_CANDIDATES)
         step = np.stack([np.cos(ang), np.sin(ang), np.zeros(N_CANDIDATES)], axis=1)
@@ -290,10 +290,11 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
                 ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
                 ends = [e for e in ends if parent[e] >= 0]         # the end nearer the contact; a terminal too
                 at_terminal = bool(ends) and bool(fixed[ends[0]])
+                reach = RELOCATION_REACH * (1 + max(stuck[a], stuck[b]) // REACH_GROWS_EVERY)
                 steps = 0
                 while ends and steps < STEPS_PER_ROUND:
                     gain = relocate_node(x, parent, kids, tree, radius, ends[0], viol.required[i], epsilon,
-                                         planar, room, rng, other_trees, improve_only=True)
+                                         planar, room, rng, other_trees, reach=reach, improve_only=True)
                     if gain is None:
                         break
                     steps += 1
