@@ -150,13 +150,19 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert "Nothing to be done" in _snakemake(wd, "-n").stdout
     assert "Nothing to be done" in _snakemake(wd, "-n", "--config", "resources={mem_factor: 3.0}").stdout
 
-    def edit(section, values):
-        """Change the config, list what would rerun, then bring the study up to date."""
-        cfg = yaml.safe_load((wd / "config/config.yaml").read_text())
+    def edit(section, values, run=True):
+        """Change the config and list what would rerun; then bring the study up to date (``run``) or put the
+        config back (so that every edit is counted against the same finished study)."""
+        path = wd / "config/config.yaml"
+        before = path.read_text()
+        cfg = yaml.safe_load(before)
         cfg.setdefault(section, {}).update(values)
-        (wd / "config/config.yaml").write_text(yaml.safe_dump(cfg))
+        path.write_text(yaml.safe_dump(cfg))
         dry = _snakemake(wd, "-n")
-        _snakemake(wd)
+        if run:
+            _snakemake(wd)
+        else:
+            path.write_text(before)
         return _job_counts(dry.stdout)
 
     tail = {"grow": 2, "collect": 1, "report": 1, "all": 1}
@@ -164,12 +170,15 @@ def test_default_target_runs_the_whole_study_and_reruns_only_what_changed(tmp_pa
     assert edit("growth", {"output_times_h": [0.0, 2.0]}) == tail      # no stale outputs of the old times
     assert sorted(p.name for p in (run / grow / "remodelled-trees").iterdir() if not p.name.startswith(".")) == [
         "trees-t0h.nc", "trees-t0h.vtp", "trees-t2h.nc", "trees-t2h.vtp"]
-    assert edit("resection", {"inflow_factor": 3.0}) == {"resect": 1, "homogenize": 1, "perfuse": 1, **tail}
-    assert edit("homogenization", {"av_radius": 4.0}) == {"homogenize": 2, "perfuse": 2, **tail}
-    assert edit("perfusion", {"degree": 2}) == {"perfuse": 2, **tail}
-    assert edit("trees", {"seed": 2}) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2, **tail}
-    assert edit("domain", {"mesh_size": 0.8}) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2,
-                                                  "perfuse": 2, **tail}
+    assert edit("resection", {"inflow_factor": 3.0}, run=False) == {"resect": 1, "homogenize": 1, "perfuse": 1,
+                                                                    **tail}
+    assert edit("homogenization", {"av_radius": 4.0}, run=False) == {"homogenize": 2, "perfuse": 2, **tail}
+    assert edit("perfusion", {"degree": 2}, run=False) == {"perfuse": 2, **tail}
+    assert edit("trees", {"seed": 2}, run=False) == {"trees": 1, "resect": 1, "homogenize": 2, "perfuse": 2,
+                                                     **tail}
+    assert edit("domain", {"mesh_size": 0.8}, run=False) == {"mesh": 1, "trees": 1, "resect": 1, "homogenize": 2,
+                                                             "perfuse": 2, **tail}
+    assert "Nothing to be done" in _snakemake(wd, "-n").stdout         # a config put back reruns nothing
 
 
 #: injected into a copy of the HTML report: console errors and uncaught exceptions are logged with a marker
