@@ -390,11 +390,19 @@ def test_forest_file_errors(tmp_path):
         read_forest(tmp_path / "bad.nc")
 
 
-def test_root_outside_the_domain_is_refused():
+def test_root_outside_the_domain_is_refused_naming_the_nearest_boundary_point():
+    """The message gives the distance to the boundary and a point on it (disk of radius 10: closed forms)."""
     cfg = _cfg({"kind": "disk", "radius": 10.0, "mesh_size": 1.0}, n=10)
-    cfg["trees"]["networks"]["supply"]["root"] = [0.0, 15.0, 0.0]
-    with pytest.raises(TreeError, match=r"trees.networks.supply.root = \[0.0, 15.0, 0.0\] lies outside"):
+    cfg["trees"]["networks"]["supply"]["root"] = [3.0, 14.0, 0.0]
+    with pytest.raises(TreeError, match=r"trees.networks.supply.root = \[3.0, 14.0, 0.0\] lies outside") as err:
         build_forest(meshgen.disk(10.0, 1.0), cfg["domain"], cfg["trees"])
+    m = re.search(r"outside the domain, ([\d.]+) mm from the mesh's nearest boundary node \[([^\]]+)\]",
+                  str(err.value))
+    exact = np.hypot(3.0, 14.0) - 10.0              # to the circle; boundary nodes are 1 mm apart on it
+    assert exact - 0.005 <= float(m.group(1)) <= exact + 0.03
+    near = np.array([float(v) for v in m.group(2).split(",")])
+    assert np.linalg.norm(near - 10.0 * np.array([3.0, 14.0, 0.0]) / np.hypot(3.0, 14.0)) < 0.6
+    assert "domain.mesh_size = 1 mm" in str(err.value)
 
 
 def test_two_trees_of_one_kind_on_a_2d_domain_are_refused_naming_them():

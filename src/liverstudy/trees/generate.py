@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..logs import get_logger
-from ..mesh.cell_grid import CellGrid
+from ..mesh.cell_grid import CellGrid, boundary_faces
 from ..mesh.domain import Mesh
 from ..mesh.liver import HEPATIC_VEIN_OUTLET, HILUM, ROOT_STEP
 from ..mesh.locate import MeshLocator
@@ -85,8 +85,18 @@ def _place_root(name: str, root: np.ndarray, locator: MeshLocator, mesh_size: fl
         moved = root + t * (centroid - root)
         if locator.contains(moved[None])[0] and np.linalg.norm(moved - root) <= mesh_size:
             return moved
-    raise TreeError(f"trees.networks.{name}.root = {root.tolist()} lies outside the domain "
-                    f"(nearest cell centre {dist:.3g} mm away)")
+    d, near = _nearest_boundary_node(locator.mesh, root)
+    raise TreeError(f"trees.networks.{name}.root = {root.tolist()} lies outside the domain, {d:.3g} mm from the "
+                    f"mesh's nearest boundary node {np.round(near, 1).tolist()} (nearest cell centre {dist:.3g} "
+                    f"mm away); a root may lie at most domain.mesh_size = {mesh_size:g} mm outside: put it on "
+                    "the organ's surface where the vessel enters")
+
+
+def _nearest_boundary_node(mesh: Mesh, point: np.ndarray) -> tuple[float, np.ndarray]:
+    """Distance [mm] from ``point`` to the nearest node on the mesh's boundary, and that node (3,)."""
+    nodes = mesh.points[np.unique(boundary_faces(mesh.cells))][:, : mesh.dim]
+    d, j = cKDTree(nodes).query(point[: mesh.dim])
+    return float(d), np.pad(nodes[j], (0, 3 - mesh.dim))
 
 
 # ----------------------------------------------------------------------------- terminals
