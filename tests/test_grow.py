@@ -569,9 +569,18 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
     from liverstudy.grow.step import healthy_reference
     from liverstudy.io.mesh_files import read_mesh
     vol = read_mesh(remeshed["ok"] / "mesh.msh").cell_volumes()
-    with xr.open_dataset(d / "p/perfusion.nc") as ref:
-        q_equi, _ = healthy_reference(ref, d / "p/perfusion.nc", remeshed["ok"] / "mesh.msh", vol * 1.5)
-        assert np.array_equal(q_equi, ref.q_supply.values[meta["source_cells"]])
+    src = meta["source_cells"]
+    with xr.open_dataset(d / "p/perfusion.nc") as ref, xr.open_dataset(d / "h/homogenized.nc") as h:
+        # supply_vessels: the healthy AV holds a supplying vessel, beta_supply above 1e-6 x its positive median
+        b = h["beta_supply"].values
+        assert np.array_equal(ref["supply_vessels"].values == 1, (b > 0) & (b >= 1e-6 * np.median(b[b > 0])))
+        # where the healthy AV held none, its supply was only the floor's: no homeostatic reference, q_equi = 0
+        unfed = ref.copy(deep=True)
+        unfed["supply_vessels"].values[np.array(src[::7])] = 0
+        q_equi, _ = healthy_reference(unfed, d / "p/perfusion.nc", remeshed["ok"] / "mesh.msh", vol * 1.5)
+        fed = unfed["supply_vessels"].values[src] == 1
+        assert 0 < fed.sum() < len(src) - len(src) // 8
+        assert np.all(q_equi[~fed] == 0.0) and np.array_equal(q_equi[fed], ref.q_supply.values[src][fed])
     cases = [({"reference": tmp_path / "short.nc"}, (), "perfusion file of another mesh"),
              ({"reference": tmp_path / "scaled.nc"}, (), "cell volumes differ"),
              ({"mesh": remeshed["measure"] / "mesh.msh"}, (), "cell volumes differ"),

@@ -484,6 +484,18 @@ def test_beta_floor_by_hand():
     assert floored.beta_drain.tolist() == [0.0] * 5 and counts["beta_drain_floor"] == 0.0
 
 
+def test_supplied_cells_by_hand():
+    """A cell is supplied where its beta_supply is positive and not raised by the floor: median of the positive
+    (1e-9, 0.5, 2.0, 3.0) is 1.25, floor 0.01 x 1.25; with no floor every positive beta counts."""
+    from dataclasses import replace as dc_replace
+
+    from liverstudy.homogenize.coefficients import supplied_cells
+    c = dc_replace(_hand_coefficients(), beta_supply=np.array([0.0, 1e-9, 0.5, 2.0, 3.0]))
+    assert supplied_cells(c, 0.01).tolist() == [False, False, True, True, True]
+    assert supplied_cells(c, 0.0).tolist() == [False, True, True, True, True]
+    assert supplied_cells(c, 0.5).tolist() == [False, False, False, True, True]        # floor 0.625
+
+
 def test_coefficients_arrays_and_scaled():
     c = _hand_coefficients()
     assert sorted(c.arrays()) == sorted(["K_supply", "K_drain", "beta_supply", "beta_drain", "beta_out", "p_out",

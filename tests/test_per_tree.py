@@ -24,7 +24,7 @@ from petsc4py import PETSc
 from conftest import BIN, clean_mpi_env
 from liverstudy import config as lsconfig
 from liverstudy.fem import cellwise, compat
-from liverstudy.homogenize.coefficients import Coefficients, validate, with_beta_floor
+from liverstudy.homogenize.coefficients import Coefficients, supplied_cells, validate, with_beta_floor
 from liverstudy.homogenize.compute import homogenize
 from liverstudy.io.coefficients_files import from_dataset, to_dataset, write_coefficients
 from liverstudy.io.mesh_files import write_mesh
@@ -399,6 +399,10 @@ def test_per_tree_coefficients_round_trip_validate_and_floor_per_compartment(dis
     assert np.array_equal(floored.beta_supply[1], low[1])
     assert counts["beta_supply_floored_cells"] == 5
     assert (counts["floored_cells_hepatic_artery"], counts["floored_cells_portal_vein"]) == (5, 0)
+    # supplied where either supplying tree has a vessel above its floor: unsupplied only where both have none
+    both = low.copy()
+    both[1, 3:8] = 0.0
+    assert np.flatnonzero(~supplied_cells(replace(c, beta_supply=both), 0.01)).tolist() == [3, 4]
 
 
 def test_cli_perfuse_writes_every_compartment_and_mpi_matches_serial(disk, cli, tmp_path):

@@ -50,7 +50,25 @@ def healthy_reference(ref, reference: Path, mesh: Path, cell_volume: np.ndarray
     if not same:
         raise InputError(f"--reference {reference}: cell volumes differ from --mesh {mesh}'s source cells "
                          "(perfusion file of another mesh)")
-    return ref["q_supply"].values[src], ref["p_micro"].values[src]
+    q_equi = ref["q_supply"].values[src]
+    if "supply_vessels" in ref:
+        q_equi = homeostatic_supply(q_equi, ref["supply_vessels"].values[src] > 0, cell_volume)
+    else:
+        log.warning("--reference %s has no supply_vessels (perfusion file of an older liverstudy): cells that "
+                    "were supplied only through perfusion.beta_floor keep their tiny q_supply as q_equi; rerun "
+                    "the healthy perfuse step", reference)
+    return q_equi, ref["p_micro"].values[src]
+
+
+def homeostatic_supply(q_supply: np.ndarray, supplied: np.ndarray, cell_volume: np.ndarray) -> np.ndarray:
+    """q_equi [1/s]: the healthy q_supply, 0 where the healthy AV held no supplying vessel (its supply was only
+    the beta floor's, about 1e-6 of the others: against it any later supply would be a hyperperfusion of
+    10^6 and more). q_equi = 0 gives no growth stimulus (law.gamma)."""
+    if not supplied.all():
+        log.info("healthy reference: %d cells (%.2f %% of the volume) without a supplying vessel in their AV have "
+                 "q_equi = 0 (no growth stimulus)", int((~supplied).sum()),
+                 100.0 * cell_volume[~supplied].sum() / cell_volume.sum())
+    return np.where(supplied, q_supply, 0.0)
 
 
 def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Path, reference: Path,

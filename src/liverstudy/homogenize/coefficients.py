@@ -150,6 +150,19 @@ def _check_values(a: np.ndarray, name: str, source: str, tensor: bool, signed: b
                          f"(min {lam[cell]:.3g} at cell {cell})")
 
 
+def supplied_cells(c: Coefficients, relative: float) -> np.ndarray:
+    """(n_cells,) bool: True where the AV holds a lower-hierarchy supplying vessel, i.e. some supplying
+    compartment's beta is positive and not raised by :func:`with_beta_floor` at ``relative``. Elsewhere the
+    supply reaches the microcirculation only through the floor: such a healthy cell has no homeostatic
+    perfusion to compare with (paper, growth stimulus)."""
+    out = np.zeros(c.n_cells, bool)
+    for b in c.stacked("beta_supply"):
+        pos = b[b > 0]
+        floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
+        out |= (b > 0) & (b >= floor)
+    return out
+
+
 def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dict]:
     """beta_supply, beta_drain raised to ``relative`` x their median positive value where smaller
     (per compartment; the counts are summed over the compartments, the floor is the lowest; with per-tree

@@ -28,7 +28,10 @@ def fields(names: tuple[str, ...] = COMPARTMENTS) -> dict:
 
 
 def to_dataset(cells: dict, cell_volume: np.ndarray, on_boundary: np.ndarray, attrs: dict,
-               provenance: dict | None = None, names: tuple[str, ...] = COMPARTMENTS) -> xr.Dataset:
+               provenance: dict | None = None, names: tuple[str, ...] = COMPARTMENTS,
+               supplied: np.ndarray | None = None) -> xr.Dataset:
+    """The perfusion file's dataset; ``supplied``: the cells whose AV holds a supplying vessel
+    (homogenize.coefficients.supplied_cells), stored as ``supply_vessels``."""
     data = {name: ("cell", cells[name], {"units": u, "long_name": ln}) for name, (u, ln) in fields(names).items()}
     d = cells["w_micro"].shape[1]
     for c in names:
@@ -37,6 +40,10 @@ def to_dataset(cells: dict, cell_volume: np.ndarray, on_boundary: np.ndarray, at
     data["cell_volume"] = ("cell", cell_volume, {"units": "mm3", "long_name": "cell volume (area x 1 mm in 2D)"})
     data["on_boundary"] = ("cell", on_boundary.astype(np.int8),
                            {"units": "1", "long_name": "1 for cells with a boundary facet"})
+    if supplied is not None:
+        data["supply_vessels"] = ("cell", np.asarray(supplied).astype(np.int8),
+                                  {"units": "1", "long_name": "1 where the averaging volume holds a lower-"
+                                   "hierarchy supplying vessel (0: supplied only through perfusion.beta_floor)"})
     ds = xr.Dataset(data, coords={"i": np.arange(d), "compartment": list(names)})
     ds.attrs = {k: (int(v) if isinstance(v, bool) else v) for k, v in attrs.items()}
     ds.attrs.update(provenance or {})

@@ -8,6 +8,7 @@ from mpi4py import MPI
 
 from ..analysis.maps import plot_cell_fields
 from ..fem import compat
+from ..homogenize.coefficients import supplied_cells, with_beta_floor
 from ..io.atomic import atomic_outputs
 from ..io.coefficients_files import load_coefficients, read_coefficients
 from ..io.dolfinx_mesh import read_dolfinx_mesh
@@ -43,7 +44,8 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
     pc = perfusion
     outs = PerfuseOutputs.at(out)
     mesh_np = read_mesh(mesh)
-    coeff, floored = load_coefficients(coefficients, mesh_np, pc["beta_floor"])
+    raw, _ = load_coefficients(coefficients, mesh_np, 0.0)
+    coeff, floored = with_beta_floor(raw, pc["beta_floor"])
     log_floor(floored, coeff.n_cells)
     dmesh = read_dolfinx_mesh(mesh, comm)
     t0 = time.perf_counter()
@@ -75,7 +77,8 @@ def run(perfusion: dict, mesh: Path, coefficients: Path, out: Path) -> PerfuseOu
             writer.write(prob.split())
         if comm.rank == 0:
             ds = to_dataset(cells, mesh_np.cell_volumes(), boundary_cells(mesh_np.cells), attrs,
-                            attributes("perfuse", {"perfusion": pc}), names=prob.names)
+                            attributes("perfuse", {"perfusion": pc}), names=prob.names,
+                            supplied=supplied_cells(raw, pc["beta_floor"]))
             ds.to_netcdf(nc, engine="netcdf4")
             n = len(prob.names)
             label = {c: r"\mathrm{" + c.replace("_", r"\ ") + "}" for c in prob.names}
