@@ -428,3 +428,19 @@ def _worst_quality(mesh):
     vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6
     edge = np.max([np.linalg.norm(x[:, i] - x[:, j], axis=1) for i in range(4) for j in range(i + 1, 4)], axis=0)
     return float((6 * math.sqrt(2) * vol / edge**3).min())
+
+
+def test_the_cut_figure_s_section_passes_through_the_removed_tissue():
+    """The cap z > 4 of an ellipsoid with semi-axis c = 6: a mid-height section (z = 0) misses it, the section at
+    its volume centroid cuts it; the centroid of a cap of height 2 lies at 4 + 2 (4 c - h) / (4 (3 c - h)) = 4.7
+    (a closed form for an ellipsoid's cap, the same as the sphere's scaled along z)."""
+    from liverstudy.analysis.maps import centroid_height, section_polygons
+    mesh = meshgen.ellipsoid([10.0, 8.0, 6.0], 1.0)
+    removed = mesh.centroids()[:, 2] > 4.0
+    _, at_mid = section_polygons(mesh.points, mesh.cells, 0.0)
+    assert not removed[at_mid].any()
+    z = centroid_height(mesh, removed)
+    _, at_z = section_polygons(mesh.points, mesh.cells, z)
+    assert removed[at_z].sum() > 20
+    c, h = 6.0, 2.0
+    assert z == pytest.approx(c - h + h * (4 * c - h) / (4 * (3 * c - h)), abs=0.15)

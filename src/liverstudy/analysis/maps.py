@@ -34,11 +34,17 @@ def section_polygons(points: np.ndarray, cells: np.ndarray, z: float) -> tuple[n
     return poly, cut
 
 
+def centroid_height(mesh: Mesh, cells: np.ndarray) -> float:
+    """z [mm] of the volume centroid of the (bool-selected) ``cells``: a section there cuts through them."""
+    return float(np.average(mesh.centroids()[cells, 2], weights=mesh.cell_volumes()[cells]))
+
+
 def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str | Path,
                      ncols: int = 3, title: str | None = None, log: tuple[str, ...] = (),
-                     categorical: tuple[str, ...] = ()) -> None:
+                     categorical: tuple[str, ...] = (), z: float | None = None) -> None:
     """One panel per (label, values) with a colour bar; labels in ``log`` use a log colour scale, those in
-    ``categorical`` (integer labels) one colour per value."""
+    ``categorical`` (integer labels) one colour per value. In 3D the section z = ``z`` [mm] (default:
+    mid-height)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -50,7 +56,7 @@ def plot_cell_fields(mesh: Mesh, fields: list[tuple[str, np.ndarray]], path: str
     if mesh.dim == 2:
         tri = Triangulation(mesh.points[:, 0], mesh.points[:, 1], mesh.cells)
     else:
-        z = 0.5 * (mesh.points[:, 2].min() + mesh.points[:, 2].max())
+        z = 0.5 * (mesh.points[:, 2].min() + mesh.points[:, 2].max()) if z is None else z
         poly, keep = section_polygons(mesh.points, mesh.cells, z)
     for ax, (label, values) in zip(axes.flat, fields):
         v = np.asarray(values, dtype=float)

@@ -157,10 +157,14 @@ def supplied_cells(c: Coefficients, relative: float) -> np.ndarray:
     perfusion to compare with (paper, growth stimulus)."""
     out = np.zeros(c.n_cells, bool)
     for b in c.stacked("beta_supply"):
-        pos = b[b > 0]
-        floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
-        out |= (b > 0) & (b >= floor)
+        out |= (b > 0) & (b >= beta_floor_value(b, relative))
     return out
+
+
+def beta_floor_value(beta: np.ndarray, relative: float) -> float:
+    """The floor of one compartment's beta: ``relative`` x the median of its positive values (0 if none)."""
+    pos = beta[beta > 0]
+    return relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
 
 
 def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dict]:
@@ -180,8 +184,7 @@ def with_beta_floor(c: Coefficients, relative: float) -> tuple[Coefficients, dic
         rows = []
         floors = []
         for what, b in zip(names, c.stacked(name)):
-            pos = b[b > 0]
-            floor = relative * float(np.median(pos)) if relative > 0 and len(pos) else 0.0
+            floor = beta_floor_value(b, relative)
             rows.append(np.where(b < floor, floor, b))
             floors.append(floor)
             counts[f"{name}_floored_cells"] = counts.get(f"{name}_floored_cells", 0) + int((b < floor).sum())

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 
-from ..analysis.maps import plot_cell_fields
+from ..analysis.maps import centroid_height, plot_cell_fields
 from ..analysis.tree_figures import plot_forest
 from ..io.atomic import atomic_outputs
 from ..io.forest_files import write_forest
@@ -104,12 +104,14 @@ def run(domain: dict, resection: dict, mesh: Path, trees: Path, out: Path) -> Re
 
 
 def _plot_cut(m, cells_removed: np.ndarray, labels: dict, path: Path, title: str) -> None:
-    """The healthy organ (a mid-height section in 3D): removed cells, and its territories and segments."""
+    """The healthy organ (in 3D a section at the height of the removed tissue's centroid): removed cells, and its
+    territories and segments."""
     panels = [("removed (1) / kept (0)", cells_removed.astype(float))]
     panels += [(name.replace("_", " "), labels[name]) for name in ("territory", "couinaud_segment")
                if name in labels]
+    z = centroid_height(m, cells_removed) if m.dim == 3 and cells_removed.any() else None
     with atomic_outputs(path) as (png,):
-        plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels])
+        plot_cell_fields(m, panels, png, ncols=len(panels), title=title, categorical=[p[0] for p in panels], z=z)
 
 
 def _territories(forest, m, centroids: np.ndarray, labels: dict, resection: dict,
