@@ -542,6 +542,23 @@ def test_cells_without_lower_vessels_fail_without_and_follow_p_micro_with_the_be
     assert np.abs(cells["p_supply"][deep] - cells["p_micro"][deep]).max() < 1e-3 * np.abs(cells["p_micro"]).max()
 
 
+def test_the_perfusion_file_marks_the_cells_whose_av_holds_no_supplying_vessel(disk, cli, tmp_path):
+    """supply_vessels = 0 exactly where beta_supply was 0 (supplied only through the floor), 1 elsewhere."""
+    mesh_np, _, d = disk
+    c = _random(mesh_np)
+    empty = mesh_np.centroids()[:, 0] > 2.0
+    c = replace(c, K_supply=np.where(empty[:, None, None], 0.0, c.K_supply),
+                beta_supply=np.where(empty, 0.0, c.beta_supply), source_in=np.where(empty, 0.0, c.source_in))
+    coeff = tmp_path / "homogenized.nc"
+    _coefficients_file(coeff, mesh_np, c)
+    out = tmp_path / "p" / "perfusion.nc"
+    cli("perfuse", "--set", "perfusion.solver=direct", "--mesh", d / "mesh.msh", "--coefficients", coeff,
+        "--out", out, check=True)
+    with xr.open_dataset(out) as p:
+        assert 0 < empty.sum() < len(empty)
+        assert np.array_equal(p["supply_vessels"].values, (~empty).astype(np.int8))
+
+
 # --------------------------------------------------------------------------- physical plausibility
 
 def test_a_pressure_outside_the_trees_range_is_an_error_naming_compartment_and_key(disk):
