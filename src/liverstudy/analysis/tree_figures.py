@@ -1,5 +1,6 @@
 """A picture of a forest in 3D (matplotlib, offscreen): vessels coloured by tree, orphans highlighted, line width
-growing with the radius; two views (inferior, as the paper's figure of the resected trees, and anterior)."""
+growing with the radius; two views, from -z and from -y (in the built-in liver's frame and in a CT's LPS frame:
+inferior, as the paper's figure of the resected trees, and anterior; a RAS frame's -y is posterior)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,8 +9,9 @@ import numpy as np
 
 from .figures import pyplot
 
-#: views (elevation, azimuth) [deg]: from below (the visceral side) and from the front
-VIEWS = {"inferior view": (-90.0, -90.0), "anterior view": (0.0, -90.0)}
+#: views (elevation, azimuth) [deg], named by the axis they look from: the mesh's frame is the user's, so
+#: anatomical names would be true for some files only
+VIEWS = {"view from -z": (-90.0, -90.0), "view from -y": (0.0, -90.0)}
 
 
 def plot_forest(forest, path: str | Path, title: str = "") -> None:
