@@ -444,3 +444,34 @@ def test_the_cut_figure_s_section_passes_through_the_removed_tissue():
     assert removed[at_z].sum() > 20
     c, h = 6.0, 2.0
     assert z == pytest.approx(c - h + h * (4 * c - h) / (4 * (3 * c - h)), abs=0.15)
+
+
+def test_the_forest_figure_shows_every_tree_and_the_orphans_in_both_views(tmp_path):
+    """trees-resection.png: each panel holds the blue (tree 0), orange (tree 1) and gold (orphan) vessels."""
+    import matplotlib.image as mpimg
+    from matplotlib.colors import rgb_to_hsv
+
+    from liverstudy.analysis.tree_figures import VIEWS, plot_forest
+    from liverstudy.trees.forest import Forest, TreeInfo
+
+    position = np.array([[-6.0, -1.0, -2.0], [-5.0, 1.0, 0.5], [-2.0, 4.0, 3.0], [-8.0, 3.5, 2.0],
+                         [6.0, -2.0, 2.5], [4.5, 1.5, -0.5], [1.5, 5.0, -3.0], [8.5, 4.0, -1.0], [7.0, 6.0, -2.5]])
+    parent = np.array([-1, 0, 1, 1, -1, 4, 5, 5, 7])
+    tree = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1])
+    radius = np.array([np.nan, 4.0, 3.0, 2.5, np.nan, 4.5, 3.5, 3.0, 2.0])      # mm: 1.2-2.7 pt wide lines
+    active = np.array([True, True, True, True, True, True, True, True, False])     # the last vessel orphaned
+    infos = (TreeInfo("portal_vein", "supply", 1.0, 0.5, 10.0, 2),
+             TreeInfo("hepatic_vein", "drain", 0.0, 0.5, 10.0, 2))
+    forest = Forest(position, parent, tree, radius, np.ones(9), np.ones(9), active, infos)
+    path = tmp_path / "forest.png"
+    plot_forest(forest, path, title="plan")
+    hsv = rgb_to_hsv(mpimg.imread(path)[..., :3])
+    coloured = hsv[..., 1] > 0.3
+    hue = hsv[..., 0]
+    assert len(VIEWS) == 2 and not any(word in " ".join(VIEWS) for word in ("inferior", "anterior"))
+    height, width = hue.shape
+    for half in (slice(0, width // 2), slice(width // 2, width)):
+        h, c = hue[height // 4:, half], coloured[height // 4:, half]      # below the titles and the legend
+        assert np.sum(c & (abs(h - 0.57) < 0.05)) > 100         # tab10 blue
+        assert np.sum(c & (abs(h - 0.08) < 0.03)) > 100         # tab10 orange
+        assert np.sum(c & (abs(h - 0.14) < 0.02)) > 40          # gold
