@@ -8,6 +8,12 @@ With ``--liver-matrix`` the liver cases run through the command line, one proces
 step (so each peak memory is the step's own): a mesh per ``--liver-mesh-size``, trees
 per ``--liver-terminals`` on the finest mesh, and `liverstudy homogenize` (AV 5 mm) for
 every pair, which shows how the time scales with cells and with segments.
+
+With ``--files MESH TREES`` (a study's mesh.msh and trees.nc) it times `homogenize` on those, at every
+``--av`` radius and ``--r-thresh`` (lumped compartments), and nothing else:
+
+    .venv/bin/python benchmarks/homogenize.py --files results/S/mesh-base/mesh.msh \
+        results/S/mesh-base/trees-base/trees.nc --av 2.5 5 10 --r-thresh 0.1515 --name homogenize-256k
 """
 import argparse
 import json
@@ -24,6 +30,7 @@ from _common import OUT_DIR, peak_rss_mib, timer, write
 from liverstudy import config as lsconfig
 from liverstudy.homogenize.averaging import clip_interval, segment_sums
 from liverstudy.homogenize.compute import homogenize
+from liverstudy.io.inputs import mesh_and_forest
 from liverstudy.analysis.maps import plot_coefficients
 from liverstudy.mesh.build import build_mesh
 from liverstudy.trees.generate import build_forest
@@ -48,6 +55,22 @@ def run(mesh, forest, R, label, png=None):
         rec["png"] = str(png)
     print(rec, flush=True)
     return rec
+
+
+def on_files(mesh_path: Path, trees_path: Path, radii: list[float], r_thresh: float) -> list[dict]:
+    """`homogenize` (lumped) on a study's own mesh and forest at each AV radius."""
+    mesh, forest, eta = mesh_and_forest(mesh_path, trees_path)
+    runs = []
+    for R in radii:
+        rec = {"mesh": str(mesh_path), "trees": str(trees_path), "av_radius": R, "r_thresh": r_thresh,
+               "cells": len(mesh.cells), "segments": int(np.sum(forest.parent >= 0))}
+        with timer(rec):
+            c = homogenize(mesh, forest, R, r_thresh, None, eta, "lumped")
+        rec.update(peak_rss_mib=round(peak_rss_mib(), 1),
+                   mass_balance_in_relative=c.attrs["mass_balance_in_relative"])
+        print(rec, flush=True)
+        runs.append(rec)
+    return runs
 
 
 def brute_force_check():
@@ -135,8 +158,15 @@ def main():
     ap.add_argument("--liver-matrix", action="store_true",
                     help="every terminal count x every mesh size, one CLI process per step")
     ap.add_argument("--skip-brute-force", action="store_true")
+    ap.add_argument("--files", nargs=2, type=Path, metavar=("MESH", "TREES"),
+                    help="time homogenize on this mesh.msh and trees.nc only")
+    ap.add_argument("--av", type=float, nargs="*", default=[2.5, 5.0, 10.0], help="AV radii [mm] with --files")
+    ap.add_argument("--r-thresh", type=float, default=0.1, help="r_thresh [mm] with --files")
     args = ap.parse_args()
     segment_sums(np.zeros((1, 3)), np.zeros((1, 3)), np.ones((1, 3)), np.ones(1), np.ones((1, 1)), 1.0, 3)  # JIT
+    if args.files:
+        write(args.name, {"files": on_files(*args.files, args.av, args.r_thresh)})
+        return
     results = {"targets": {"disk_av1_s": 30, "disk_av5_s": 120}}
     if not args.skip_brute_force:
         results["brute_force"] = brute_force_check()

@@ -186,10 +186,23 @@ def test_sources_conserve_the_inflow_exactly(sigma):
     pts = np.pad(rng.uniform(-9.5, 9.5, (50, 2)), ((0, 0), (0, 1)))
     pts = pts[np.linalg.norm(pts, axis=1) < 9.8]
     Q = rng.uniform(0.1, 3.0, len(pts))
-    per_cell = spread(mesh, pts, Q, sigma, max_pairs=5000).per_cell[:, 0]      # several chunks
+    per_cell = spread(mesh, pts, Q, sigma).per_cell[:, 0]
     assert per_cell.sum() == pytest.approx(Q.sum(), rel=1e-12)
     assert np.all(per_cell >= 0)
-    assert np.allclose(per_cell, spread(mesh, pts, Q, sigma).per_cell[:, 0], rtol=1e-12, atol=1e-15)
+    # brute force over every (point, cell) pair: the cell's mean Gaussian over the degree-2 points x its area,
+    # on the cells whose centroid is within 4 sigma + the largest centroid-vertex distance, normalised per point
+    corners = mesh.points[mesh.cells]
+    centroids = corners.mean(axis=1)
+    quad = np.stack([np.einsum("v,cvk->ck", w, corners) for w in ([4, 1, 1], [1, 4, 1], [1, 1, 4])], axis=1) / 6
+    e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    reach = 4 * sigma + np.linalg.norm(corners - centroids[:, None], axis=2).max()
+    r2 = np.sum((quad[None] - pts[:, None, None, :2]) ** 2, axis=3)                  # (points, cells, 3)
+    g = np.exp(-r2 / (2 * sigma**2)).mean(axis=2) * area
+    g[np.linalg.norm(centroids[None] - pts[:, None, :2], axis=2) > reach] = 0.0
+    empty = g.sum(axis=1) == 0                                                     # sigma below the cells
+    g[empty, np.argmin(np.linalg.norm(centroids[None] - pts[empty][:, None, :2], axis=2), axis=1)] = 1.0
+    assert np.allclose(per_cell, Q @ (g / g.sum(axis=1, keepdims=True)), rtol=1e-12, atol=1e-14 * Q.sum())
 
 
 def test_homogenized_mass_balance_and_sigma_independence():

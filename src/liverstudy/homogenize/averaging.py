@@ -239,14 +239,19 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     n_bins = len(grid.start) - 1
     flat = np.empty(len(seg), dtype=np.int64)
     flat[grid.items] = np.repeat(np.arange(n_bins), np.diff(grid.start))
+    scale = piece_wt / length3
     bin_T = np.zeros((n_bins, dim, dim))
-    np.add.at(bin_T, flat, (piece_wt / length3)[:, None, None] * dirs[:, :, None] * dirs[:, None, :])
+    for I in range(dim):
+        for J in range(dim):
+            bin_T[:, I, J] = np.bincount(flat, weights=scale * dirs[:, I] * dirs[:, J], minlength=n_bins)
     bin_S = np.zeros((n_bins, ws.shape[1]))
-    np.add.at(bin_S, flat, piece_ws)
-    _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(a[:, :dim]),
-                  np.ascontiguousarray(dirs), length3, piece_wt, np.ascontiguousarray(piece_ws),
-                  grid.origin, grid.spacing, grid.shape, grid.start, grid.items, bin_T, bin_S,
-                  0.5 * h, float(R), dim, T, S)
+    for k in range(ws.shape[1]):
+        bin_S[:, k] = np.bincount(flat, weights=piece_ws[:, k], minlength=n_bins)
+    by_bin = grid.items                  # the kernel reads a bin's pieces from consecutive memory
+    _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(a[by_bin, :dim]),
+                  np.ascontiguousarray(dirs[by_bin]), length3[by_bin], piece_wt[by_bin],
+                  np.ascontiguousarray(piece_ws[by_bin]), grid.origin, grid.spacing, grid.shape, grid.start,
+                  np.arange(len(by_bin), dtype=np.int64), bin_T, bin_S, 0.5 * h, float(R), dim, T, S)
     return T, S
 
 
@@ -259,7 +264,8 @@ def point_sums(centers: np.ndarray, points: np.ndarray, weights: np.ndarray, R: 
     if len(points) == 0 or len(centers) == 0:
         return S
     grid = Grid.build(points, centers, R, dim)
-    pts = np.ascontiguousarray(np.asarray(points, float)[:, :dim])
-    _point_sums(_pad3(np.asarray(centers, float)[:, :dim]), pts, np.ascontiguousarray(w), grid.origin,
-                grid.spacing, grid.shape, grid.start, grid.items, float(R), dim, S)
+    by_bin = grid.items                  # a bin's points in consecutive memory
+    pts = np.ascontiguousarray(np.asarray(points, float)[by_bin, :dim])
+    _point_sums(_pad3(np.asarray(centers, float)[:, :dim]), pts, np.ascontiguousarray(w[by_bin]), grid.origin,
+                grid.spacing, grid.shape, grid.start, np.arange(len(by_bin), dtype=np.int64), float(R), dim, S)
     return S

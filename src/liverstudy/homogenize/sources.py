@@ -11,9 +11,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from ..mesh.domain import Mesh
+from .averaging import Grid, _candidates
 
 #: degree-2 quadrature in barycentric coordinates (points, equal weights)
 _A, _B = 0.5854101966249685, 0.1381966011250105
@@ -28,15 +30,64 @@ class Spread(NamedTuple):
     displaced: np.ndarray      # (n,) share of each point's Gaussian that fell on cells not allowed
 
 
+@njit(cache=True)
+def _weight(p, quad, vol, c, inv_two_s2, dim):
+    """G_sigma of point p averaged over cell c's quadrature points, times the cell's volume (unnormalised)."""
+    s = 0.0
+    for q in range(quad.shape[1]):
+        r2 = 0.0
+        for k in range(dim):
+            e = quad[c, q, k] - p[k]
+            r2 += e * e
+        s += np.exp(-r2 * inv_two_s2)
+    return s / quad.shape[1] * vol[c]
+
+
+@njit(cache=True)
+def _gaussian_sums(points, vals, quad, vol, ok, centroids, sigma, reach, origin, spacing, shape, bstart, items,
+                   dim, whole, total, out):
+    """Per point u: the Gaussian's weight on all cells (whole[u]) and on the allowed ones (total[u]) within
+    ``reach``, and out[c] += vals[u] g_uc / total[u] over the allowed cells (nothing where total[u] = 0)."""
+    inv_two_s2 = 0.5 / (sigma * sigma)
+    buf = np.empty(items.shape[0], dtype=np.int64)
+    near = np.empty(items.shape[0], dtype=np.int64)
+    g = np.empty(items.shape[0])
+    for u in range(points.shape[0]):
+        p = points[u]
+        n = 0
+        for j in range(_candidates(p, origin, spacing, shape, bstart, items, dim, buf)):
+            c = buf[j]
+            d2 = 0.0
+            for k in range(dim):
+                e = centroids[c, k] - p[k]
+                d2 += e * e
+            if d2 > reach * reach:
+                continue
+            near[n] = c
+            g[n] = _weight(p, quad, vol, c, inv_two_s2, dim)
+            whole[u] += g[n]
+            if ok[c]:
+                total[u] += g[n]
+            n += 1
+        if total[u] <= 0.0:
+            continue
+        for j in range(n):
+            c = near[j]
+            if ok[c]:
+                for k in range(vals.shape[1]):
+                    out[c, k] += vals[u, k] * (g[j] / total[u])
+
+
 def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
-           allowed: np.ndarray | None = None, max_pairs: int = 2_000_000) -> Spread:
+           allowed: np.ndarray | None = None) -> Spread:
     """Per-cell sums of values_u * w_uc, w_uc the normalised Gaussian weight of point u on cell c.
 
-    values (n,) or (n, k); for each point the weights sum to one over the cells, so
-    per_cell.sum(axis=0) == values.sum(axis=0) to round-off. With ``allowed`` (bool per cell)
-    only those cells receive weight: each Gaussian is renormalised over them, and a point
-    whose Gaussian reaches none of them goes to its nearest allowed cell. Points are processed
-    in chunks of at most ``max_pairs`` (point, cell) pairs, so memory stays bounded.
+    The Gaussian of a point reaches the cells whose centroid lies within 4 sigma plus the largest
+    centroid-to-vertex distance of the mesh. values (n,) or (n, k); for each point the weights sum
+    to one over the cells, so per_cell.sum(axis=0) == values.sum(axis=0) to round-off. With
+    ``allowed`` (bool per cell) only those cells receive weight: each Gaussian is renormalised over
+    them, and a point whose Gaussian reaches none of them goes to its nearest allowed cell.
+    Compiled, without (point, cell) arrays: memory grows with points + cells only.
     """
     if not sigma > 0:
         raise ValueError(f"homogenization.source_sigma must be > 0, got {sigma}")
@@ -47,39 +98,24 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
     ok = np.ones(len(centroids), bool) if allowed is None else np.asarray(allowed, bool)
     if not ok.any():
         raise ValueError("no cell may receive the outlets' flow")
-    kd = cKDTree(centroids)
-    kd_ok = kd if ok.all() else cKDTree(centroids[ok])
-    ok_cells = np.flatnonzero(ok)
-    pts = np.asarray(points, float)[:, :d]
-    vol = mesh.cell_volumes()
-    reach = 4.0 * sigma + float(np.max(np.linalg.norm(mesh.points[mesh.cells] - centroids[:, None], axis=2)))
+    pts = np.ascontiguousarray(np.asarray(points, float)[:, :d])
     out = np.zeros((len(mesh.cells), vals.shape[1]))
-    displaced = np.zeros(len(pts))
-    probe = pts[np.linspace(0, len(pts) - 1, min(len(pts), 32)).astype(int)] if len(pts) else pts
-    per_point = max([1] + [len(h) for h in kd.query_ball_point(probe, reach)])
-    chunk = max(1, max_pairs // per_point)
-    for lo in range(0, len(pts), chunk):
-        p = pts[lo:lo + chunk]
-        hits = kd.query_ball_point(p, reach)
-        rows = np.repeat(np.arange(len(p)), [len(h) for h in hits])
-        cells = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if len(rows) else \
-            np.zeros(0, np.int64)
-        qp = np.einsum("qv,cvk->cqk", QUADRATURE[d], mesh.points[mesh.cells[cells]])
-        r2 = np.sum((qp - p[rows][:, None, :]) ** 2, axis=2)
-        g = np.exp(-0.5 * r2 / sigma**2).mean(axis=1) * vol[cells]
-        whole = np.bincount(rows, weights=g, minlength=len(p))
-        g = np.where(ok[cells], g, 0.0)
-        total = np.bincount(rows, weights=g, minlength=len(p))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            displaced[lo:lo + chunk] = np.where(whole > 0, 1.0 - total / whole, 1.0 - ok[kd.query(p)[1]])
-        empty = np.flatnonzero(total <= 0)
-        if len(empty):                          # sigma below the mesh resolution, or no allowed cell reached
-            nearest = ok_cells[kd_ok.query(p[empty])[1]]
-            rows = np.concatenate([rows, empty])
-            cells = np.concatenate([cells, nearest])
-            g = np.concatenate([g, np.ones(len(empty))])
-            total[empty] = 1.0
-        w = g / total[rows]
+    if len(pts) == 0:
+        return Spread(out, np.zeros(0))
+    quad = np.einsum("qv,cvk->cqk", QUADRATURE[d], mesh.points[mesh.cells])     # (cells, q, d)
+    reach = 4.0 * sigma + float(np.max(np.linalg.norm(mesh.points[mesh.cells] - centroids[:, None], axis=2)))
+    grid = Grid.build(centroids, pts, reach, d)
+    whole, total = np.zeros(len(pts)), np.zeros(len(pts))
+    _gaussian_sums(pts, np.ascontiguousarray(vals), quad, mesh.cell_volumes(), ok, np.ascontiguousarray(centroids),
+                   float(sigma), reach, grid.origin, grid.spacing, grid.shape, grid.start, grid.items, d, whole,
+                   total, out)
+    kd = cKDTree(centroids)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        displaced = np.where(whole > 0, 1.0 - total / whole, 1.0 - ok[kd.query(pts)[1]])
+    empty = np.flatnonzero(total <= 0)
+    if len(empty):                          # sigma below the mesh resolution, or no allowed cell reached
+        ok_cells = np.flatnonzero(ok)
+        nearest = ok_cells[cKDTree(centroids[ok]).query(pts[empty])[1]]
         for k in range(vals.shape[1]):
-            out[:, k] += np.bincount(cells, weights=vals[lo:lo + chunk][rows, k] * w, minlength=len(out))
+            out[:, k] += np.bincount(nearest, weights=vals[empty, k], minlength=len(out))
     return Spread(out, displaced)
