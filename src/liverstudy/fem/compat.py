@@ -203,9 +203,10 @@ def eval_at_points(f, points: np.ndarray) -> np.ndarray:
     cells = dolfinx.geometry.compute_colliding_cells(mesh, cand, points)
     shape = f.ufl_shape
     out = np.full((len(points), int(np.prod(shape)) if shape else 1), np.nan)
-    found = [i for i in range(len(points)) if len(cells.links(i)) > 0]
-    if found:
-        first = np.array([cells.links(i)[0] for i in found], dtype=np.int32)
+    offsets = np.asarray(cells.offsets)
+    found = np.flatnonzero(np.diff(offsets) > 0)
+    if len(found):
+        first = np.asarray(cells.array)[offsets[found]].astype(np.int32)
         out[found] = f.eval(points[found], first).reshape(len(found), -1)
     return out[:, 0] if not shape else out
 
