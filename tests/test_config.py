@@ -176,3 +176,18 @@ def test_the_liver_config_holds_the_papers_parameters():
     from liverstudy.mesh.liver import SIZE, UMBILICAL_X
     assert cfg["resection"]["plane"]["point"][0] == pytest.approx(UMBILICAL_X * SIZE)
     assert cfg["resection"]["inflow_factor"] == 1.0 and cfg["resection"]["vessel_response"] == "vasodilation"
+
+
+def test_the_sensitivity_configs_sweep_the_papers_r_thresh_scaled_to_their_trees():
+    """config/liver-sensitivity*.yaml: AV 2.5 / 5 / 10 mm and the paper's r_thresh 0.1 / 0.2 / 0.4 mm x
+    (890,782 / N)^(1/3) for their N terminals per tree."""
+    from pathlib import Path
+    files = sorted((Path(__file__).resolve().parents[1] / "config").glob("liver-sensitivity*.yaml"))
+    assert len(files) == 2
+    for f in files:
+        cfg = lsconfig.load(str(f))
+        n = {v["terminals"] for v in cfg["trees"]["networks"].values()}.pop()
+        sweep = cfg["study"]["sweep"]
+        assert sweep["homogenization.av_radius"] == [2.5, 5.0, 10.0]
+        scaled = [r * (890782 / n) ** (1 / 3) for r in (0.1, 0.2, 0.4)]
+        assert sweep["homogenization.r_thresh"] == pytest.approx(scaled, rel=2e-3)
