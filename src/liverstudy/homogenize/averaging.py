@@ -97,6 +97,22 @@ def _candidates(c, origin, spacing, shape, bstart, items, dim, out):
 
 
 @njit(cache=True)
+def within(c, points, R, origin, spacing, shape, bstart, items, dim, out):
+    """The binned points (bin spacing >= R) within distance R of c, in bin order, written to out; how many."""
+    n = 0
+    for q in range(_candidates(c, origin, spacing, shape, bstart, items, dim, out)):
+        j = out[q]
+        d2 = 0.0
+        for k in range(dim):
+            e = points[j, k] - c[k]
+            d2 += e * e
+        if d2 <= R * R:
+            out[n] = j
+            n += 1
+    return n
+
+
+@njit(cache=True)
 def _clip(p0, d, c, R, dim):
     a = 0.0
     b = 0.0
@@ -182,16 +198,9 @@ def _point_sums(centers, points, w, origin, spacing, shape, bstart, items, R, di
     """S[c, k] += w[p, k] for every point p within distance R of centre c."""
     buf = np.empty(items.shape[0], dtype=np.int64)
     for ci in range(centers.shape[0]):
-        c = centers[ci]
-        for q in range(_candidates(c, origin, spacing, shape, bstart, items, dim, buf)):
-            j = buf[q]
-            d2 = 0.0
-            for k in range(dim):
-                e = points[j, k] - c[k]
-                d2 += e * e
-            if d2 <= R * R:
-                for k in range(w.shape[1]):
-                    S[ci, k] += w[j, k]
+        for q in range(within(centers[ci], points, R, origin, spacing, shape, bstart, items, dim, buf)):
+            for k in range(w.shape[1]):
+                S[ci, k] += w[buf[q], k]
 
 
 def _check_radius(R: float) -> None:

@@ -15,7 +15,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from ..mesh.domain import Mesh
-from .averaging import Grid, _candidates
+from .averaging import Grid, within
 
 #: degree-2 quadrature in barycentric coordinates (points, equal weights)
 _A, _B = 0.5854101966249685, 0.1381966011250105
@@ -49,26 +49,16 @@ def _gaussian_sums(points, vals, quad, vol, ok, centroids, sigma, reach, origin,
     """Per point u: the Gaussian's weight on all cells (whole[u]) and on the allowed ones (total[u]) within
     ``reach``, and out[c] += vals[u] g_uc / total[u] over the allowed cells (nothing where total[u] = 0)."""
     inv_two_s2 = 0.5 / (sigma * sigma)
-    buf = np.empty(items.shape[0], dtype=np.int64)
     near = np.empty(items.shape[0], dtype=np.int64)
     g = np.empty(items.shape[0])
     for u in range(points.shape[0]):
         p = points[u]
-        n = 0
-        for j in range(_candidates(p, origin, spacing, shape, bstart, items, dim, buf)):
-            c = buf[j]
-            d2 = 0.0
-            for k in range(dim):
-                e = centroids[c, k] - p[k]
-                d2 += e * e
-            if d2 > reach * reach:
-                continue
-            near[n] = c
-            g[n] = _weight(p, quad, vol, c, inv_two_s2, dim)
-            whole[u] += g[n]
-            if ok[c]:
-                total[u] += g[n]
-            n += 1
+        n = within(p, centroids, reach, origin, spacing, shape, bstart, items, dim, near)
+        for j in range(n):
+            g[j] = _weight(p, quad, vol, near[j], inv_two_s2, dim)
+            whole[u] += g[j]
+            if ok[near[j]]:
+                total[u] += g[j]
         if total[u] <= 0.0:
             continue
         for j in range(n):
