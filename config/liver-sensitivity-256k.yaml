@@ -3,7 +3,8 @@
 # scaled to these trees by the same rule: x (890782 / 256000)^(1/3) = 1.515. Measured (2 cores, Debian 12):
 # trees 10 min per seed (4.6 GB); seed 1's nine lumped runs (AV x r_thresh) all regrow to 300 h, 105.1-106.9 %,
 # in 15 min 50 s with the trees built (homogenize 10-65 s, grow 78-140 s per job). The whole 54-run grid is
-# estimated at about 2 h 15 min (not run in full):
+# estimated at about 2 h 15 min (not run in full); it writes no remodelled trees (seed 1's nine runs wrote
+# 7.5 GB of them):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity-256k.yaml --keep-going
 study:
   name: liver-sensitivity-256k
@@ -57,3 +58,4 @@ growth:
   dt_h: 30.0          # h
   t_end_h: 300.0      # h
   output_times_h: [0.0, 150.0, 300.0]
+  remodelled_trees_h: []   # 350 MB per time and run at this size: 54 runs x 3 times would fill 57 GB

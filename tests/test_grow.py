@@ -546,6 +546,14 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
     assert _grow(cli, d, ok).returncode == 0
     with xr.open_dataset(ok) as g:
         assert list(g.time_h.values) == [0.0, 4.0] and g["volume"].values[-1] > g["volume"].values[0]
+    def trees_written(run):
+        return sorted(p.name for p in (run.parent / "remodelled-trees").iterdir())
+    assert trees_written(ok) == ["trees-t0h.nc", "trees-t0h.vtp", "trees-t4h.nc", "trees-t4h.vtp"]
+    last = tmp_path / "last" / "growth.nc"             # 3.5 h is the time step 4 h
+    assert _grow(cli, d, last, "--set", "growth.remodelled_trees_h=[3.5]").returncode == 0
+    assert trees_written(last) == ["trees-t4h.nc", "trees-t4h.vtp"]
+    with xr.open_dataset(last) as a, xr.open_dataset(ok) as b:
+        assert np.array_equal(a["volume"].values, b["volume"].values)
     with xr.open_dataset(d / "p/perfusion.nc") as ref:
         ref.isel(cell=slice(0, 100)).to_netcdf(tmp_path / "short.nc")
         bigger = ref.copy()
@@ -586,7 +594,9 @@ def test_grow_step_runs_and_its_bad_inputs_fail_naming_the_file(cli, tmp_path, g
              ({"mesh": remeshed["measure"] / "mesh.msh"}, (), "cell volumes differ"),
              ({"mesh": remeshed["count"] / "mesh.msh"}, (), "perfusion file of another mesh"),
              ({"mesh": cut_mesh / "mesh.msh"}, (), "source cells for"),
-             ({}, ("--set", "perfusion.pressure_tolerance=0"), "perfusion at growth step 0 (t = 0 h)")]
+             ({}, ("--set", "perfusion.pressure_tolerance=0"), "perfusion at growth step 0 (t = 0 h)"),
+             ({}, ("--set", "growth.remodelled_trees_h=[2, 6]"),
+              "growth.remodelled_trees_h = [2, 6]: [6, 2.0] h (on the time steps) are not among")]
     for i, (paths, extra, message) in enumerate(cases):
         out = tmp_path / f"bad{i}" / "growth.nc"
         proc = _grow(cli, d, out, *extra, **paths)

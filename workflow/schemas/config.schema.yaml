@@ -694,6 +694,15 @@ properties:
         default: [0.0, 45.0, 150.0, 300.0]
         units: h
         description: Times at which fields, histograms and remodelled trees are written (each moved to the nearest time step).
+      remodelled_trees_h:
+        type: [array, "null"]
+        items: {type: number, minimum: 0}
+        default: null
+        units: h
+        description: >-
+          Which of output_times_h also write the remodelled trees (trees-t<t>h.nc + .vtp, about 350 MB per time
+          at 256,000 terminals per tree; each time moved to the nearest time step); null means all of them,
+          [] none.
       degree:
         enum: [1, 2]
         default: 1

@@ -71,6 +71,19 @@ def homeostatic_supply(q_supply: np.ndarray, supplied: np.ndarray, cell_volume: 
     return np.where(supplied, q_supply, 0.0)
 
 
+def remodelled_tree_times(growth: dict, t_out: list[float]) -> list[float]:
+    """The output times (h) at which remodelled trees are written: growth.remodelled_trees_h on the time steps."""
+    asked = growth["remodelled_trees_h"]
+    if asked is None:
+        return list(t_out)
+    t_trees = output_times(asked, growth["dt_h"], growth["t_end_h"])
+    extra = [t for t in asked if t > growth["t_end_h"]] + [t for t in t_trees if t not in t_out]
+    if extra:
+        raise InputError(f"growth.remodelled_trees_h = {asked}: {extra} h (on the time steps) are not among "
+                         f"growth.output_times_h on the time steps, {t_out} h")
+    return t_trees
+
+
 def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, coefficients: Path, reference: Path,
         out: Path) -> GrowOutputs:
     """Poroelastic growth driven by hyperperfusion against the healthy reference: growth.nc
@@ -92,6 +105,7 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
     t_out = output_times(g["output_times_h"], g["dt_h"], g["t_end_h"])
     if set(t_out) != {float(t) for t in g["output_times_h"] if t <= g["t_end_h"]}:
         log.warning("growth.output_times_h %s moved to the nearest time steps: %s h", g["output_times_h"], t_out)
+    t_trees = remodelled_tree_times(g, t_out)
     dmesh = read_dolfinx_mesh(mesh, comm)
     prov = attributes("grow", {"growth": g, "perfusion": perfusion})
     log.info("growth: %d cells, %g h in steps of %g h, k+ %g /h, m+ %g, theta+ %g, outputs at %s h", n,
@@ -109,14 +123,17 @@ def run(domain: dict, growth: dict, perfusion: dict, mesh: Path, trees: Path, co
                 q = compat.cell_values_to_function(V0, snap["q_supply"], "q_supply")
                 xdmf.write([mech.u, mech.theta, q], t)
                 u = mech.displacement_at()
-                moved = remodel_forest(forest, u, eta)
                 if mesh_np.dim == 3:
                     sections.append((f"t = {t:g} h", mesh_np.points + u(mesh_np.points), mesh_np.cells,
                                      np.array(snap["q_supply"], float)))
+                moved = remodel_forest(forest, u, eta) if t in t_trees else None
                 if comm.rank == 0:
-                    write_forest(moved, tmp.remodelled_forest(t), dict(prov, time_h=t))
-                    log.info("t = %g h: volume %.6g, theta mean %.4f, remodelled forest written", t,
-                             snap["volume"], float(snap["theta"].mean()))
+                    note = ""
+                    if moved is not None:
+                        write_forest(moved, tmp.remodelled_forest(t), dict(prov, time_h=t))
+                        note = ", remodelled forest written"
+                    log.info("t = %g h: volume %.6g, theta mean %.4f%s", t, snap["volume"],
+                             float(snap["theta"].mean()), note)
 
             hist = run_growth(dmesh, coeff, q_equi, p_ref, g, perfusion, cell_volume, on_output)
         if comm.rank == 0:
