@@ -3,7 +3,7 @@
 # scaled to these trees by the same rule: x (890782 / 256000)^(1/3) = 1.515. Measured (2 cores, Debian 12):
 # trees 10 min per seed (4.6 GB); seed 1's nine lumped runs (AV x r_thresh) all regrow to 300 h, 105.1-106.9 %,
 # in 15 min 50 s with the trees built (homogenize 10-65 s, grow 78-140 s per job). The whole 54-run grid is
-# estimated at about 2 h 15 min (not run in full); it writes no remodelled trees (seed 1's nine runs wrote
+# estimated at about 2 h (not run in full); it writes no remodelled trees (seed 1's nine runs wrote
 # 7.5 GB of them):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity-256k.yaml --keep-going
 study:
