@@ -44,10 +44,11 @@ def case(sets):
     return cfg, mesh, forest, time.perf_counter() - t0
 
 
-def run(mesh, forest, R, label, png=None):
-    rec = {"case": label, "av_radius": R, "cells": len(mesh.cells), "segments": int(np.sum(forest.parent >= 0))}
+def run(mesh, forest, R, label, png=None, r_thresh=0.1, eta=3.6e-6):
+    rec = {"case": label, "av_radius": R, "r_thresh": r_thresh, "cells": len(mesh.cells),
+           "segments": int(np.sum(forest.parent >= 0))}
     with timer(rec):
-        c = homogenize(mesh, forest, R, 0.1, None, 3.6e-6)
+        c = homogenize(mesh, forest, R, r_thresh, None, eta)
     rec.update(peak_rss_mib=round(peak_rss_mib(), 1), mass_balance_in_relative=c.attrs["mass_balance_in_relative"],
                n_lower_supply=c.attrs["n_lower_supply"], beta_supply_median=float(np.median(c.beta_supply)))
     if png:
@@ -60,17 +61,7 @@ def run(mesh, forest, R, label, png=None):
 def on_files(mesh_path: Path, trees_path: Path, radii: list[float], r_thresh: float) -> list[dict]:
     """`homogenize` (lumped) on a study's own mesh and forest at each AV radius."""
     mesh, forest, eta = mesh_and_forest(mesh_path, trees_path)
-    runs = []
-    for R in radii:
-        rec = {"mesh": str(mesh_path), "trees": str(trees_path), "av_radius": R, "r_thresh": r_thresh,
-               "cells": len(mesh.cells), "segments": int(np.sum(forest.parent >= 0))}
-        with timer(rec):
-            c = homogenize(mesh, forest, R, r_thresh, None, eta, "lumped")
-        rec.update(peak_rss_mib=round(peak_rss_mib(), 1),
-                   mass_balance_in_relative=c.attrs["mass_balance_in_relative"])
-        print(rec, flush=True)
-        runs.append(rec)
-    return runs
+    return [run(mesh, forest, R, f"{mesh_path} + {trees_path}", r_thresh=r_thresh, eta=eta) for R in radii]
 
 
 def brute_force_check():

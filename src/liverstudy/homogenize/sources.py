@@ -99,9 +99,11 @@ def spread(mesh: Mesh, points: np.ndarray, values: np.ndarray, sigma: float,
     _gaussian_sums(pts, np.ascontiguousarray(vals), quad, mesh.cell_volumes(), ok, np.ascontiguousarray(centroids),
                    float(sigma), reach, grid.origin, grid.spacing, grid.shape, grid.start, grid.items, d, whole,
                    total, out)
-    kd = cKDTree(centroids)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        displaced = np.where(whole > 0, 1.0 - total / whole, 1.0 - ok[kd.query(pts)[1]])
+    hit = whole > 0
+    displaced = np.zeros(len(pts))
+    displaced[hit] = 1.0 - total[hit] / whole[hit]
+    if not hit.all():                       # no cell within reach: the point's nearest cell decides
+        displaced[~hit] = 1.0 - ok[cKDTree(centroids).query(pts[~hit])[1]]
     empty = np.flatnonzero(total <= 0)
     if len(empty):                          # sigma below the mesh resolution, or no allowed cell reached
         ok_cells = np.flatnonzero(ok)
