@@ -291,6 +291,67 @@ def test_newton_reports_its_iterations_and_the_true_residual(disk):
         short.solve(5)
 
 
+def test_cellwise_quadrature_assembles_the_uniform_high_degree_forms(ball):
+    """P1 on affine tetrahedra with a cell-wise theta: R and its tangent with the strain energy at one point and
+    the pressure term at p's degree equal the forms integrated at degree 6 throughout (random u, theta, P2 p)."""
+    import dolfinx.fem.petsc
+    mesh_np, mesh = ball
+    rng = np.random.default_rng(11)
+    p = dolfinx.fem.Function(compat.function_space(mesh, "Lagrange", 2))
+    p.x.array[:] = 0.03 * rng.standard_normal(p.x.array.size)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=0.35, quadrature_degree=6)
+    mech.set_pressure(p, degree=2)
+    mech.set_theta(1.0 + 0.8 * rng.random(len(mesh_np.cells)))
+    mech.u.x.array[:] = 0.05 * rng.standard_normal(mech.u.x.array.size)
+    v, du = ufl.TestFunction(mech.V), ufl.TrialFunction(mech.V)
+    N = ufl.FacetNormal(mesh)
+    dx6 = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 6})
+    ds6 = ufl.Measure("ds", domain=mesh, metadata={"quadrature_degree": 6})
+    k_t = 1e-2 * 2 * 0.02 / 0.35
+    u_T = mech.u - ufl.dot(mech.u, N) * N
+    R6 = (ufl.inner(mech.first_piola(mech.F(), mech.theta, p), ufl.grad(v)) * dx6
+          + spring_force(ufl.dot(mech.u, N), 0.02, 0.35) * ufl.dot(v, N) * ds6
+          + k_t * ufl.dot(u_T, v - ufl.dot(v, N) * N) * ds6)
+
+    def assembled(R):
+        b = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(R))
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(R, mech.u, du)))
+        A.assemble()
+        return b.array.copy(), A.convert("dense").getDenseArray()
+    b_ref, A_ref = assembled(R6)
+    b, A = assembled(mech.R_ufl)
+    assert np.abs(b - b_ref).max() < 1e-12 * np.abs(b_ref).max()
+    assert np.abs(A - A_ref).max() < 1e-12 * np.abs(A_ref).max()
+    degrees = {itg.metadata()["quadrature_degree"] for itg in mech.R_ufl.integrals_by_type("cell")}
+    assert degrees == {0, 2}
+    mech.set_pressure(p)                             # degree unknown: quadrature_degree
+    assert {itg.metadata()["quadrature_degree"] for itg in mech.R_ufl.integrals_by_type("cell")} == {0, 6}
+
+
+def test_inexact_newton_reaches_the_tight_solution_with_fewer_krylov_iterations(disk, monkeypatch):
+    """Eisenstat-Walker linear tolerances: the same equilibrium (to Newton's tolerance) as linear solves to
+    1e-12, in fewer GMRES iterations; the forcing term by hand."""
+    mesh_np, mesh = disk
+    theta = _nonuniform_theta(mesh_np)
+
+    def solved():
+        mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=0.35)
+        mech.set_theta(theta)
+        return mech, mech.solve(0)
+    loose, info = solved()
+    monkeypatch.setattr(Mechanics, "_forcing", staticmethod(lambda *args: 1e-12))
+    tight, tight_info = solved()
+    assert np.abs(loose.u.x.array - tight.u.x.array).max() < 1e-7 * np.abs(tight.u.x.array).max()
+    assert info.krylov_iterations < 0.7 * tight_info.krylov_iterations
+    monkeypatch.undo()
+    forcing = Mechanics._forcing
+    assert forcing(5.0, None, 1e-6) == 0.1                              # first step: the loosest
+    assert forcing(0.2, 0.9, 1e-9) == pytest.approx(0.9 * (0.2 / 0.9) ** 2)     # gamma (r / r_last)^alpha
+    assert forcing(0.9, 1.0, 1e-9) == 0.1                               # at most 0.1
+    assert forcing(1e-6, 0.2, 1e-7) == pytest.approx(0.05)              # no tighter than the target needs
+
+
 def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the_same_equilibrium(
         disk, monkeypatch, caplog):
     """Newton made to fail on any piece larger than 0.3 of the increment: the pieces halve after a failure and
@@ -333,6 +394,51 @@ def test_a_growth_increment_newton_cannot_take_whole_is_applied_in_pieces_to_the
     assert "time step 7: Newton failed from 0 to 1 of the growth increment" in caplog.text
     assert np.abs(mech.u.x.array - direct.u.x.array).max() < 1e-8
     assert np.array_equal(mech.theta.x.array, direct.theta.x.array)
+
+
+def test_a_failed_piece_is_halved_and_never_tried_again(disk, monkeypatch):
+    """Newton made to fail on every piece that ends the increment and is longer than 0.25: 0 -> 1 fails, 0 -> 0.5
+    passes, the short last piece 0.5 -> 1 fails and is halved (not retried at the doubled width)."""
+    mesh_np, mesh = disk
+    theta = _nonuniform_theta(mesh_np)
+    full = float(theta.max() - 1.0)
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=1.0)
+    real, tried = Mechanics.solve, []
+
+    def fussy(self, step="-"):
+        start = float(np.abs(self._last_theta - 1.0).max()) / full
+        end = float(np.abs(self.theta.x.array - 1.0).max()) / full
+        tried.append((round(start, 6), round(end, 6)))
+        if end > 1 - 1e-9 and end - start > 0.25 + 1e-9:
+            raise MechanicsError(f"mechanics Newton stalled at time step {step}")
+        info = real(self, step)
+        self._last_theta = self.theta.x.array.copy()
+        return info
+
+    mech._last_theta = mech.theta.x.array.copy()
+    monkeypatch.setattr(Mechanics, "solve", fussy)
+    info = mech.solve_growth(theta, step=2)
+    assert tried == [(0, 1), (0, 0.5), (0.5, 1), (0.5, 0.75), (0.75, 1)]
+    assert info.increments == 3
+
+
+def test_newton_stops_as_stalled_when_its_step_does_not_decrease_the_residual(disk, monkeypatch):
+    """A residual that grows along every Newton step (patched): MechanicsError 'stalled' after the line search's
+    halvings, at the first iteration, with u left where the caller can reset it."""
+    mesh_np, mesh = disk
+    mech = Mechanics(mesh, 5.0, 0.35, alpha=0.02, u0=0.35)
+    mech.set_theta(_nonuniform_theta(mesh_np))
+    real, calls = Mechanics._residual, []
+
+    def growing(self):
+        r = real(self)
+        calls.append(r)
+        return r if len(calls) == 1 else 2 * calls[0]
+    monkeypatch.setattr(Mechanics, "_residual", growing)
+    with pytest.raises(MechanicsError, match=r"stalled at time step 4: no decrease of the residual .* along "
+                                             r"Newton step 1, down to 0.0078"):
+        mech.solve(4)
+    assert len(calls) == 1 + 8                    # the start, then 8 halvings of the step
 
 
 def test_a_growth_increment_that_fails_even_in_tiny_pieces_is_an_error_naming_the_step(disk, monkeypatch):

@@ -712,7 +712,10 @@ properties:
         minimum: 1
         maximum: 10
         default: 4
-        description: Quadrature degree of the growth forms (theta^(1/d), ln and exp need an explicit one).
+        description: >-
+          Quadrature degree of the growth forms (theta^(1/d), ln and exp need an explicit one). With P1
+          displacements on simplices F is constant per cell, and the mechanics volume terms use the degree
+          that integrates them exactly (1 point, the pressure's degree) instead.
       pressure_reference:
         enum: [healthy, zero]
         default: healthy

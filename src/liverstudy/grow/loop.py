@@ -67,9 +67,9 @@ def run_growth(mesh, coefficients: Coefficients, q_equi: np.ndarray, p_micro_ref
     p_micro = perf.p[perf.micro]
     if p_micro_ref is not None:
         ref = compat.cell_values_to_function(compat.function_space(mesh, "DG", 0), p_micro_ref, "p_micro_ref")
-        mech.set_pressure(p_micro - ref)
+        mech.set_pressure(p_micro - ref, degree=perf.degree)
     else:
-        mech.set_pressure(p_micro)
+        mech.set_pressure(p_micro, degree=perf.degree)
     q_current = flow_densities(perf.p, perf.coefficients)["q_supply"] / ufl.det(mech.F())
 
     theta = np.ones(coefficients.n_cells)

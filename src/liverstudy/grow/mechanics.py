@@ -16,10 +16,19 @@ where the surface has grown out further, the normal springs soften.
 A weak tangential spring (growth.tangential_stiffness, relative to the normal stiffness)
 restrains rigid rotations, which normal springs leave free on a round body; without
 springs the rigid modes are a null space of the Krylov solver. Newton with a backtracking
-line search; GMRES preconditioned on the right, so that its tolerance bounds the true linear
-residual (left preconditioning stopped on the preconditioned one, and Newton then stalled at
-1e-4 of its start: paper disk, t = 38 h). Where Newton fails on a step's growth increment, the
-increment is applied in load increments (:meth:`Mechanics.solve_growth`).
+line search (a Newton step along which the residual does not decrease stops it: stalled);
+GMRES preconditioned on the right, so that its tolerance bounds the true linear residual
+(left preconditioning stopped on the preconditioned one, and Newton then stalled at 1e-4 of
+its start: paper disk, t = 38 h). The linear tolerance follows Eisenstat and Walker
+(1996, choice 2): loose while the residual is far from zero, tightening as Newton converges,
+never tighter than the Newton tolerance needs (a floating body, without springs or supports, is
+solved tightly: its equilibria differ by rigid motions, and loose steps would add one). Where
+Newton fails on a step's growth increment, the increment is applied in load increments
+(:meth:`Mechanics.solve_growth`).
+
+Quadrature: with P1 displacements on affine simplices and a cell-wise theta, F is constant in
+each cell, so the strain-energy term is integrated exactly by one point and the pressure term
+by the degree of p (:meth:`Mechanics.set_pressure`); elsewhere the forms use quadrature_degree.
 """
 from __future__ import annotations
 
@@ -43,6 +52,9 @@ from ..logs import get_logger
 log = get_logger("grow")
 
 MIN_LOAD_FRACTION = 1.0 / 64     # the smallest piece of a growth increment tried before giving up
+LINE_SEARCH_HALVINGS = 8
+EW_GAMMA, EW_ALPHA, EW_MAX = 0.9, 2.0, 0.1    # Eisenstat-Walker choice 2 and the loosest linear tolerance
+LINEAR_RTOL_FLOATING = 1e-12                  # without springs or supports
 
 
 class MechanicsError(RuntimeError):
@@ -92,7 +104,7 @@ class Mechanics:
         self.theta.x.array[:] = 1.0
         self._theta_expr = self.theta if theta is None else theta    # a UFL expression in tests
         self.p = dolfinx.fem.Function(V0)       # replaced by set_pressure
-        self._p_expr = self.p
+        self._p_expr, self._p_degree = self.p, 0
         self.E, self.nu, self.alpha, self.u0, self.k_tangential = E, nu, alpha, u0, k_tangential
         self.qd = quadrature_degree
         self.rtol, self.max_it = rtol, max_it
@@ -107,7 +119,8 @@ class Mechanics:
     def F(self):
         return ufl.Identity(self.mesh.geometry.dim) + ufl.grad(self.u)
 
-    def first_piola(self, F, theta, p):
+    def elastic_piola(self, F, theta):
+        """dPsi/dF of the growth-split neo-Hookean energy [kg mm^-1 s^-2]."""
         d = self.mesh.geometry.dim
         lam, mu = lame(self.E, self.nu)
         F = ufl.variable(F)
@@ -115,15 +128,31 @@ class Mechanics:
         Ce = Fe.T * Fe
         I1, I3 = ufl.tr(Ce), ufl.det(Ce)
         psi = lam / 8 * ufl.ln(I3) ** 2 + mu / 2 * (I1 - d - ufl.ln(I3))
-        return ufl.diff(psi, F) - ufl.det(F) * p * ufl.inv(F).T
+        return ufl.diff(psi, F)
+
+    def first_piola(self, F, theta, p):
+        """P = dPsi/dF - J p F^-T [kg mm^-1 s^-2]."""
+        return self.elastic_piola(F, theta) - ufl.det(F) * p * ufl.inv(F).T
+
+    def _cellwise_constant_F(self) -> bool:
+        """F and theta constant in every cell: P1 displacements on affine simplices, theta cell-wise."""
+        cell = self.mesh.ufl_cell().cellname()
+        return (compat.element_degree(self.V)[0] == 1 and self.mesh.geometry.cmap.degree == 1
+                and cell in ("triangle", "tetrahedron") and self._theta_expr is self.theta)
 
     def _build(self):
         v, du = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
-        md = {"quadrature_degree": self.qd}
-        dx = ufl.Measure("dx", domain=self.mesh, metadata=md)
-        ds = ufl.Measure("ds", domain=self.mesh, metadata=md)
+        exact = self._cellwise_constant_F()
+
+        def measure(kind, degree):
+            return ufl.Measure(kind, domain=self.mesh, metadata={"quadrature_degree": degree})
+        ds = measure("ds", self.qd)
+        dx_elastic = measure("dx", 0 if exact else self.qd)
+        dx_pressure = measure("dx", self._p_degree if exact and self._p_degree is not None else self.qd)
+        F = self.F()
+        R = (ufl.inner(self.elastic_piola(F, self._theta_expr), ufl.grad(v)) * dx_elastic
+             - ufl.det(F) * self._p_expr * ufl.inner(ufl.inv(F).T, ufl.grad(v)) * dx_pressure)
         N = ufl.FacetNormal(self.mesh)
-        R = ufl.inner(self.first_piola(self.F(), self._theta_expr, self._p_expr), ufl.grad(v)) * dx
         if self.alpha > 0 and self.dirichlet is None:
             R = R + spring_force(ufl.dot(self.u, N), self.alpha, self.u0) * ufl.dot(v, N) * ds
             if self.k_tangential > 0:
@@ -131,10 +160,11 @@ class Mechanics:
                 u_T = self.u - ufl.dot(self.u, N) * N
                 R = R + k_t * ufl.dot(u_T, v - ufl.dot(v, N) * N) * ds
         if self.body_force is not None:
-            R = R - ufl.dot(self.body_force, v) * dx
+            R = R - ufl.dot(self.body_force, v) * measure("dx", self.qd)
         self.R_ufl = R
         self.R = dolfinx.fem.form(R)
         self.J = dolfinx.fem.form(ufl.derivative(R, self.u, du))
+        self._floating = not (self.alpha > 0) and self.dirichlet is None     # held by no spring or support
         self.bcs = []
         if self.dirichlet is not None:
             g = dolfinx.fem.Function(self.V)
@@ -148,10 +178,12 @@ class Mechanics:
         self.A = dolfinx.fem.petsc.create_matrix(self.J)
         self.b = dolfinx.fem.petsc.create_vector(self.R)
 
-    def set_pressure(self, p) -> None:
-        """The driving pressure as a UFL expression (rebuilds the forms if it is a new object)."""
-        if p is not self._p_expr:
-            self._p_expr = p
+    def set_pressure(self, p, degree: int | None = None) -> None:
+        """The driving pressure as a UFL expression [kPa]; ``degree``: its polynomial degree, if it is a
+        polynomial (then integrated exactly where F is cell-wise constant; None: quadrature_degree).
+        Rebuilds the forms if it is a new object."""
+        if p is not self._p_expr or degree != self._p_degree:
+            self._p_expr, self._p_degree = p, degree
             self._build()
 
     def set_theta(self, theta_cells: np.ndarray) -> None:
@@ -160,7 +192,8 @@ class Mechanics:
         self.theta.x.array[:] = f.x.array
 
     # ---------------------------------------------------------------- Newton
-    def _assemble(self, jacobian: bool):
+    def _residual(self) -> float:
+        """Assemble R(u) into b; its norm without the unrestrained rigid modes (which it cannot reduce)."""
         with self.b.localForm() as loc:
             loc.set(0.0)
         dolfinx.fem.petsc.assemble_vector(self.b, self.R)
@@ -169,14 +202,16 @@ class Mechanics:
         self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.bcs:
             dolfinx.fem.petsc.set_bc(self.b, self.bcs, compat.petsc_vec(self.u), -1.0)
-        if jacobian:
-            self.A.zeroEntries()
-            dolfinx.fem.petsc.assemble_matrix(self.A, self.J, bcs=self.bcs)
-            self.A.assemble()
-            self._configure_ksp()
-        if self._null:      # the residual along unrestrained rigid modes cannot be reduced
+        if self._null:
             PETSc.NullSpace().create(vectors=self._null, comm=self.mesh.comm).remove(self.b)
         return self.b.norm()
+
+    def _jacobian(self) -> None:
+        """Assemble the tangent at u and hand it to the Krylov solver."""
+        self.A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(self.A, self.J, bcs=self.bcs)
+        self.A.assemble()
+        self._configure_ksp()
 
     def rigid_modes(self) -> list:
         """Orthonormal translations and rotations (of the reference dof positions) as PETSc vectors."""
@@ -233,8 +268,9 @@ class Mechanics:
         opts = PETSc.Options()
         pre = "liverstudy_mech_"
         self.ksp.setOptionsPrefix(pre)
-        for k, v in {"ksp_type": "gmres", "ksp_rtol": 1e-12, "ksp_atol": 1e-14, "ksp_max_it": 2000,
+        for k, v in {"ksp_type": "gmres", "ksp_atol": 1e-14, "ksp_max_it": 2000,
                      "pc_type": "gamg", "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi",
+                     "pc_gamg_reuse_interpolation": True,
                      "ksp_gmres_restart": 200, "ksp_pc_side": "right"}.items():
             opts[pre + k] = v
         self.A.setBlockSize(self.mesh.geometry.dim)
@@ -250,42 +286,63 @@ class Mechanics:
         """Newton on R(u) = 0 from the current u; raises MechanicsError naming ``step`` on failure."""
         t0 = time.perf_counter()
         x = compat.petsc_vec(self.u)
-        r0 = self._assemble(jacobian=True)
-        r = r0
+        self._jacobian()
+        r0 = self._residual()
+        r, r_last = r0, None
+        target = max(self.atol, self.rtol * max(r0, 1.0))
         du = self.A.createVecRight()
         it = krylov = 0
-        while it < self.max_it and not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
+        while it < self.max_it and r > target:
+            # a floating body's equilibria differ by rigid motions: loose steps would pick up a rotation
+            eta = LINEAR_RTOL_FLOATING if self._floating else self._forcing(r, r_last, target)
+            self.ksp.setTolerances(rtol=eta)
             self.ksp.solve(self.b, du)
             krylov += self.ksp.getIterationNumber()
             if self.ksp.getConvergedReason() < 0:
                 raise MechanicsError(f"mechanics linear solve failed at time step {step} (Newton iteration "
                                      f"{it}, residual {r:.3e}: {reason_name(self.ksp.getConvergedReason())})")
             x0 = x.copy()
-            step_len, r_new = 1.0, math.inf
-            for _ in range(8):                      # backtracking on ||R||
+            step_len, r_new, decreased = 1.0, math.inf, False
+            for _ in range(LINE_SEARCH_HALVINGS):          # backtracking on ||R||
                 x.waxpy(-step_len, du, x0)
                 self.u.x.scatter_forward()
-                r_new = self._assemble(jacobian=False)
-                if np.isfinite(r_new) and r_new < r * (1 - 1e-4 * step_len) or r_new <= self.atol:
+                r_new = self._residual()
+                decreased = np.isfinite(r_new) and r_new < r * (1 - 1e-4 * step_len) or r_new <= self.atol
+                if decreased:
                     break
                 step_len *= 0.5
             if not np.isfinite(r_new):
                 raise MechanicsError(f"mechanics Newton diverged at time step {step}: residual {r_new} "
                                      f"after {it + 1} iterations (inverted elements?)")
-            r = self._assemble(jacobian=True)
+            if not decreased:     # stalled: solve_growth takes a smaller piece of the increment instead
+                raise MechanicsError(f"mechanics Newton stalled at time step {step}: no decrease of the residual "
+                                     f"{r:.3e} (start {r0:.3e}) along Newton step {it + 1}, down to "
+                                     f"{2 * step_len:.3g} of it")
+            r_last, r = r, r_new
             it += 1
-        if not (r <= self.atol or r <= self.rtol * max(r0, 1.0)):
+            if r > target or self._floating:    # a floating body: the free rigid modes of the solution's tangent
+                self._jacobian()
+                r = self._residual()           # without the free modes of the new tangent
+        if r > target:
             raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual {r:.3e} "
                                  f"(start {r0:.3e}) after {it} iterations")
         return NewtonInfo(it, float(r), time.perf_counter() - t0, len(self._null or []), krylov_iterations=krylov)
+
+    @staticmethod
+    def _forcing(r: float, r_last: float | None, target: float) -> float:
+        """Linear tolerance of the next Newton step (Eisenstat-Walker choice 2): gamma (r / r_last)^alpha, at
+        most EW_MAX (their safeguard, gamma eta_last^alpha > 0.1, cannot occur below it), and no tighter than
+        needed to bring the residual to ``target``."""
+        eta = EW_MAX if r_last is None else EW_GAMMA * (r / r_last) ** EW_ALPHA
+        return float(min(EW_MAX, max(eta, 0.5 * target / r, 1e-12)))
 
     def solve_growth(self, theta_cells: np.ndarray, step: int | str = "-",
                      min_fraction: float = MIN_LOAD_FRACTION) -> NewtonInfo:
         """Equilibrium at the growth factor ``theta_cells`` (mesh-file order) from the last equilibrium.
 
-        Where Newton fails on the whole growth increment, the increment is applied in load increments: the
-        piece is halved after a failure (u back at the last equilibrium) and doubled after a success. A
-        failure on a piece smaller than ``min_fraction`` of the increment is the error.
+        Where Newton fails (or stalls) on the whole growth increment, the increment is applied in load
+        increments: the piece that failed is halved (u back at the last equilibrium), and doubled after a
+        success. A failure on a piece smaller than ``min_fraction`` of the increment is the error.
         """
         t0 = time.perf_counter()
         start = self.theta.x.array.copy()
@@ -299,7 +356,7 @@ class Mechanics:
                 info = self.solve(step)
             except MechanicsError as exc:
                 self.u.x.array[:] = u_good
-                width /= 2
+                width = (s - done) / 2           # half the piece that failed (the last one may be short)
                 if width < min_fraction:
                     raise MechanicsError(f"{exc}; also with the growth increment split into pieces of "
                                          f"{2 * width:.3g}") from None
