@@ -1,10 +1,11 @@
 # config/liver-sensitivity.yaml at 256,000 terminals per tree, where an AV of 2.5 mm holds enough vessels
 # (at 32,000 all 18 AV 2.5 mm runs stop on impossible pressures). r_thresh is the paper's 0.1 / 0.2 / 0.4 mm
 # scaled to these trees by the same rule: x (890782 / 256000)^(1/3) = 1.515. Measured (2 cores, Debian 12):
-# trees 10 min per seed (4.6 GB); seed 1's nine lumped runs (AV x r_thresh) all regrow to 300 h, 105.1-106.9 %,
-# in 15 min 50 s with the trees built (homogenize 10-65 s, grow 78-140 s per job). The whole 54-run grid is
-# estimated at about 2 h (not run in full); it writes no remodelled trees (seed 1's nine runs wrote
-# 7.5 GB of them):
+# trees 10 min per seed (4.6 GB); seed 1's nine lumped runs (AV x r_thresh) all regrow to 300 h, 105.1-106.9 %;
+# per_tree at AV 2.5 mm only r_thresh 0.1515 mm does (0.303 and 0.606 mm stop: p_hepatic_artery 6.8 and 31 kPa).
+# Per job: homogenize 10-65 s, grow 68 s lumped and 77 s per_tree (AV 2.5 mm). The whole 54-run grid is
+# estimated at about 1 h 45 min (not run in full; `--set-threads trees=1` lets two seeds' trees share the
+# 2 cores, about 1 h 35 min); it writes no remodelled trees (seed 1's nine runs wrote 7.5 GB of them):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity-256k.yaml --keep-going
 study:
   name: liver-sensitivity-256k
