@@ -318,11 +318,12 @@ def test_cellwise_quadrature_assembles_the_uniform_high_degree_forms(ball):
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(R, mech.u, du)))
         A.assemble()
-        return b.array.copy(), A.convert("dense").getDenseArray()
+        return b.array.copy(), A
     b_ref, A_ref = assembled(R6)
     b, A = assembled(mech.R_ufl)
     assert np.abs(b - b_ref).max() < 1e-12 * np.abs(b_ref).max()
-    assert np.abs(A - A_ref).max() < 1e-12 * np.abs(A_ref).max()
+    A.axpy(-1.0, A_ref, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert A.norm() < 1e-12 * A_ref.norm() and A_ref.norm() > 1.0
     degrees = {itg.metadata()["quadrature_degree"] for itg in mech.R_ufl.integrals_by_type("cell")}
     assert degrees == {0, 2}
     mech.set_pressure(p)                             # degree unknown: quadrature_degree
