@@ -321,8 +321,10 @@ class Mechanics:
             r_last, r = r, r_new
             it += 1
             if r > target or self._floating:    # a floating body: the free rigid modes of the solution's tangent
+                free = [id(v) for v in self._null]
                 self._jacobian()
-                r = self._residual()           # without the free modes of the new tangent
+                if [id(v) for v in self._null] != free:
+                    r = self._residual()       # without the free modes of the new tangent
         if r > target:
             raise MechanicsError(f"mechanics Newton did not converge at time step {step}: residual {r:.3e} "
                                  f"(start {r0:.3e}) after {it} iterations")
