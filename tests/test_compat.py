@@ -132,3 +132,27 @@ def test_cell_values_gather_under_mpi(disk_files, tmp_path):
     proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), str(xdmf)],
                           capture_output=True, text=True, timeout=300, env=clean_mpi_env())
     assert "SIZE 2 OK True" in proc.stdout, proc.stdout + proc.stderr
+
+
+PARTITION_SCRIPT = textwrap.dedent("""
+    import sys
+    import hashlib
+    from mpi4py import MPI
+    from liverstudy.fem import compat
+    mesh = compat.read_mesh(sys.argv[1])
+    mine = hashlib.sha1(compat.original_cell_index(mesh).tobytes()).hexdigest()
+    print("PARTITION", *MPI.COMM_WORLD.gather(mine))
+""")
+
+
+def test_a_mesh_read_on_two_ranks_is_partitioned_the_same_way_every_time(disk_files, tmp_path):
+    """Same input, same ranks, same cells per rank: else MPI results differ from run to run in the last bits."""
+    _, xdmf = disk_files
+    script = tmp_path / "partition.py"
+    script.write_text(PARTITION_SCRIPT)
+    seen = set()
+    for _ in range(5):
+        proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), str(xdmf)],
+                              capture_output=True, text=True, timeout=300, env=clean_mpi_env())
+        seen |= {line for line in proc.stdout.splitlines() if line.startswith("PARTITION")}
+    assert len(seen) == 1, seen

@@ -60,7 +60,7 @@ def _jobs_since(cluster, first_id: int) -> list[dict]:
 
 def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_local_run(cluster, tmp_path):
     local = _study(tmp_path / "local", CFG)
-    _snakemake(local)
+    _snakemake(local, "--set-threads", "perfuse=1")          # the same ranks per job as on the cluster
 
     wd = _study(tmp_path / "slurm", CFG)
     first = max([j["id"] for j in cluster.jobs()], default=0) + 1
@@ -113,11 +113,10 @@ def test_a_study_runs_as_slurm_jobs_resumes_after_an_interrupt_and_equals_the_lo
     for name, ds in reference.items():
         for var in ds.data_vars:
             a, b = ds[var].values, remote[name][var].values
-            # solver diagnostics, not results: both runs use 2 ranks, but MPI's reductions differ in the last
-            # bits, and where the mechanics GMRES stalls near its tolerance that moves the count (seen: 64 vs 73
-            # while every result agreed to 2e-10); a broken solver setup would change it several-fold
+            # solver iterations: both runs partition alike (compat pins PT-Scotch to one thread) and agree to
+            # 1e-14, not bitwise (MPI under SLURM), which may move a GMRES count by one here and there
             if var.endswith("_iterations"):
-                assert np.all(np.abs(a - b) <= np.maximum(3, 0.25 * a)), f"{name}:{var}"
+                assert np.all(np.abs(a - b) <= 2), f"{name}:{var}: {a} vs {b}"
             elif np.issubdtype(a.dtype, np.number):
                 np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=f"{name}:{var}")
             else:

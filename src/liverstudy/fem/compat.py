@@ -8,6 +8,7 @@ and point evaluation.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,11 @@ import dolfinx.fem.petsc
 import dolfinx.geometry
 import dolfinx.io
 import dolfinx.mesh
+
+# PT-Scotch, which partitions DOLFINx meshes on Debian, runs one thread per core by default and then gives another
+# partition on every run, so MPI results differed in the last bits and solver iteration counts by up to a third;
+# with one thread the partition, and so every result, is the same from run to run
+os.environ["SCOTCH_PTHREAD_NUMBER"] = "1"
 
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 NEW_API = VERSION >= (0, 7)     # fem.functionspace, bb_tree
