@@ -4,8 +4,9 @@
 # trees 10 min per seed (4.6 GB); seed 1's nine lumped runs (AV x r_thresh) all regrow to 300 h, 105.1-106.9 %;
 # per_tree at AV 2.5 mm only r_thresh 0.1515 mm does (0.303 and 0.606 mm stop: p_hepatic_artery 6.8 and 31 kPa).
 # Seed 1's 90 jobs after its trees and cut took 21 min (homogenize 14-54 s, perfuse 7-21 s, grow 44-93 s).
-# The whole 54-run grid is estimated at about 1 h 40 min (not run in full; `--set-threads trees=1` lets two
-# seeds' trees share the 2 cores, about 1 h 30 min); it writes no remodelled trees (seed 1's nine runs wrote
+# The whole 54-run grid is estimated at about 1 h 35 min with the sparser AV-sum bins (homogenize at
+# AV 2.5 mm 18 -> 7 s; not run in full; `--set-threads trees=1` lets two seeds' trees share the 2 cores,
+# about 1 h 25 min); it writes no remodelled trees (seed 1's nine runs wrote
 # 7.5 GB of them):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity-256k.yaml --keep-going
 study:

@@ -50,6 +50,25 @@ def test_matches_brute_force_clipping(R, spread_):
         assert np.allclose(s, ref, rtol=1e-12, atol=1e-14)
 
 
+def test_matches_brute_force_clipping_in_2d_with_sparse_pieces():
+    """2D, 400 short segments over a 40 x 30 box: bins of R / 4 would hold 0.05 pieces each, so the grid is
+    coarser (about 4 per bin), and each AV's sums must still be the in-plane clipped sums (l in 3D)."""
+    rng = np.random.default_rng(7)
+    p0 = np.column_stack([rng.uniform(-20, 20, 400), rng.uniform(-15, 15, 400), rng.uniform(-1, 1, 400)])
+    p1 = p0 + rng.normal(scale=0.4, size=(400, 3))
+    w, vol = rng.uniform(0.1, 2.0, 400), rng.uniform(0.5, 1.5, 400)
+    centres = np.column_stack([rng.uniform(-20, 20, 60), rng.uniform(-15, 15, 60)])
+    T, S = segment_sums(centres, p0, p1, w, vol, 2.3, 2)
+    d = (p1 - p0)[:, :2]
+    ell = np.linalg.norm(p1 - p0, axis=1)
+    for c, t, s in zip(centres, T, S):
+        t0, t1 = clip_interval(p0[:, :2], p1[:, :2], c, 2.3)
+        frac = np.maximum(t1 - t0, 0.0)
+        assert np.allclose(t, np.einsum("a,ai,aj->ij", w * frac / ell, d, d), rtol=1e-12, atol=1e-14)
+        assert s[0] == pytest.approx(np.sum(vol * frac), rel=1e-12, abs=1e-14)
+    assert np.count_nonzero(S[:, 0]) > 40
+
+
 def test_isotropic_network_gives_isotropic_spd_tensor():
     rng = np.random.default_rng(5)
     n = 200_000

@@ -11,8 +11,9 @@ paper's eq. for K_IJ then is
 and a volume-weighted average uses the clipped volume pi r^2 (t1 - t0) |d_a|. Both are
 linear in t1 - t0, so cutting a segment into pieces and clipping each piece gives the
 same sums. Pieces (no longer than R / 4) are binned by midpoint on a grid of spacing
-R / 4 with precomputed per-bin sums: a bin wholly inside an AV adds its sums at once,
-only the bins cut by the AV's boundary clip their pieces. Points are binned on a grid of
+R / 4 (coarser where the pieces are too sparse to fill such bins) with precomputed per-bin
+sums: a bin wholly inside an AV adds its sums at once, only the bins cut by the AV's
+boundary clip their pieces. Points are binned on a grid of
 spacing R (3^d neighbouring bins per centre). Memory grows with cells + segments, never
 their product.
 """
@@ -22,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+BIN_OCCUPANCY = 4.0      # least mean number of pieces per bin of segment_sums' grid (measured best: 2-8)
 
 
 def clip_interval(p0: np.ndarray, p1: np.ndarray, center: np.ndarray, R: float) -> tuple[np.ndarray, np.ndarray]:
@@ -149,21 +152,26 @@ def _bin_box_distances(c, origin, spacing, ix, iy, iz, dim, pad):
 
 
 @njit(cache=True)
-def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape, bstart, items,
+def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape, bstart,
                   bin_T, bin_S, half, R, dim, T, S):
-    """T[c] += wt (t1 - t0) d (x) d / |d|;  S[c, k] += ws[k] (t1 - t0), over pieces clipped to AV c.
+    """T[c] = sum wt (t1 - t0) d (x) d / |d|;  S[c, k] = sum ws[k] (t1 - t0), over pieces clipped to AV c.
 
     Bins wholly inside the AV add their precomputed sums (bin_T, bin_S); only bins cut by
-    the AV boundary clip their pieces one by one.
+    the AV boundary clip their pieces one by one. starts, dirs, bin_T are 3D (zero beyond dim);
+    each AV's sums are kept in locals (in memory, every addition was a store).
     """
     reach = int(np.ceil((R + half) / spacing))
+    nk = ws.shape[1]
+    acc = np.zeros(nk)
+    base = np.zeros(3, dtype=np.int64)
     for ci in range(centers.shape[0]):
         c = centers[ci]
-        base = np.zeros(3, dtype=np.int64)
         for k in range(dim):
             base[k] = int(np.floor((c[k] - origin[k]) / spacing))
         zlo = base[2] - reach if dim == 3 else 0
         zhi = base[2] + reach + 1 if dim == 3 else 1
+        t00 = t01 = t02 = t11 = t12 = t22 = 0.0
+        acc[:] = 0.0
         for ix in range(max(base[0] - reach, 0), min(base[0] + reach + 1, shape[0])):
             for iy in range(max(base[1] - reach, 0), min(base[1] + reach + 1, shape[1])):
                 for iz in range(max(zlo, 0), min(zhi, shape[2])):
@@ -174,23 +182,34 @@ def _segment_sums(centers, starts, dirs, length3, wt, ws, origin, spacing, shape
                     if near > R:
                         continue
                     if far <= R:
-                        for I in range(dim):
-                            for J in range(dim):
-                                T[ci, I, J] += bin_T[b, I, J]
-                        for k in range(ws.shape[1]):
-                            S[ci, k] += bin_S[b, k]
+                        t00 += bin_T[b, 0, 0]
+                        t01 += bin_T[b, 0, 1]
+                        t02 += bin_T[b, 0, 2]
+                        t11 += bin_T[b, 1, 1]
+                        t12 += bin_T[b, 1, 2]
+                        t22 += bin_T[b, 2, 2]
+                        for k in range(nk):
+                            acc[k] += bin_S[b, k]
                         continue
-                    for r in range(bstart[b], bstart[b + 1]):
-                        j = items[r]
+                    for j in range(bstart[b], bstart[b + 1]):
                         frac = _clip(starts[j], dirs[j], c, R, dim)
                         if frac <= 0.0:
                             continue
                         s = wt[j] * frac / length3[j]
-                        for I in range(dim):
-                            for J in range(dim):
-                                T[ci, I, J] += s * dirs[j, I] * dirs[j, J]
-                        for k in range(ws.shape[1]):
-                            S[ci, k] += ws[j, k] * frac
+                        d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                        t00 += s * d0 * d0
+                        t01 += s * d0 * d1
+                        t02 += s * d0 * d2
+                        t11 += s * d1 * d1
+                        t12 += s * d1 * d2
+                        t22 += s * d2 * d2
+                        for k in range(nk):
+                            acc[k] += ws[j, k] * frac
+        T[ci, 0, 0], T[ci, 0, 1], T[ci, 0, 2] = t00, t01, t02
+        T[ci, 1, 0], T[ci, 1, 1], T[ci, 1, 2] = t01, t11, t12
+        T[ci, 2, 0], T[ci, 2, 1], T[ci, 2, 2] = t02, t12, t22
+        for k in range(nk):
+            S[ci, k] = acc[k]
 
 
 @njit(cache=True)
@@ -241,15 +260,22 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     length3 = np.linalg.norm(b - a, axis=1)
     keep = length3 > 0
     seg, a, b, length3 = seg[keep], a[keep], b[keep], length3[keep]
+    if not len(seg):
+        return T, S
     piece_ws = ws[seg] / pieces[seg][:, None]          # a piece holds 1/m of its segment
     piece_wt = np.asarray(tensor_weight, float)[seg]
     dirs = (b - a)[:, :dim]
-    grid = Grid.build(0.5 * (a + b), centers, 0.25 * R, dim)
+    mid = 0.5 * (a + b)[:, :dim]
+    # bins of R / 4, but no emptier than BIN_OCCUPANCY pieces on average over the pieces' bounding box: a
+    # small AV in a large organ otherwise visits thousands of empty bins per centre (AV 2.5 mm in the liver:
+    # 12 M bins of 0.6 mm for 1.4 M pieces)
+    box = float(np.prod(np.ptp(mid, axis=0)))
+    grid = Grid.build(mid, centers, max(0.25 * R, (BIN_OCCUPANCY * box / len(mid)) ** (1.0 / dim)), dim)
     n_bins = len(grid.start) - 1
     flat = np.empty(len(seg), dtype=np.int64)
     flat[grid.items] = np.repeat(np.arange(n_bins), np.diff(grid.start))
     scale = piece_wt / length3
-    bin_T = np.zeros((n_bins, dim, dim))
+    bin_T = np.zeros((n_bins, 3, 3))
     for I in range(dim):
         for J in range(dim):
             bin_T[:, I, J] = np.bincount(flat, weights=scale * dirs[:, I] * dirs[:, J], minlength=n_bins)
@@ -257,10 +283,11 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     for k in range(ws.shape[1]):
         bin_S[:, k] = np.bincount(flat, weights=piece_ws[:, k], minlength=n_bins)
     by_bin = grid.items                  # the kernel reads a bin's pieces from consecutive memory
-    _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), np.ascontiguousarray(a[by_bin, :dim]),
-                  np.ascontiguousarray(dirs[by_bin]), length3[by_bin], piece_wt[by_bin],
-                  np.ascontiguousarray(piece_ws[by_bin]), grid.origin, grid.spacing, grid.shape, grid.start,
-                  np.arange(len(by_bin), dtype=np.int64), bin_T, bin_S, 0.5 * h, float(R), dim, T, S)
+    T3 = np.zeros((m, 3, 3))
+    _segment_sums(_pad3(np.asarray(centers, float)[:, :dim]), _pad3(a[by_bin, :dim]), _pad3(dirs[by_bin]),
+                  length3[by_bin], piece_wt[by_bin], np.ascontiguousarray(piece_ws[by_bin]), grid.origin,
+                  grid.spacing, grid.shape, grid.start, bin_T, bin_S, 0.5 * h, float(R), dim, T3, S)
+    T = np.ascontiguousarray(T3[:, :dim, :dim])
     return T, S
 
 
