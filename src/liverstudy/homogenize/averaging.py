@@ -268,7 +268,7 @@ def segment_sums(centers: np.ndarray, p0: np.ndarray, p1: np.ndarray, tensor_wei
     mid = 0.5 * (a + b)[:, :dim]
     # bins of R / 4, but no emptier than BIN_OCCUPANCY pieces on average over the pieces' bounding box: a
     # small AV in a large organ otherwise visits thousands of empty bins per centre (AV 2.5 mm in the liver:
-    # 12 M bins of 0.6 mm for 1.4 M pieces)
+    # about 24 M bins of 0.6 mm for 1.4 M pieces)
     box = float(np.prod(np.ptp(mid, axis=0)))
     grid = Grid.build(mid, centers, max(0.25 * R, (BIN_OCCUPANCY * box / len(mid)) ** (1.0 / dim)), dim)
     n_bins = len(grid.start) - 1
