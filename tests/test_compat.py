@@ -125,12 +125,18 @@ MPI_SCRIPT = textwrap.dedent("""
 """)
 
 
+def _on_two_ranks(script, *args) -> subprocess.CompletedProcess:
+    proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), *map(str, args)],
+                          capture_output=True, text=True, timeout=300, env=clean_mpi_env())
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
 def test_cell_values_gather_under_mpi(disk_files, tmp_path):
     _, xdmf = disk_files
     script = tmp_path / "gather.py"
     script.write_text(MPI_SCRIPT)
-    proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), str(xdmf)],
-                          capture_output=True, text=True, timeout=300, env=clean_mpi_env())
+    proc = _on_two_ranks(script, xdmf)
     assert "SIZE 2 OK True" in proc.stdout, proc.stdout + proc.stderr
 
 
@@ -141,7 +147,9 @@ PARTITION_SCRIPT = textwrap.dedent("""
     from liverstudy.fem import compat
     mesh = compat.read_mesh(sys.argv[1])
     mine = hashlib.sha1(compat.original_cell_index(mesh).tobytes()).hexdigest()
-    print("PARTITION", *MPI.COMM_WORLD.gather(mine))
+    every = MPI.COMM_WORLD.gather(mine)
+    if MPI.COMM_WORLD.rank == 0:
+        print("PARTITION", *every)
 """)
 
 
@@ -152,7 +160,5 @@ def test_a_mesh_read_on_two_ranks_is_partitioned_the_same_way_every_time(disk_fi
     script.write_text(PARTITION_SCRIPT)
     seen = set()
     for _ in range(5):
-        proc = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, str(script), str(xdmf)],
-                              capture_output=True, text=True, timeout=300, env=clean_mpi_env())
-        seen |= {line for line in proc.stdout.splitlines() if line.startswith("PARTITION")}
-    assert len(seen) == 1, seen
+        seen |= {line for line in _on_two_ranks(script, xdmf).stdout.splitlines() if line.startswith("PARTITION")}
+    assert len(seen) == 1 and len(seen.pop().split()) == 3, seen      # one partition, one hash per rank
