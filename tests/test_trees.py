@@ -247,34 +247,82 @@ def test_repair_frees_a_thin_vessel_between_two_thicker_ones():
     assert np.allclose(r.flow[[3, 5, 8, 9]], [500, 500, 0.5, 0.5])
 
 
+def _along(end, spot, r, eps, n_min):
+    """Where IndexView.margin samples the vessel from ``end`` to ``spot``: t = 1/n ... 1, at least n_min points
+    and at most r + eps apart."""
+    n = max(n_min, math.ceil(np.linalg.norm(spot - end) / (r + eps)))
+    return np.arange(1, n + 1) / n
+
+
+def _wall_clearance(points, a, b, r):
+    """Exact distance of each point (k, 3) from the nearest wall of the vessels a[j] -> b[j] of radii r[j]."""
+    d = b - a
+    t = np.clip(np.einsum("kjc,jc->kj", points[:, None] - a[None], d) / np.einsum("jc,jc->j", d, d), 0.0, 1.0)
+    foot = a[None] + t[..., None] * d[None]
+    return np.min(np.linalg.norm(points[:, None] - foot, axis=2) - r[None], axis=1)
+
+
 def test_margin_of_a_spot_is_the_least_wall_clearance_along_the_moved_vessels():
-    """IndexView.margin against dense sampling: vessels from fixed ends to candidate spots, clearance of the other
-    trees' walls minus the vessel's radius and epsilon, +inf where no wall is within reach."""
+    """IndexView.margin against exact point-vessel distances: vessels from fixed ends to candidate spots, sampled
+    at most r + eps apart, clearance of the other trees' walls minus the vessel's radius and epsilon, +inf where
+    no wall is within reach."""
     from liverstudy.trees.intersect import OtherTrees
 
     rng = np.random.default_rng(8)
     x, parent, tree = _chains(rng, 24, 20, 8.0, 0.25)
     radius = rng.uniform(0.02, 0.2, len(parent))
     view = OtherTrees().view(0, x, parent, radius, tree)
-    ends, radii, eps, reach = rng.uniform(0, 8, (3, 3)), np.array([0.05, 0.12, 0.08]), 0.01, 0.5
-    spots = rng.uniform(0, 8, (60, 3))
-    got = np.array([view.margin(ends, radii, spot, np.linspace(0.2, 1.0, 5), reach, eps) for spot in spots])
+    centre = rng.uniform(2, 6, 3)
+    ends, radii, eps, reach = centre + rng.normal(scale=0.3, size=(3, 3)), np.array([0.05, 0.12, 0.08]), 0.01, 0.5
+    spots = np.vstack([rng.uniform(0, 8, (30, 3)), centre + rng.normal(scale=0.4, size=(30, 3))])
+    got = np.array([view.margin(ends, radii, spot, 5, reach, eps) for spot in spots])
     segs = np.flatnonzero((parent >= 0) & (tree != 0))
-    u = np.linspace(0.0, 1.0, 801)
-    axis = (x[parent[segs]][:, None] + u[None, :, None] * (x[segs] - x[parent[segs]])[:, None]).reshape(-1, 3)
-    wall_r = np.repeat(radius[segs], len(u))
     want = np.full(len(spots), np.inf)
     for k, spot in enumerate(spots):
         for end, r in zip(ends, radii):
-            for t in (0.2, 0.4, 0.6, 0.8, 1.0):
-                p = end + t * (spot - end)
-                clear = np.min(np.linalg.norm(axis - p, axis=1) - wall_r)
-                if clear < reach:
-                    want[k] = min(want[k], clear - r - eps)
+            t = _along(end, spot, r, eps, 5)
+            assert len(t) > 5 or np.linalg.norm(spot - end) <= 5 * (r + eps)
+            clear = _wall_clearance(end + t[:, None] * (spot - end), x[parent[segs]], x[segs], radius[segs])
+            if np.any(clear < reach):
+                want[k] = min(want[k], np.min(clear[clear < reach]) - r - eps)
     finite = np.isfinite(want)
-    assert 10 < finite.sum() < len(spots)
+    assert 15 < finite.sum() < len(spots) - 15
     assert np.array_equal(np.isfinite(got), finite)
-    assert np.allclose(got[finite], want[finite], atol=2e-3)
+    assert np.allclose(got[finite], want[finite], rtol=0, atol=1e-9)
+
+
+def test_a_long_moved_vessel_sees_a_thin_one_it_would_cross_between_the_minimum_samples():
+    """A vessel 13 mm long (8 samples: 1.6 mm apart) that would cross a vessel of another tree 0.9 mm from its
+    end: the margin is negative and within half a sample spacing of the exact least clearance (the clearance
+    changes by at most the distance moved along the vessel)."""
+    from liverstudy.trees.intersect import OtherTrees
+
+    x = np.array([[0.9, -4.0, 0.3], [0.9, 4.0, -0.2], [5.0, 5.0, 5.0], [5.2, 5.1, 5.0]])
+    parent, tree = np.array([-1, 0, -1, 2]), np.array([1, 1, 0, 0])
+    radius = np.array([0.0, 0.04, 0.0, 0.05])
+    view = OtherTrees().view(0, x, parent, radius, tree)
+    end, spot, r, eps = np.zeros((1, 3)), np.array([13.0, 0.5, 0.0]), np.array([0.07]), 0.02
+    got = view.margin(end, r, spot, 8, 0.5, eps)
+    u = np.linspace(0.0, 1.0, 20001)[1:]
+    exact = np.min(_wall_clearance(u[:, None] * spot, x[[0]], x[[1]], radius[[1]])) - r[0] - eps
+    assert exact < -0.05
+    assert exact <= got <= exact + 0.5 * (r[0] + eps) and got < 0
+
+
+def test_the_repair_restarts_its_escalations_after_20_rounds_without_a_new_least_count():
+    """repair.stalled on violation histories: falling counts never stall; a history whose last 20 rounds all
+    lie above its earlier least does, and again only 20 rounds after a restart."""
+    from liverstudy.trees.repair import STALL_ROUNDS, stalled
+
+    assert STALL_ROUNDS == 20
+    falling = [5000 // (k + 1) + 3 for k in range(60)]
+    assert not any(stalled(falling[:n]) for n in range(1, 61))
+    tail = [900, 700, 41] + [57, 44, 63, 90, 120, 48, 52, 77, 60, 45, 43, 58, 66, 71, 49, 42, 50, 63, 80, 95]
+    assert [n for n in range(1, len(tail) + 1) if stalled(tail[:n])] == [23]
+    assert not stalled(tail[:22]) and not stalled(tail[:23] + [40])
+    again = tail + [60] * 25
+    assert [n for n in range(24, len(again) + 1) if stalled(again[:n], restarted=23)] == list(range(43, 49))
+    assert not stalled([9] * 20) and stalled([9] * 21) is False and stalled([8] + [9] * 20)
 
 
 def test_compiled_pushes_repair_exactly_as_the_python_loop(monkeypatch):
@@ -327,16 +375,15 @@ def test_best_spot_is_the_first_largest_margin_above_the_floor():
     x[rng.choice(len(x), 8, replace=False)] += rng.normal(scale=0.4, size=(8, 3))
     kept = others.view(1, x, parent, radius, tree)
     assert kept.delta is not None and fresh.delta is None
-    along = np.linspace(0.125, 1.0, 8)
     for view in (fresh, kept):
         for trial in range(20):
             ends, radii = rng.uniform(0, 8, (3, 3)), rng.uniform(0.02, 0.15, 3)
             spots = ends[0] + rng.normal(scale=0.8, size=(12, 3))
-            margins = np.array([view.margin(ends, radii, spot, along, 0.6, 0.01) for spot in spots])
+            margins = np.array([view.margin(ends, radii, spot, 8, 0.6, 0.01) for spot in spots])
             finite = margins[np.isfinite(margins)]
             for floor in (-1.0, float(np.median(finite)) if len(finite) else 0.0, 10.0):
                 want = int(np.argmax(margins)) if margins.max() > floor else -1
-                k, gain = view.best_spot(ends, radii, spots, along, 0.6, 0.01, floor)
+                k, gain = view.best_spot(ends, radii, spots, 8, 0.6, 0.01, floor)
                 assert k == want
                 assert gain == (margins[want] if want >= 0 else floor)
 
@@ -807,13 +854,18 @@ def test_the_other_trees_index_kept_between_rounds_answers_as_one_built_afresh()
         fresh = index.clearance(pts, 0.6)
         assert np.isfinite(fresh).sum() > 100
         assert np.array_equal(view.clearance(pts, 0.6), fresh)
-        # vessels from three ends to 40 spots: the least clearance of their points at t = 0.3, 0.7, 1
-        along, radii = np.array([0.3, 0.7, 1.0]), np.array([0.05, 0.1, 0.02])
-        margins = np.array([view.margin(pts[:3], radii, spot, along, 0.6, 0.01) for spot in pts[3:43]])
-        points = pts[:3, None, None] + along[None, None, :, None] * (pts[None, 3:43] - pts[:3, None])[:, :, None]
-        clear = index.clearance(points.reshape(-1, 3), 0.6).reshape(3, 40, 3).min(axis=2)
+        # vessels from three ends to 40 spots: the least clearance of their sample points (at least 3 per vessel)
+        radii = np.array([0.05, 0.1, 0.02])
+        margins = np.array([view.margin(pts[:3], radii, spot, 3, 0.6, 0.01) for spot in pts[3:43]])
+        want = []
+        for spot in pts[3:43]:
+            per_end = []
+            for end, r in zip(pts[:3], radii):
+                clear = index.clearance(end + _along(end, spot, r, 0.01, 3)[:, None] * (spot - end), 0.6)
+                per_end.append(np.min(clear) - r - 0.01)
+            want.append(min(per_end))
         assert np.isfinite(margins).sum() > 10
-        assert np.array_equal(margins, (clear - radii[:, None] - 0.01).min(axis=0))
+        assert np.array_equal(margins, np.array(want))
 
     for i in range(3):
         check(i)

@@ -370,7 +370,7 @@ def _grid_clearance(points, reach, x0, x1, radius, skip, has_skip, lo, cell, dim
 
 
 @njit(cache=True, nogil=True)
-def _best_spot(ends, radii, spots, along, reach, epsilon, floor,
+def _best_spot(ends, radii, spots, n_along, reach, epsilon, floor,
                x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h, cell_off, start,
                dx0, dx1, dradius, dskip, has_delta, dlo, dcell, ddims, dr_max, dh, dcell_off, dstart):
     """The first spot with the largest margin above ``floor`` (index, margin), or (-1, floor); see
@@ -382,7 +382,12 @@ def _best_spot(ends, radii, spots, along, reach, epsilon, floor,
     for k in range(len(spots)):
         margin = np.inf
         for e in range(len(ends)):
-            for t in along:
+            length = 0.0
+            for a in range(3):
+                length += (spots[k, a] - ends[e, a]) ** 2
+            n = max(n_along, int(np.ceil(np.sqrt(length) / (radii[e] + epsilon))))
+            for j in range(n):
+                t = (j + 1) / n
                 for a in range(3):
                     p[a] = ends[e, a] + t * (spots[k, a] - ends[e, a])
                 c = _point_clearance(p, np.inf, reach, x0, x1, radius, skip, has_skip, lo, cell, dims, r_max, h,
@@ -454,22 +459,25 @@ class IndexView:
             out = np.minimum(out, self.delta.clearance(points, reach))
         return out
 
-    def best_spot(self, ends: np.ndarray, radii: np.ndarray, spots: np.ndarray, along: np.ndarray, reach: float,
+    def best_spot(self, ends: np.ndarray, radii: np.ndarray, spots: np.ndarray, n_along: int, reach: float,
                   epsilon: float, floor: float) -> tuple[int, float]:
         """The first of ``spots`` (k, 3) with the largest margin above ``floor``: (index, margin), or (-1, floor).
 
         A spot's margin is the least over the vessels from ``ends`` (e, 3) of the clearance at
-        ends[e] + t (spot - ends[e]), t in ``along``, minus radii[e] and epsilon (clearance beyond ``reach``:
-        +inf). A spot is left as soon as it falls below the best so far.
+        ends[e] + t (spot - ends[e]), t = 1/n, 2/n, ..., 1, minus radii[e] and epsilon (clearance beyond
+        ``reach``: +inf). The samples are at least ``n_along`` and at most radii[e] + epsilon apart, so a
+        vessel of another tree that the moved one would cross is always seen (the clearance changes by at
+        most the distance between samples), however long the new vessel. A spot is left as soon as it falls
+        below the best so far.
         """
         base = self.base._arrays(self.piece_radius, self.piece_skip)
         delta = self.delta._arrays(None, None) if self.delta is not None else base
         k, margin = _best_spot(as_xyz(ends, "vessel ends"), np.asarray(radii, float), as_xyz(spots, "spots"),
-                               np.asarray(along, float), float(reach), float(epsilon), float(floor), *base,
+                               int(n_along), float(reach), float(epsilon), float(floor), *base,
                                *delta[:4], self.delta is not None, *delta[5:])
         return int(k), float(margin)
 
-    def margin(self, ends: np.ndarray, radii: np.ndarray, spot: np.ndarray, along: np.ndarray, reach: float,
+    def margin(self, ends: np.ndarray, radii: np.ndarray, spot: np.ndarray, n_along: int, reach: float,
                epsilon: float) -> float:
         """The margin of one spot (3,) as :meth:`best_spot` defines it (mm; +inf: no wall within reach)."""
-        return self.best_spot(ends, radii, np.asarray(spot, float)[None], along, reach, epsilon, -np.inf)[1]
+        return self.best_spot(ends, radii, np.asarray(spot, float)[None], n_along, reach, epsilon, -np.inf)[1]

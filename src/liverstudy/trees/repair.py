@@ -11,6 +11,9 @@ trees (distance > r_a + r_b + clearance), and one repair per violating segment:
 - a thin vessel that stays in a violation for several rounds (threaded between two vessels of
   the other tree): move its node nearest the contact, step by step, to the clearest spot.
 
+Pushes grow for a pair seen again, and a stuck vessel searches farther the longer it is stuck;
+after STALL_ROUNDS rounds without a new least number of violations these escalations restart.
+With ENDGAME or fewer violations left (3D), every violation is repaired as a stuck one.
 After the first round only the pairs that a repair may have changed are checked again
 (radii padded by NEAR_SLACK); the last round is always a full check. In 3D no repair takes a
 segment outside the domain (:class:`Room`).
@@ -42,9 +45,11 @@ MARGIN_PLANAR = 0.25       # extra clearance of a push, as a fraction of r_a + r
 MARGIN_3D = 0.5
 RELOCATION_REACH = 4.0     # candidate spots within this many r_a + r_b + eps of the node ...
 REACH_GROWS_EVERY = 10     # ... growing by that much for every this many rounds a segment is stuck
+STALL_ROUNDS = 20          # rounds without a new least number of violations before the escalations restart
+ENDGAME = 32               # this few violations left (3D): every thin vessel in one moves as a stuck one does
 N_CANDIDATES = 48          # random candidate spots per relocation
 N_SCORED = 8               # the clearest spots whose segments are scored in full
-N_ALONG = 8                # samples along each segment of a scored spot
+N_ALONG = 8                # samples along each segment of a scored spot, at least
 
 
 @dataclass
@@ -61,7 +66,7 @@ class RepairResult:
     n_repaired: int
     n_terminals_moved: int
     history: list[int]          # violations found in each round
-    timing: dict[str, float]    # seconds spent in hydraulics, pair search and moves; counts of each kind of move
+    timing: dict[str, float]    # seconds in hydraulics, pair search, moves; counts of each kind of move, restarts
 
 
 class Room:
@@ -146,9 +151,8 @@ def relocate_node(x, parent, kids, tree, radius, node, required, epsilon, planar
     spot = others.clearance(cand[1:], wall_reach) - r_own - epsilon
     cand = np.vstack([cand[:1], cand[1:][np.argsort(-spot, kind="stable")[:N_SCORED]]])
     ends, radii = np.array([end for end, _ in far]), np.array([r for _, r in far])
-    along = np.linspace(1.0 / N_ALONG, 1.0, N_ALONG)
-    floor = others.margin(ends, radii, cand[0], along, wall_reach, epsilon) if improve_only else 0.0
-    best, gain = others.best_spot(ends, radii, cand[1:], along, wall_reach, epsilon, floor)
+    floor = others.margin(ends, radii, cand[0], N_ALONG, wall_reach, epsilon) if improve_only else 0.0
+    best, gain = others.best_spot(ends, radii, cand[1:], N_ALONG, wall_reach, epsilon, floor)
     if best < 0:
         return None
     x[node] = cand[1 + best]
@@ -167,6 +171,20 @@ def separate_planar(x, parent, fixed, tree, radius, infos: tuple[TreeInfo, ...],
     sign = np.array([1.0 if t.kind == "supply" else -1.0 for t in infos])[tree]
     x[free, 2] = sign[free] * 1.1 * (radius[free] + 0.5 * epsilon)
     return x
+
+
+def stalled(history: list[int], restarted: int = 0) -> bool:
+    """Whether the repair has found no fewer violations than ever before for STALL_ROUNDS rounds, and as many
+    rounds have passed since the last restart (at len(history) == ``restarted``).
+
+    Then the escalations restart: a pair seen again and again is pushed ever farther, a vessel stuck long
+    searches ever farther for a clear spot (REACH_GROWS_EVERY), and in a knot of three trees' vessels
+    those moves overshoot into the third tree round after round.
+    """
+    n = len(history)
+    if n <= STALL_ROUNDS or n - restarted < STALL_ROUNDS:
+        return False
+    return min(history[-STALL_ROUNDS:]) > min(history[:-STALL_ROUNDS])
 
 
 def _movers(viol, i, x, parent, fixed, radius, ca, cb) -> list[Mover]:
@@ -212,7 +230,8 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
     margin = MARGIN_PLANAR if planar else MARGIN_3D
     others, pairs = OtherTrees(NEAR_SLACK), ChangedPairs()
     timing = dict.fromkeys(("hydraulics_s", "search_s", "moves_s"), 0.0)
-    counts = dict.fromkeys(("pushes", "splits", "relocations", "stuck_steps"), 0)
+    counts = dict.fromkeys(("pushes", "splits", "relocations", "stuck_steps", "restarts"), 0)
+    restarted = 0
     clock = time.perf_counter()
 
     def lap(key):
@@ -240,6 +259,12 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             near = find_violations(x, parent, radius, tree, epsilon, pad=pad)
         viol = near.violated()
         history.append(len(viol))
+        if stalled(history, restarted):
+            seen, relocated, stuck = {}, {}, {}
+            restarted = len(history)
+            counts["restarts"] += 1
+            log.info("intersection repair round %d: %d violations, no fewer than %d rounds ago; escalations "
+                     "restart", rnd + 1, len(viol), STALL_ROUNDS)
         lap("search_s")
         _refuse_touching_roots(viol, x, parent, radius, tree, infos, epsilon)
         if len(viol) == 0:
@@ -265,6 +290,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
 
         for seg in np.unique(np.concatenate([viol.a, viol.b])).tolist():
             stuck[seg] = stuck.get(seg, 0) + 1
+        endgame = not planar and len(viol) <= ENDGAME
         deficit = viol.required - viol.distance
         pa, pb = x[parent[viol.a]], x[parent[viol.b]]
         ca = pa + viol.s[:, None] * (x[viol.a] - pa)
@@ -285,7 +311,7 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             seen[key] = seen.get(key, 0) + 1
             # (3D only: in a crowded plane a moved terminal's own segment finds new neighbours)
             thick = not planar and max(radius[a], radius[b]) > THICK_RATIO * min(radius[a], radius[b])
-            if not planar and max(stuck[a], stuck[b]) > STUCK_ROUNDS:
+            if not planar and (endgame or max(stuck[a], stuck[b]) > STUCK_ROUNDS):
                 m, sm = (a, viol.s[i]) if radius[a] <= radius[b] else (b, viol.t[i])
                 ends = [int(parent[m]), m] if sm < 0.5 else [m, int(parent[m])]
                 ends = [e for e in ends if parent[e] >= 0]         # the end nearer the contact; a terminal too
@@ -377,6 +403,8 @@ def repair_intersections(x, parent, tree, fixed, infos: tuple[TreeInfo, ...], et
             seen_next = np.array([seen.get(key, 0) + 1 for key in keys], np.int64)
             stuck_max = np.array([max(stuck[a], stuck[b]) for a, b in zip(viol.a.tolist(), viol.b.tolist())],
                                  np.int64)
+            if endgame:
+                stuck_max[:] = np.maximum(stuck_max, STUCK_ROUNDS + 1)      # all to Python
             attempted = np.zeros(len(viol), bool)
             tally = np.zeros(4, np.int64)
             k = 0
