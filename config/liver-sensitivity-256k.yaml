@@ -6,9 +6,9 @@
 # Seed 1's 90 jobs after its trees and cut took 21 min (homogenize 14-54 s, perfuse 7-21 s, grow 44-93 s).
 # The whole 54-run grid is estimated at about 1 h 35 min with the sparser AV-sum bins (homogenize at
 # AV 2.5 mm 18 -> 7 s; not run in full; `--set-threads trees=1` lets two seeds' trees share the 2 cores,
-# about 1 h 25 min). Seed 2's trees build in 12 min on one thread (129 repair rounds of 150), seed 3's repair
-# diverged (98,401 violations at round 101; README). It writes no remodelled trees (seed 1's nine runs wrote
-# 7.5 GB of them):
+# about 1 h 25 min). Seeds 2 and 3's trees build in 14 and 13 min side by side on one thread each (126 and
+# 121 repair rounds of 150, f3149ac; seed 3's repair had diverged before; README). It writes no remodelled
+# trees (seed 1's nine runs wrote 7.5 GB of them):
 #   .venv/bin/snakemake --profile workflow/profiles/default --configfile config/liver-sensitivity-256k.yaml --keep-going
 study:
   name: liver-sensitivity-256k
